@@ -1,0 +1,1 @@
+"""Capture of posed wrist-camera images and the NeRF scene representation."""

@@ -1,0 +1,1 @@
+"""Pick and pick-conditioned place over rendered views (MIRA policy)."""

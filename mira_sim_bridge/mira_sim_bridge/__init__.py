@@ -1,0 +1,1 @@
+"""pybullet UR5 kitting cell that presents the UR driver and wrist camera interfaces."""

@@ -1,0 +1,1 @@
+"""Parameters, launch files and a process launcher for the MIRA cell."""
