@@ -12,7 +12,8 @@ case $- in *u*) _mira_had_u=1; set +u ;; *) _mira_had_u= ;; esac
 # shellcheck disable=SC1091
 . "$_mira_root/ros2_ws/install/setup.bash"
 [ -n "$_mira_had_u" ] && set -u
-case ":$PATH:" in *":$_mira_root/scripts/bin:"*) ;; *) export PATH="$_mira_root/scripts/bin:$PATH" ;; esac
+# No ros2 CLI in the pip environment: scripts/bin/ros2 provides `ros2 run`.
+if ! command -v ros2 >/dev/null 2>&1; then export PATH="$_mira_root/scripts/bin:$PATH"; fi
 export MIRA_ROOT="$_mira_root"
 # Fast DDS multicasts discovery off the machine by default: keep it on localhost.
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST

@@ -17,7 +17,6 @@ setup(
     description="Shared pure-Python pieces of the MIRA cell: UR5 model and IK, frames, camera and capture-set types, message conversion.",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [
-        ],
+        "console_scripts": [],
     },
 )

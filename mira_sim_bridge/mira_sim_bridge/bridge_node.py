@@ -1,0 +1,282 @@
+"""ROS 2 face of the simulated cell: the UR driver's and the wrist camera's interfaces.
+
+To the rest of the graph this node is the real cell: ``/joint_states``, the
+``scaled_joint_trajectory_controller``'s trajectory topic, ``/wrist_camera/*`` and the
+``/mira/suction`` valve. Simulation-only services live under ``/mira_sim``.
+
+Physics runs in its own thread at ``physics_hz``; simulated time advances ``speed`` times
+faster than the wall clock and stamps every message (also published on ``/clock``, so
+nodes run with ``use_sim_time`` when ``speed`` != 1).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_msgs.msg import Bool, String
+from std_srvs.srv import SetBool
+from trajectory_msgs.msg import JointTrajectory
+
+from mira_common.camera import CameraIntrinsics
+from mira_common.ros_conversions import (
+    intrinsics_to_camera_info,
+    joint_state_to_msg,
+    pose_to_msg,
+    rgb_to_msg,
+    time_from_msg,
+    time_to_msg,
+    transform_from_xyz_rpy,
+)
+from mira_common.ur5 import UR5_JOINT_NAMES, UR5Model
+from mira_interfaces.srv import EvaluateTask, GetCameraPose, GetOraclePoses, ResetTask
+from mira_sim_bridge.cell import SimCell, SimCellConfig
+from mira_sim_bridge.trajectory import JointLimits, TrajectoryRejected, hold_plan, plan_trajectory
+
+CAMERA_FRAME = "wrist_camera_optical"
+BASE_FRAME = "base_link"
+
+
+class SimBridge(Node):
+    def __init__(self) -> None:
+        super().__init__("sim_bridge")
+        p = self.declare_parameter
+        self.physics_hz = p("physics_hz", 240.0).value
+        self.speed = p("speed", 1.0).value
+        self.joint_state_hz = p("joint_state_rate_hz", 100.0).value
+        self.camera_hz = p("camera_rate_hz", 5.0).value
+        self.intrinsics = CameraIntrinsics(
+            width=p("camera.width", 640).value,
+            height=p("camera.height", 480).value,
+            fx=p("camera.fx", 450.0).value,
+            fy=p("camera.fy", 450.0).value,
+            cx=p("camera.cx", 320.0).value,
+            cy=p("camera.cy", 240.0).value,
+        )
+        T_flange_camera = transform_from_xyz_rpy(p("camera.T_flange_camera_xyz_rpy", [0.0, -0.10, 0.0, 0.0, 0.0, 0.0]).value)
+        initial_task = p("task.name", "").value
+        initial_seed = p("task.seed", 0).value
+        initial_distribution = p("task.distribution", "in-distribution").value
+        if self.physics_hz <= 0 or self.speed <= 0 or self.joint_state_hz <= 0 or self.camera_hz <= 0:
+            raise ValueError("physics_hz, speed, joint_state_rate_hz and camera_rate_hz must be positive")
+
+        self.model = UR5Model()
+        self.limits = JointLimits(self.model.lower_limits, self.model.upper_limits, self.model.velocity_limits)
+        self.cell = SimCell(
+            SimCellConfig(physics_hz=self.physics_hz, camera=self.intrinsics, T_flange_camera=T_flange_camera)
+        )
+        self.lock = threading.RLock()  # guards the cell and the active plan
+        # Simulated time starts at the wall clock so that, at speed 1, stamps read as wall time.
+        self.sim_epoch_s = time.time()
+        self.plan = hold_plan(self.cell.joint_positions(), self.sim_now())
+
+        services = MutuallyExclusiveCallbackGroup()
+        sensors = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+        self.joint_pub = self.create_publisher(JointState, "/joint_states", sensors)
+        self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+        self.image_pub = self.create_publisher(Image, "/wrist_camera/image_raw", sensors)
+        self.info_pub = self.create_publisher(CameraInfo, "/wrist_camera/camera_info", sensors)
+        self.true_pose_pub = self.create_publisher(PoseStamped, "/mira_sim/true_camera_pose", sensors)
+        self.grasped_pub = self.create_publisher(Bool, "/mira/suction/grasped", sensors)
+        self.events_pub = self.create_publisher(String, "/mira_sim/events", 10)
+        self.create_subscription(
+            JointTrajectory, "/scaled_joint_trajectory_controller/joint_trajectory", self.on_trajectory, 10
+        )
+        self.create_service(SetBool, "/mira/suction", self.on_suction, callback_group=services)
+        self.create_service(ResetTask, "/mira_sim/reset_task", self.on_reset_task, callback_group=services)
+        self.create_service(EvaluateTask, "/mira_sim/evaluate", self.on_evaluate, callback_group=services)
+        self.create_service(GetOraclePoses, "/mira_sim/oracle", self.on_oracle, callback_group=services)
+        self.create_service(GetCameraPose, "/mira_sim/camera_pose", self.on_camera_pose, callback_group=services)
+
+        if initial_task:
+            names = self.cell.reset_task(initial_task, initial_seed, initial_distribution)
+            self.plan = hold_plan(self.cell.joint_positions(), self.sim_now())
+            self.get_logger().info(f"task {initial_task} seed {initial_seed} ({initial_distribution}): {names}")
+        self.running = True
+        self.thread = threading.Thread(target=self.physics_loop, name="physics", daemon=True)
+        self.thread.start()
+        self.get_logger().info(
+            f"sim cell up: physics {self.physics_hz:.0f} Hz x{self.speed:g} real time, joint states "
+            f"{self.joint_state_hz:.0f} Hz, camera {self.intrinsics.width}x{self.intrinsics.height} at {self.camera_hz:g} Hz"
+        )
+
+    # -- simulated time -------------------------------------------------------------------
+    def sim_now(self) -> float:
+        return self.sim_epoch_s + self.cell.time_s
+
+    def physics_loop(self) -> None:
+        dt = 1.0 / self.physics_hz
+        wall_start, sim_start = time.monotonic(), self.cell.time_s
+        next_joint_state = next_camera = next_clock = self.cell.time_s
+        while self.running and rclpy.ok():
+            target = sim_start + (time.monotonic() - wall_start) * self.speed
+            if self.cell.time_s + dt > target:
+                time.sleep(min(0.002, (self.cell.time_s + dt - target) / self.speed))
+                continue
+            with self.lock:
+                q_cmd, qd_cmd = self.plan.sample(self.sim_now() + dt)
+                self.cell.set_joint_targets(q_cmd, qd_cmd)
+                self.cell.step()
+                t = self.cell.time_s
+                if t >= next_joint_state:
+                    next_joint_state += 1.0 / self.joint_state_hz
+                    self.publish_state()
+                if t >= next_clock:
+                    next_clock += 0.01
+                    self.clock_pub.publish(Clock(clock=time_to_msg(self.sim_now())))
+                if t >= next_camera:
+                    next_camera = t + 1.0 / self.camera_hz
+                    # Rendering costs ~0.1-0.2 s of CPU: only when someone listens.
+                    if self.image_pub.get_subscription_count() > 0 or self.true_pose_pub.get_subscription_count() > 0:
+                        self.publish_camera()
+            # A slow render leaves the loop behind; catch up without sleeping (bounded by target).
+
+    def publish_state(self) -> None:
+        stamp = self.sim_now()
+        self.joint_pub.publish(joint_state_to_msg(self.cell.joint_positions(), self.cell.joint_velocities(), stamp))
+        self.grasped_pub.publish(Bool(data=self.cell.grasped_object() is not None))
+
+    def publish_camera(self) -> None:
+        stamp = self.sim_now()
+        T_base_camera = self.cell.true_camera_pose()
+        rgb, _ = self.cell.render_camera()
+        self.image_pub.publish(rgb_to_msg(rgb, stamp, CAMERA_FRAME))
+        self.info_pub.publish(intrinsics_to_camera_info(self.intrinsics, stamp, CAMERA_FRAME))
+        pose = PoseStamped(pose=pose_to_msg(T_base_camera))
+        pose.header.stamp = time_to_msg(stamp)
+        pose.header.frame_id = BASE_FRAME
+        self.true_pose_pub.publish(pose)
+
+    def event(self, text: str, error: bool = False) -> None:
+        (self.get_logger().error if error else self.get_logger().info)(text)
+        self.events_pub.publish(String(data=text))
+
+    # -- the UR driver's interface ----------------------------------------------------------
+    def on_trajectory(self, msg: JointTrajectory) -> None:
+        with self.lock:
+            now = self.sim_now()
+            q_now = self.cell.joint_positions()
+            if len(msg.points) == 0:  # the UR controller's way to stop
+                self.plan = hold_plan(q_now, now)
+                self.event("trajectory: empty trajectory, stopping")
+                return
+            start = time_from_msg(msg.header.stamp)
+            start = now if start == 0.0 else max(start, now)
+            try:
+                self.plan = plan_trajectory(
+                    msg.joint_names,
+                    [time_from_msg(pt.time_from_start) for pt in msg.points],
+                    [list(pt.positions) for pt in msg.points],
+                    [list(pt.velocities) for pt in msg.points],
+                    UR5_JOINT_NAMES,
+                    self.limits,
+                    q_now,
+                    start,
+                )
+            except TrajectoryRejected as exc:
+                self.plan = hold_plan(q_now, now)
+                self.event(f"trajectory rejected: {exc}; holding position", error=True)
+                return
+            self.event(f"trajectory accepted: {len(msg.points)} points, {self.plan.end_time_s - now:.2f} s")
+
+    def on_suction(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        with self.lock:
+            response.message = self.cell.set_suction(bool(request.data))
+        response.success = True
+        self.event(f"suction {'on' if request.data else 'off'}: {response.message}")
+        return response
+
+    # -- simulation-only services -----------------------------------------------------------
+    def on_reset_task(self, request: ResetTask.Request, response: ResetTask.Response) -> ResetTask.Response:
+        try:
+            with self.lock:
+                names = self.cell.reset_task(request.task, int(request.seed), request.distribution)
+                self.plan = hold_plan(self.cell.joint_positions(), self.sim_now())
+        except ValueError as exc:
+            response.success, response.message = False, str(exc)
+            self.event(f"reset_task refused: {exc}", error=True)
+            return response
+        response.success = True
+        response.object_names = list(names)
+        response.message = f"{request.task} seed {request.seed} ({request.distribution}): {len(names)} objects"
+        self.event(f"reset_task: {response.message}")
+        return response
+
+    def on_evaluate(self, request: EvaluateTask.Request, response: EvaluateTask.Response) -> EvaluateTask.Response:
+        try:
+            with self.lock:
+                result = self.cell.evaluate()
+        except (ValueError, RuntimeError) as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        response.success = True
+        response.task_succeeded = bool(result.success)
+        response.position_error_m = float(result.position_error_m)
+        response.rotation_error_rad = float(result.rotation_error_rad)
+        response.position_tolerance_m = float(result.position_tolerance_m)
+        response.rotation_tolerance_rad = float(result.rotation_tolerance_rad)
+        response.message = result.message
+        return response
+
+    def on_oracle(self, request: GetOraclePoses.Request, response: GetOraclePoses.Response) -> GetOraclePoses.Response:
+        try:
+            with self.lock:
+                oracle = self.cell.oracle()
+        except (ValueError, RuntimeError) as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        response.success = True
+        response.frame_id = BASE_FRAME
+        response.pick_pose = pose_to_msg(oracle.T_base_tip_pick)
+        response.place_pose = pose_to_msg(oracle.T_base_tip_place)
+        response.object_name = oracle.object_name
+        response.message = f"pick and place {oracle.object_name}"
+        return response
+
+    def on_camera_pose(self, request: GetCameraPose.Request, response: GetCameraPose.Response) -> GetCameraPose.Response:
+        with self.lock:
+            stamp = self.sim_now()
+            T = self.cell.true_camera_pose()
+            q = self.cell.joint_positions()
+        response.success = True
+        response.camera_pose.header.stamp = time_to_msg(stamp)
+        response.camera_pose.header.frame_id = BASE_FRAME
+        response.camera_pose.pose = pose_to_msg(T)
+        response.joint_state = joint_state_to_msg(q, stamp_s=stamp)
+        return response
+
+    def shutdown(self) -> None:
+        self.running = False
+        self.thread.join(timeout=2.0)
+        with self.lock:
+            self.cell.close()
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimBridge()
+        executor = MultiThreadedExecutor(num_threads=2)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.shutdown()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,59 @@
+"""Bring up the cell's node processes from the pip environment (the stand-in for ``ros2 launch``).
+
+    ros2 run mira_bringup stack sim            # the simulated cell: pybullet UR5 bridge
+    ros2 run mira_bringup stack sim-capture    # + the capture node
+
+The same node lists feed ``launch/sim_cell.launch.py`` on a real ROS 2 install, so the two
+ways of starting the cell cannot drift apart. Ctrl-C (or SIGTERM) stops every process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from mira_bringup.executables import config_file
+from mira_bringup.processes import NodeSpec, ProcessGroup
+
+
+def stack_nodes(stack: str, params_file: Path | None = None) -> list[NodeSpec]:
+    params = [params_file or config_file("cell.yaml")]
+    bridge = NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params)
+    capture = NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=params)
+    stacks = {"sim": [bridge], "sim-capture": [bridge, capture]}
+    if stack not in stacks:
+        raise ValueError(f"unknown stack {stack!r}; choose from {sorted(stacks)}")
+    return stacks[stack]
+
+
+STACK_NAMES = ("sim", "sim-capture")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from rclpy.utilities import remove_ros_args
+
+    args_in = remove_ros_args(sys.argv if argv is None else argv)[1:]
+    parser = argparse.ArgumentParser(prog="stack", description="Start the MIRA cell's nodes; Ctrl-C stops them all.")
+    parser.add_argument("stack", choices=STACK_NAMES, help="which set of nodes to run")
+    parser.add_argument("--params-file", type=Path, default=None, help="parameter YAML (default: mira_bringup's cell.yaml)")
+    args = parser.parse_args(args_in)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    group = ProcessGroup(stack_nodes(args.stack, args.params_file)).start()
+    try:
+        while not stop.wait(0.5):
+            if group.failed():
+                print(f"stack: {group.failed()} exited; stopping the rest", file=sys.stderr)
+                break
+    finally:
+        codes = group.stop()
+    print(f"stack: stopped {codes}", file=sys.stderr)
+    return 0 if stop.is_set() else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,199 @@
+"""Drive the UR5 over the UR driver's topics, from inside any rclpy node.
+
+Attach an ``ArmClient`` to a node (composition, as pymoveit2 does): it subscribes to
+``/joint_states`` and publishes on the scaled joint trajectory controller's topic. Its
+blocking calls wait on state that the subscription updates, so the node must spin in a
+``MultiThreadedExecutor`` and the caller must not be in the client's callback group.
+The same client drives the pybullet bridge and the real arm.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from mira_common.ros_conversions import duration_to_msg, time_from_msg, ur5_positions_from_msg
+from mira_common.ur5 import UR5_JOINT_NAMES, UR5Model
+
+TRAJECTORY_TOPIC = "/scaled_joint_trajectory_controller/joint_trajectory"
+JOINT_STATES_TOPIC = "/joint_states"
+# Peak speed of the quintic (minimum-jerk) time scaling relative to its average speed.
+QUINTIC_PEAK_RATIO = 1.875
+
+
+@dataclass(frozen=True)
+class JointSample:
+    positions: np.ndarray
+    velocities: np.ndarray
+    stamp_s: float  # the publisher's stamp
+    received_s: float  # local monotonic time of arrival
+
+
+@dataclass(frozen=True)
+class MotionResult:
+    success: bool
+    message: str
+    final: JointSample | None = None
+    stopped_early: bool = False  # ``until`` fired before the target was reached
+
+
+class MotionCancelled(Exception):
+    pass
+
+
+def quintic_trajectory(q_start: np.ndarray, q_goal: np.ndarray, duration_s: float, n_points: int) -> JointTrajectory:
+    """Minimum-jerk joint trajectory (positions and velocities) from ``q_start`` to ``q_goal``."""
+    msg = JointTrajectory(joint_names=list(UR5_JOINT_NAMES))
+    dq = q_goal - q_start
+    for k in range(1, n_points + 1):
+        tau = k / n_points
+        s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+        ds = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / duration_s
+        t = tau * duration_s
+        point = JointTrajectoryPoint(
+            positions=[float(v) for v in q_start + s * dq],
+            velocities=[float(v) for v in ds * dq],
+            time_from_start=duration_to_msg(t),
+        )
+        msg.points.append(point)
+    return msg
+
+
+class ArmClient:
+    def __init__(
+        self,
+        node: Node,
+        model: UR5Model | None = None,
+        joint_states_topic: str = JOINT_STATES_TOPIC,
+        trajectory_topic: str = TRAJECTORY_TOPIC,
+    ) -> None:
+        self.node = node
+        self.model = model or UR5Model()
+        self.callback_group = ReentrantCallbackGroup()
+        self._cond = threading.Condition()
+        self._latest: JointSample | None = None
+        self._cancel = threading.Event()
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        node.create_subscription(
+            JointState, joint_states_topic, self._on_joint_state, qos, callback_group=self.callback_group
+        )
+        self._pub = node.create_publisher(JointTrajectory, trajectory_topic, 10)
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        try:
+            q = ur5_positions_from_msg(msg)
+        except ValueError:
+            return
+        index = {n: i for i, n in enumerate(msg.name)}
+        qd = np.array([msg.velocity[index[n]] for n in UR5_JOINT_NAMES]) if len(msg.velocity) == len(msg.name) else None
+        sample = JointSample(
+            q, qd if qd is not None else np.zeros(6), time_from_msg(msg.header.stamp), time.monotonic()
+        )
+        with self._cond:
+            self._latest = sample
+            self._cond.notify_all()
+
+    # -- state ----------------------------------------------------------------------------
+    def latest(self) -> JointSample | None:
+        with self._cond:
+            return self._latest
+
+    def wait_for_joint_state(self, timeout_s: float, newer_than_s: float = -np.inf) -> JointSample | None:
+        """The next joint state received after local monotonic time ``newer_than_s``; None on timeout."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while self._latest is None or self._latest.received_s <= newer_than_s:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or not self._cond.wait(remaining):
+                    return None
+            return self._latest
+
+    def cancel(self) -> None:
+        """Make the running motion stop the arm and return (thread-safe)."""
+        self._cancel.set()
+        self.stop()
+
+    def clear_cancel(self) -> None:
+        self._cancel.clear()
+
+    # -- motion ---------------------------------------------------------------------------
+    def stop(self) -> None:
+        """An empty trajectory: the controller holds the current position."""
+        self._pub.publish(JointTrajectory(joint_names=list(UR5_JOINT_NAMES)))
+
+    def move_duration_s(self, q_start: np.ndarray, q_goal: np.ndarray, speed_fraction: float) -> float:
+        per_joint = np.abs(q_goal - q_start) / (self.model.velocity_limits * speed_fraction)
+        return float(max(0.2, QUINTIC_PEAK_RATIO * per_joint.max()))
+
+    def move_to(
+        self,
+        q_goal: np.ndarray,
+        speed_fraction: float = 0.5,
+        position_tolerance_rad: float = 1e-3,
+        velocity_tolerance_rad_s: float = 1e-2,
+        settle_timeout_s: float = 3.0,
+        until: Callable[[], bool] | None = None,
+        state_timeout_s: float = 1.0,
+    ) -> MotionResult:
+        """Move to ``q_goal`` and wait until the measured joints settle there.
+
+        ``until`` is polled while moving; when it returns True the arm is stopped where it is
+        and the result has ``stopped_early``. Fails (after stopping the arm) when joint
+        states stop arriving, the target is not reached in time, or ``cancel()`` is called.
+        """
+        q_goal = np.asarray(q_goal, dtype=float)
+        if not self.model.within_limits(q_goal):
+            return MotionResult(False, f"target {np.round(q_goal, 3).tolist()} is outside the joint limits")
+        start = self.wait_for_joint_state(state_timeout_s)
+        if start is None:
+            return MotionResult(False, f"no {JOINT_STATES_TOPIC} within {state_timeout_s:.1f} s")
+        duration = self.move_duration_s(start.positions, q_goal, speed_fraction)
+        self._pub.publish(quintic_trajectory(start.positions, q_goal, duration, max(2, int(duration / 0.05))))
+        deadline = time.monotonic() + duration + settle_timeout_s
+        last = start
+        while True:
+            if self._cancel.is_set():
+                self.stop()
+                return MotionResult(False, "motion cancelled", last)
+            sample = self.wait_for_joint_state(state_timeout_s, newer_than_s=last.received_s)
+            if sample is None:
+                self.stop()
+                return MotionResult(False, f"{JOINT_STATES_TOPIC} stopped arriving for {state_timeout_s:.1f} s", last)
+            last = sample
+            if until is not None and until():
+                self.stop()
+                return MotionResult(True, "stopped on condition", self._settle(state_timeout_s), stopped_early=True)
+            err = np.abs(sample.positions - q_goal).max()
+            if err < position_tolerance_rad and np.abs(sample.velocities).max() < velocity_tolerance_rad_s:
+                return MotionResult(True, "reached", sample)
+            if time.monotonic() > deadline:
+                self.stop()
+                return MotionResult(
+                    False,
+                    f"target not reached within {duration + settle_timeout_s:.1f} s (error {err:.4f} rad)",
+                    sample,
+                )
+
+    def _settle(
+        self, state_timeout_s: float, velocity_tolerance_rad_s: float = 1e-2, max_wait_s: float = 2.0
+    ) -> JointSample | None:
+        """Wait until the arm is still after a stop."""
+        deadline = time.monotonic() + max_wait_s
+        sample = self.latest()
+        while time.monotonic() < deadline:
+            nxt = self.wait_for_joint_state(state_timeout_s, newer_than_s=sample.received_s if sample else -np.inf)
+            if nxt is None:
+                return sample
+            sample = nxt
+            if np.abs(sample.velocities).max() < velocity_tolerance_rad_s:
+                break
+        return sample

@@ -1,0 +1,101 @@
+"""Virtual orthographic views: what a rendered view is, for the NeRF and the policy alike.
+
+An orthographic view casts parallel rays (the paper's orthographic ray casting):
+origin ``o = t + R [(u - cx) / fx, (v - cy) / fy, 0]``, direction ``d = R [0, 0, 1]``, with
+``fx = fy = 1 / pixel_size_m`` and ``(R, t) = T_base_view``. Depth is measured along ``d``
+from the view plane through ``t``; ``near_m``/``far_m`` bound it (so the arm above the
+workspace can be cut away).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mira_common.frames import make_transform, rotation_x, rotation_y
+
+# Top-down: rays along -z; image rows (v) grow along base +x and columns (u) along base +y,
+# so a 160 x 320 image at 3.125 mm spans the 0.5 m x 1.0 m workspace.
+R_BASE_TOPDOWN = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+@dataclass(frozen=True)
+class OrthographicView:
+    T_base_view: np.ndarray  # 4x4; column 2 of the rotation is the ray direction
+    width: int = 320
+    height: int = 160
+    pixel_size_m: float = 0.003125
+    near_m: float = 0.0
+    far_m: float = 1.0
+    roll_rad: float = 0.0  # tilt of this view in the grid (about base x), for bookkeeping
+    pitch_rad: float = 0.0  # (about base y)
+
+    @property
+    def fx(self) -> float:
+        return 1.0 / self.pixel_size_m
+
+    @property
+    def cx(self) -> float:
+        return self.width / 2.0
+
+    @property
+    def cy(self) -> float:
+        return self.height / 2.0
+
+    @property
+    def direction(self) -> np.ndarray:
+        return self.T_base_view[:3, 2].copy()
+
+    def pixel_to_point(self, u: float, v: float, depth_m: float) -> np.ndarray:
+        """3D point (base_link) seen at pixel (u, v) at ``depth_m`` along the ray."""
+        R, t = self.T_base_view[:3, :3], self.T_base_view[:3, 3]
+        offset = np.array([(u - self.cx) * self.pixel_size_m, (v - self.cy) * self.pixel_size_m, depth_m])
+        return t + R @ offset
+
+    def point_to_pixel(self, point_base: np.ndarray) -> tuple[float, float, float]:
+        """(u, v, depth_m) of a base_link point."""
+        R, t = self.T_base_view[:3, :3], self.T_base_view[:3, 3]
+        p = R.T @ (np.asarray(point_base, dtype=float) - t)
+        return p[0] / self.pixel_size_m + self.cx, p[1] / self.pixel_size_m + self.cy, p[2]
+
+
+def tilted_view_rotation(roll_rad: float, pitch_rad: float) -> np.ndarray:
+    """Top-down rotation tilted about base x (roll) then base y (pitch)."""
+    return rotation_x(roll_rad) @ rotation_y(pitch_rad) @ R_BASE_TOPDOWN
+
+
+def orthographic_view(
+    roll_rad: float,
+    pitch_rad: float,
+    center_base: tuple[float, float, float] = (0.5, 0.0, 0.0),
+    standoff_m: float = 0.5,
+    width: int = 320,
+    height: int = 160,
+    pixel_size_m: float = 0.003125,
+    depth_range_m: float = 1.0,
+) -> OrthographicView:
+    """A view whose central ray passes through ``center_base``, ``standoff_m`` after the view plane."""
+    R = tilted_view_rotation(roll_rad, pitch_rad)
+    t = np.asarray(center_base, dtype=float) - standoff_m * R[:, 2]
+    return OrthographicView(
+        T_base_view=make_transform(R, t),
+        width=width,
+        height=height,
+        pixel_size_m=pixel_size_m,
+        near_m=0.0,
+        far_m=depth_range_m,
+        roll_rad=roll_rad,
+        pitch_rad=pitch_rad,
+    )
+
+
+def view_grid(k: int = 11, max_tilt_rad: float = np.pi / 4, **view_kwargs) -> list[OrthographicView]:
+    """k x k grid of roll/pitch in [-max_tilt, max_tilt] around top-down (k = 11: the paper's 121).
+
+    Ordered roll-major; the top-down view is at index (k * k) // 2 for odd k.
+    """
+    if k < 1:
+        raise ValueError("k must be >= 1")
+    angles = np.linspace(-max_tilt_rad, max_tilt_rad, k) if k > 1 else np.zeros(1)
+    return [orthographic_view(float(r), float(p), **view_kwargs) for r in angles for p in angles]
