@@ -61,7 +61,9 @@ class SimBridge(Node):
             cx=p("camera.cx", 320.0).value,
             cy=p("camera.cy", 240.0).value,
         )
-        T_flange_camera = transform_from_xyz_rpy(p("camera.T_flange_camera_xyz_rpy", [0.0, -0.10, 0.0, 0.0, 0.0, 0.0]).value)
+        T_flange_camera = transform_from_xyz_rpy(
+            p("camera.T_flange_camera_xyz_rpy", [0.0, -0.10, 0.0, 0.0, 0.0, 0.0]).value
+        )
         initial_task = p("task.name", "").value
         initial_seed = p("task.seed", 0).value
         initial_distribution = p("task.distribution", "in-distribution").value
@@ -71,7 +73,7 @@ class SimBridge(Node):
         self.model = UR5Model()
         self.limits = JointLimits(self.model.lower_limits, self.model.upper_limits, self.model.velocity_limits)
         self.cell = SimCell(
-            SimCellConfig(physics_hz=self.physics_hz, camera=self.intrinsics, T_flange_camera=T_flange_camera)
+            SimCellConfig(physics_hz=self.physics_hz, intrinsics=self.intrinsics, T_flange_camera=T_flange_camera)
         )
         self.lock = threading.RLock()  # guards the cell and the active plan
         # Simulated time starts at the wall clock so that, at speed 1, stamps read as wall time.
@@ -156,7 +158,11 @@ class SimBridge(Node):
         self.true_pose_pub.publish(pose)
 
     def event(self, text: str, error: bool = False) -> None:
-        (self.get_logger().error if error else self.get_logger().info)(text)
+        # rclpy fixes a log call site's severity at its first call: one site per severity.
+        if error:
+            self.get_logger().error(text)
+        else:
+            self.get_logger().info(text)
         self.events_pub.publish(String(data=text))
 
     # -- the UR driver's interface ----------------------------------------------------------
@@ -241,7 +247,9 @@ class SimBridge(Node):
         response.message = f"pick and place {oracle.object_name}"
         return response
 
-    def on_camera_pose(self, request: GetCameraPose.Request, response: GetCameraPose.Response) -> GetCameraPose.Response:
+    def on_camera_pose(
+        self, request: GetCameraPose.Request, response: GetCameraPose.Response
+    ) -> GetCameraPose.Response:
         with self.lock:
             stamp = self.sim_now()
             T = self.cell.true_camera_pose()

@@ -21,6 +21,7 @@ setup(
     entry_points={
         "console_scripts": [
             "stack = mira_bringup.stack:main",
+            "demo = mira_bringup.demo:main",
         ],
     },
 )

@@ -19,3 +19,20 @@ sim_bridge:
       name: "block-insertion"   # scene built at start-up ("" for an empty table)
       seed: 0
       distribution: "in-distribution"
+
+capture_node:
+  ros__parameters:
+    path:
+      center_xyz: [0.5, 0.0, 0.0]   # look-at point and circle centre, base_link
+      radius_m: 0.25
+      height_m: 0.4                 # camera height above the table (base_link z)
+      num_views: 30
+    T_flange_camera_xyz_rpy: [0.0, -0.10, 0.0, 0.0, 0.0, 0.0]  # hand-eye transform, as the bridge's
+    speed_fraction: 0.5             # of each joint's velocity limit
+    settle_velocity_rad_s: 0.002    # the arm counts as still below this (and < 1e-5 rad between samples)
+    settle_timeout_s: 3.0
+    image_timeout_s: 3.0            # a camera that stops publishing fails the capture after this
+    table_z_m: 0.0
+    table_clearance_m: 0.05         # every arm link stays this far above the table
+    image_topic: /wrist_camera/image_raw
+    camera_info_topic: /wrist_camera/camera_info

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -75,12 +76,14 @@ class ArmClient:
         model: UR5Model | None = None,
         joint_states_topic: str = JOINT_STATES_TOPIC,
         trajectory_topic: str = TRAJECTORY_TOPIC,
+        history_length: int = 500,
     ) -> None:
         self.node = node
         self.model = model or UR5Model()
         self.callback_group = ReentrantCallbackGroup()
         self._cond = threading.Condition()
         self._latest: JointSample | None = None
+        self._history: deque[JointSample] = deque(maxlen=history_length)
         self._cancel = threading.Event()
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         node.create_subscription(
@@ -100,12 +103,20 @@ class ArmClient:
         )
         with self._cond:
             self._latest = sample
+            self._history.append(sample)
             self._cond.notify_all()
 
     # -- state ----------------------------------------------------------------------------
     def latest(self) -> JointSample | None:
         with self._cond:
             return self._latest
+
+    def sample_near(self, stamp_s: float) -> JointSample | None:
+        """The received joint state whose stamp is nearest ``stamp_s`` (publisher's clock)."""
+        with self._cond:
+            if not self._history:
+                return None
+            return min(self._history, key=lambda s: abs(s.stamp_s - stamp_s))
 
     def wait_for_joint_state(self, timeout_s: float, newer_than_s: float = -np.inf) -> JointSample | None:
         """The next joint state received after local monotonic time ``newer_than_s``; None on timeout."""
@@ -138,33 +149,64 @@ class ArmClient:
         self,
         q_goal: np.ndarray,
         speed_fraction: float = 0.5,
-        position_tolerance_rad: float = 1e-3,
-        velocity_tolerance_rad_s: float = 1e-2,
-        settle_timeout_s: float = 3.0,
         until: Callable[[], bool] | None = None,
-        state_timeout_s: float = 1.0,
+        **wait_kwargs: float,
     ) -> MotionResult:
-        """Move to ``q_goal`` and wait until the measured joints settle there.
+        """Move to ``q_goal`` along a minimum-jerk joint path and wait until the arm settles there.
 
         ``until`` is polled while moving; when it returns True the arm is stopped where it is
         and the result has ``stopped_early``. Fails (after stopping the arm) when joint
         states stop arriving, the target is not reached in time, or ``cancel()`` is called.
         """
         q_goal = np.asarray(q_goal, dtype=float)
-        if not self.model.within_limits(q_goal):
-            return MotionResult(False, f"target {np.round(q_goal, 3).tolist()} is outside the joint limits")
-        start = self.wait_for_joint_state(state_timeout_s)
+        start = self.wait_for_joint_state(wait_kwargs.get("state_timeout_s", 1.0), newer_than_s=time.monotonic())
         if start is None:
-            return MotionResult(False, f"no {JOINT_STATES_TOPIC} within {state_timeout_s:.1f} s")
+            return MotionResult(False, f"no {JOINT_STATES_TOPIC} received")
         duration = self.move_duration_s(start.positions, q_goal, speed_fraction)
-        self._pub.publish(quintic_trajectory(start.positions, q_goal, duration, max(2, int(duration / 0.05))))
-        deadline = time.monotonic() + duration + settle_timeout_s
-        last = start
+        msg = quintic_trajectory(start.positions, q_goal, duration, max(2, int(duration / 0.05)))
+        return self._execute(msg, q_goal, duration, until, **wait_kwargs)
+
+    def move_along(
+        self,
+        q_path: list[np.ndarray],
+        speed_fraction: float = 0.1,
+        until: Callable[[], bool] | None = None,
+        **wait_kwargs: float,
+    ) -> MotionResult:
+        """Follow a dense joint path (e.g. IK of a straight tool line) at constant joint speed."""
+        start = self.wait_for_joint_state(wait_kwargs.get("state_timeout_s", 1.0), newer_than_s=time.monotonic())
+        if start is None:
+            return MotionResult(False, f"no {JOINT_STATES_TOPIC} received")
+        knots = np.vstack([start.positions, *q_path])
+        steps = np.abs(np.diff(knots, axis=0)) / (self.model.velocity_limits * speed_fraction)
+        seg = np.maximum(steps.max(axis=1), 0.02)
+        times = np.cumsum(seg)
+        msg = JointTrajectory(joint_names=list(UR5_JOINT_NAMES))
+        for q, t in zip(knots[1:], times):
+            msg.points.append(JointTrajectoryPoint(positions=[float(v) for v in q], time_from_start=duration_to_msg(t)))
+        return self._execute(msg, knots[-1], float(times[-1]), until, **wait_kwargs)
+
+    def _execute(
+        self,
+        msg: JointTrajectory,
+        q_goal: np.ndarray,
+        duration_s: float,
+        until: Callable[[], bool] | None,
+        position_tolerance_rad: float = 1e-3,
+        velocity_tolerance_rad_s: float = 1e-2,
+        settle_timeout_s: float = 3.0,
+        state_timeout_s: float = 1.0,
+    ) -> MotionResult:
+        if not self.model.within_limits(q_goal) or not all(self.model.within_limits(p.positions) for p in msg.points):
+            return MotionResult(False, f"path to {np.round(q_goal, 3).tolist()} leaves the joint limits")
+        last = self.latest()
+        self._pub.publish(msg)
+        deadline = time.monotonic() + duration_s + settle_timeout_s
         while True:
             if self._cancel.is_set():
                 self.stop()
                 return MotionResult(False, "motion cancelled", last)
-            sample = self.wait_for_joint_state(state_timeout_s, newer_than_s=last.received_s)
+            sample = self.wait_for_joint_state(state_timeout_s, newer_than_s=last.received_s if last else -np.inf)
             if sample is None:
                 self.stop()
                 return MotionResult(False, f"{JOINT_STATES_TOPIC} stopped arriving for {state_timeout_s:.1f} s", last)
@@ -179,7 +221,7 @@ class ArmClient:
                 self.stop()
                 return MotionResult(
                     False,
-                    f"target not reached within {duration + settle_timeout_s:.1f} s (error {err:.4f} rad)",
+                    f"target not reached within {duration_s + settle_timeout_s:.1f} s (error {err:.4f} rad)",
                     sample,
                 )
 

@@ -23,6 +23,8 @@ UR5_JOINT_NAMES: tuple[str, ...] = (
 )
 BASE_FRAME = "base_link"
 FLANGE_FRAME = "tool0"
+# Distance from the shoulder joint that the flange can reach (UR5 data sheet: 850 mm).
+UR5_REACH_M = 0.85
 # A comfortable configuration above the table: the tool points down over the workspace.
 HOME_JOINT_POSITIONS = np.array([0.0, -1.9, 1.9, -1.571, -1.571, 0.0])
 
@@ -85,6 +87,16 @@ class UR5Model:
         T = self._T_base_world @ self._data.oMf[self._flange_id].homogeneous
         return T if T_flange_frame is None else T @ T_flange_frame
 
+    def link_heights(self, q: np.ndarray) -> list[tuple[str, float]]:
+        """(link name, z of its origin in base_link) for the moving links; for clearance checks."""
+        pin.framesForwardKinematics(self._model, self._data, np.asarray(q, dtype=float))
+        heights = []
+        for frame in self._model.frames:
+            if frame.type == pin.FrameType.BODY and frame.parentJoint >= 2:  # links that move with the arm
+                T = self._T_base_world @ self._data.oMf[self._model.getFrameId(frame.name)].homogeneous
+                heights.append((frame.name, float(T[2, 3])))
+        return heights
+
     def solve_ik(
         self,
         T_base_target: np.ndarray,
@@ -133,14 +145,22 @@ class UR5Model:
             q = np.clip(pin.integrate(self._model, q, dq), self.lower_limits, self.upper_limits)
         success = pos_err < position_tolerance_m and rot_err < rotation_tolerance_rad
         q = self._wrap_towards(q, np.asarray(q_seed, dtype=float))
+        residual = f"residual {pos_err * 1e3:.1f} mm, {np.degrees(rot_err):.1f} deg"
+        at_limit = [
+            UR5_JOINT_NAMES[i]
+            for i in range(6)
+            if np.isclose(q[i], self.lower_limits[i]) or np.isclose(q[i], self.upper_limits[i])
+        ]
+        shoulder = self._T_base_world @ self._data.oMi[2].homogeneous  # shoulder_lift joint: the reach sphere's centre
+        reach_m = float(np.linalg.norm((T_base_target @ T_flange_frame)[:3, 3] - shoulder[:3, 3]))
         if success:
             message = "ok"
-        elif np.any(np.isclose(q, self.lower_limits) | np.isclose(q, self.upper_limits)):
-            message = (
-                f"no solution within joint limits (residual {pos_err * 1e3:.1f} mm, {np.degrees(rot_err):.1f} deg)"
-            )
+        elif reach_m > UR5_REACH_M:
+            message = f"beyond reach: the flange would be {reach_m:.2f} m from the shoulder (UR5 reach {UR5_REACH_M} m)"
+        elif at_limit:
+            message = f"no solution within joint limits ({', '.join(at_limit)} at a limit; {residual})"
         else:
-            message = f"out of reach (residual {pos_err * 1e3:.1f} mm, {np.degrees(rot_err):.1f} deg)"
+            message = f"no IK solution ({residual})"
         return IKSolution(q, success, pos_err, rot_err, iteration, message)
 
     def _wrap_towards(self, q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:

@@ -1,0 +1,22 @@
+# The simulated cell as containers (one process per service, as in the pip environment).
+#   docker compose -f docker/compose.yaml up
+# Host networking and IPC keep Fast DDS on this machine (shared memory + localhost discovery).
+x-mira: &mira
+  build:
+    context: ..
+    dockerfile: docker/Dockerfile
+  image: mira-cell
+  network_mode: host
+  ipc: host
+  environment:
+    ROS_AUTOMATIC_DISCOVERY_RANGE: LOCALHOST
+    ROS_DOMAIN_ID: "${ROS_DOMAIN_ID:-42}"
+
+services:
+  sim_bridge:
+    <<: *mira
+    command: ["ros2", "run", "mira_sim_bridge", "sim_bridge", "--ros-args", "--params-file", "/mira/ros2_ws/install/mira_bringup/share/mira_bringup/config/cell.yaml"]
+  capture_node:
+    <<: *mira
+    depends_on: [sim_bridge]
+    command: ["ros2", "run", "mira_perception", "capture_node", "--ros-args", "--params-file", "/mira/ros2_ws/install/mira_bringup/share/mira_bringup/config/cell.yaml"]

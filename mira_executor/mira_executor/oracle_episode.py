@@ -1,0 +1,111 @@
+"""Scripted oracle pick-and-place in the sim cell, through the same topics and services as the real cell.
+
+    ros2 run mira_executor oracle_episode --task block-insertion --distribution in-distribution --seed 0
+
+For each seed: reset the task, ask ``/mira_sim/oracle`` for the ground-truth suction poses,
+execute the suction primitive over the UR driver topics and ``/mira/suction``, and score
+it with ``/mira_sim/evaluate``. Prints one line and one JSON line per episode; exits 0
+when every episode succeeded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+
+from mira_common.arm_client import ArmClient
+from mira_common.cell_geometry import DEFAULT_T_FLANGE_TIP
+from mira_common.ros_conversions import transform_from_msg
+from mira_common.service_call import ServiceError, call_service
+from mira_common.suction_primitive import SuctionPrimitiveConfig, plan_suction_primitive
+from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner
+from mira_interfaces.srv import EvaluateTask, GetOraclePoses, ResetTask
+
+
+class OracleEpisodes(Node):
+    def __init__(self) -> None:
+        super().__init__("oracle_episode")
+        self.arm = ArmClient(self)
+        self.suction = SuctionClient(self)
+        self.runner = SuctionPrimitiveRunner(self, self.arm, self.suction, DEFAULT_T_FLANGE_TIP)
+        self.reset_client = self.create_client(ResetTask, "/mira_sim/reset_task")
+        self.oracle_client = self.create_client(GetOraclePoses, "/mira_sim/oracle")
+        self.evaluate_client = self.create_client(EvaluateTask, "/mira_sim/evaluate")
+
+    def run_episode(self, task: str, seed: int, distribution: str) -> dict:
+        record: dict = {"task": task, "seed": seed, "distribution": distribution, "success": False}
+        t0 = time.monotonic()
+        reset = call_service(
+            self.reset_client, ResetTask.Request(task=task, seed=seed, distribution=distribution), 30.0, 10.0
+        )
+        if not reset.success:
+            record["message"] = f"reset refused: {reset.message}"
+            return record
+        oracle = call_service(self.oracle_client, GetOraclePoses.Request(), 10.0)
+        if not oracle.success:
+            record["message"] = f"oracle refused: {oracle.message}"
+            return record
+        plan = plan_suction_primitive(
+            transform_from_msg(oracle.pick_pose), transform_from_msg(oracle.place_pose), SuctionPrimitiveConfig()
+        )
+        result = self.runner.run(plan)
+        evaluation = call_service(self.evaluate_client, EvaluateTask.Request(), 10.0)
+        record.update(
+            success=bool(result.success and evaluation.task_succeeded),
+            primitive_ok=result.success,
+            message=result.message if not result.success else evaluation.message,
+            position_error_mm=round(evaluation.position_error_m * 1e3, 2),
+            rotation_error_deg=round(float(np.degrees(evaluation.rotation_error_rad)), 2),
+            wall_s=round(time.monotonic() - t0, 2),
+        )
+        return record
+
+
+def main(argv: list[str] | None = None) -> int:
+    args_in = remove_ros_args(sys.argv if argv is None else argv)[1:]
+    parser = argparse.ArgumentParser(prog="oracle_episode", description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="block-insertion", help="task name (default: block-insertion)")
+    parser.add_argument("--distribution", default="in-distribution", help="in-distribution | out-of-distribution")
+    parser.add_argument("--seed", type=int, default=0, help="first seed")
+    parser.add_argument("--episodes", type=int, default=1, help="number of consecutive seeds to run")
+    args = parser.parse_args(args_in)
+    rclpy.init(args=argv)
+    node = OracleEpisodes()
+    executor = MultiThreadedExecutor(num_threads=3)
+    executor.add_node(node)
+    spin = threading.Thread(target=executor.spin, daemon=True)
+    spin.start()
+    successes = 0
+    try:
+        for seed in range(args.seed, args.seed + args.episodes):
+            try:
+                record = node.run_episode(args.task, seed, args.distribution)
+            except ServiceError as exc:
+                record = {"task": args.task, "seed": seed, "distribution": args.distribution, "success": False}
+                record["message"] = str(exc)
+            successes += record["success"]
+            verdict = "SUCCESS" if record["success"] else "FAILURE"
+            print(f"{args.task} {args.distribution} seed {seed}: {verdict} - {record.get('message', '')}", flush=True)
+            print(json.dumps(record), flush=True)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 130
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    print(f"oracle: {successes}/{args.episodes} succeeded", flush=True)
+    return 0 if successes == args.episodes else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,197 @@
+"""Execute a suction pick-and-place primitive over the cell's topics and services.
+
+The plan (waypoints of the suction tip) comes from ``mira_common.suction_primitive``; this
+module solves IK for every waypoint before anything moves (an unreachable primitive is
+refused whole), moves along straight tool lines for the approach and descent moves, and
+drives the vacuum through ``/mira/suction``. Contact is detected the way a vacuum gripper
+does: the cup seals (``/mira/suction/grasped`` turns true) during a descent with suction on.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+from std_msgs.msg import Bool
+from std_srvs.srv import SetBool
+
+from mira_common.arm_client import ArmClient
+from mira_common.frames import make_transform
+from mira_common.service_call import ServiceError, call_service
+from mira_common.suction_primitive import Waypoint
+from mira_common.ur5 import UR5Model
+
+# Straight tool moves are split into IK steps of this length so the tip stays on the line.
+LINE_STEP_M = 0.01
+
+
+@dataclass
+class PrimitiveResult:
+    success: bool
+    message: str
+    stage_times_s: dict[str, float] = field(default_factory=dict)
+    grasped: bool = False
+
+
+class SuctionClient:
+    """The vacuum valve service and the grasp (vacuum sealed) signal."""
+
+    def __init__(
+        self, node: Node, service: str = "/mira/suction", grasped_topic: str = "/mira/suction/grasped"
+    ) -> None:
+        self.callback_group = ReentrantCallbackGroup()
+        self._client = node.create_client(SetBool, service, callback_group=self.callback_group)
+        self._grasped = False
+        self._grasped_stamp = 0.0
+        self._lock = threading.Lock()
+        node.create_subscription(Bool, grasped_topic, self._on_grasped, 10, callback_group=self.callback_group)
+        self.service = service
+
+    def _on_grasped(self, msg: Bool) -> None:
+        with self._lock:
+            self._grasped = bool(msg.data)
+            self._grasped_stamp = time.monotonic()
+
+    @property
+    def grasped(self) -> bool:
+        with self._lock:
+            return self._grasped
+
+    def wait_grasped(self, value: bool, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.grasped == value:
+                return True
+            time.sleep(0.01)
+        return self.grasped == value
+
+    def set(self, on: bool, timeout_s: float = 2.0) -> tuple[bool, str]:
+        try:
+            response = call_service(self._client, SetBool.Request(data=on), timeout_s)
+        except ServiceError as exc:
+            return False, str(exc)
+        return bool(response.success), response.message
+
+
+def straight_line(T_from: np.ndarray, T_to: np.ndarray, step_m: float = LINE_STEP_M) -> list[np.ndarray]:
+    """Poses along the segment from T_from to T_to (same orientation as T_to), excluding T_from."""
+    distance = float(np.linalg.norm(T_to[:3, 3] - T_from[:3, 3]))
+    n = max(1, int(np.ceil(distance / step_m)))
+    return [
+        make_transform(T_to[:3, :3], T_from[:3, 3] + (T_to[:3, 3] - T_from[:3, 3]) * k / n) for k in range(1, n + 1)
+    ]
+
+
+class SuctionPrimitiveRunner:
+    def __init__(
+        self,
+        node: Node,
+        arm: ArmClient,
+        suction: SuctionClient,
+        T_flange_tip: np.ndarray,
+        model: UR5Model | None = None,
+        transfer_speed: float = 0.5,
+        linear_speed: float = 0.15,
+        contact_speed: float = 0.05,
+    ) -> None:
+        self.node = node
+        self.arm = arm
+        self.suction = suction
+        self.T_flange_tip = T_flange_tip
+        self.model = model or arm.model
+        self.transfer_speed = transfer_speed
+        self.linear_speed = linear_speed
+        self.contact_speed = contact_speed
+
+    def solve(self, waypoints: list[Waypoint], q_start: np.ndarray) -> tuple[list[list[np.ndarray]], str]:
+        """IK for every waypoint (as dense joint paths), seeded along the way; '' or the reason it fails."""
+        paths: list[list[np.ndarray]] = []
+        q = q_start
+        T_prev = self.model.fk(q_start, self.T_flange_tip)
+        for wp in waypoints:
+            targets = straight_line(T_prev, wp.T_base_tip) if wp.linear else [wp.T_base_tip]
+            path = []
+            for T in targets:
+                sol = self.model.solve_ik(T, q, self.T_flange_tip)
+                if not sol.success:
+                    return (
+                        paths,
+                        f"waypoint '{wp.name}' at {np.round(wp.T_base_tip[:3, 3], 3).tolist()} m: {sol.message}",
+                    )
+                q = sol.q
+                path.append(q)
+            if (
+                wp.linear
+                and np.abs(np.diff(np.vstack([paths[-1][-1] if paths else q_start, *path]), axis=0)).max() > 0.3
+            ):
+                return paths, f"waypoint '{wp.name}': the straight move needs a large joint flip (IK branch change)"
+            paths.append(path)
+            T_prev = wp.T_base_tip
+        return paths, ""
+
+    def run(self, waypoints: list[Waypoint], progress: Callable[[str], None] | None = None) -> PrimitiveResult:
+        t_start = time.monotonic()
+        times: dict[str, float] = {}
+        state = self.arm.wait_for_joint_state(2.0, newer_than_s=time.monotonic())
+        if state is None:
+            return PrimitiveResult(False, "no /joint_states: is the robot driver running?")
+        paths, error = self.solve(waypoints, state.positions)
+        times["ik"] = time.monotonic() - t_start
+        if error:
+            return PrimitiveResult(False, f"refused before motion: {error}", times)
+        holding = False  # a part should hang from the cup (between the grasp and the release)
+        for wp, path in zip(waypoints, paths):
+            t0 = time.monotonic()
+            if progress:
+                progress(wp.name)
+            if wp.until_contact and not self.suction.grasped:
+                ok, msg = self.suction.set(True)
+                if not ok:
+                    return self._abort(f"{wp.name}: suction on failed: {msg}", times)
+                result = self.arm.move_along(path, self.contact_speed, until=lambda: self.suction.grasped)
+                if not result.success:
+                    return self._abort(f"{wp.name}: {result.message}", times)
+                if not self.suction.wait_grasped(True, 0.5):
+                    return self._abort(f"{wp.name}: descended to the end of the approach without contact", times)
+            else:
+                result = (
+                    self.arm.move_along(path, self.linear_speed)
+                    if wp.linear
+                    else self.arm.move_to(path[-1], self.transfer_speed)
+                )
+                if not result.success:
+                    return self._abort(f"{wp.name}: {result.message}", times)
+            if holding and not self.suction.grasped:
+                return self._abort(f"{wp.name}: grasp lost", times)
+            if wp.suction is True:
+                if not self.suction.grasped:
+                    ok, msg = self.suction.set(True)
+                    if not ok or not self.suction.wait_grasped(True, 0.5):
+                        return self._abort(f"{wp.name}: no grasp ({msg or 'vacuum did not seal'})", times)
+                holding = True
+            elif wp.suction is False:
+                ok, msg = self.suction.set(False)
+                if not ok:
+                    return self._abort(f"{wp.name}: release failed: {msg}", times)
+                holding = False
+            times[wp.name] = time.monotonic() - t0
+        times["total"] = time.monotonic() - t_start
+        return PrimitiveResult(True, "primitive complete", times, grasped=self.suction.grasped)
+
+    def _abort(self, message: str, times: dict[str, float]) -> PrimitiveResult:
+        """Stop the arm and make the vacuum safe before reporting the failure.
+
+        Safe means: off when nothing is held; on while a part hangs from the cup, because
+        releasing it mid-air drops it (the operator decides where it goes).
+        """
+        self.arm.stop()
+        held = self.suction.grasped
+        if not held:
+            self.suction.set(False)
+        note = "; part still held, suction left on" if held else ""
+        return PrimitiveResult(False, message + note, times, grasped=held)

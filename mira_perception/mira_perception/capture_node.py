@@ -1,0 +1,271 @@
+"""Capture node: the ``/mira/capture`` action, posed wrist-camera images along a circle.
+
+For each planned view it drives the arm over the UR driver's trajectory topic, waits until
+``/joint_states`` has settled, takes the first ``/wrist_camera/image_raw`` frame stamped
+after settling, and records the camera pose as forward kinematics of the joints measured at
+that frame times the mount transform (not the IK target). Planning lives in
+``capture_path`` (no ROS); this node only moves, waits and converts.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import rclpy
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image
+
+from mira_common.arm_client import ArmClient
+from mira_common.camera import CameraIntrinsics
+from mira_common.capture_set import CaptureSet
+from mira_common.ros_conversions import (
+    capture_set_to_msg,
+    image_from_msg,
+    intrinsics_from_camera_info,
+    time_from_msg,
+    transform_from_xyz_rpy,
+)
+from mira_common.ur5 import UR5Model
+from mira_interfaces.action import Capture
+from mira_perception.capture_path import CirclePath, UnreachablePath, plan_capture
+
+
+@dataclass
+class Frame:
+    rgb_msg: Image
+    stamp_s: float
+
+
+class CaptureFailed(Exception):
+    pass
+
+
+class CaptureNode(Node):
+    def __init__(self) -> None:
+        super().__init__("capture_node")
+        p = self.declare_parameter
+        self.default_path = CirclePath(
+            center_m=tuple(p("path.center_xyz", [0.5, 0.0, 0.0]).value),
+            radius_m=p("path.radius_m", 0.25).value,
+            height_m=p("path.height_m", 0.4).value,
+            num_views=p("path.num_views", 30).value,
+        )
+        self.T_flange_camera = transform_from_xyz_rpy(
+            p("T_flange_camera_xyz_rpy", [0.0, -0.10, 0.0, 0.0, 0.0, 0.0]).value
+        )
+        self.speed_fraction = p("speed_fraction", 0.5).value
+        self.settle_velocity = p("settle_velocity_rad_s", 2e-3).value
+        self.settle_timeout_s = p("settle_timeout_s", 3.0).value
+        self.image_timeout_s = p("image_timeout_s", 3.0).value
+        self.table_z_m = p("table_z_m", 0.0).value
+        self.clearance_m = p("table_clearance_m", 0.05).value
+        self.image_topic = p("image_topic", "/wrist_camera/image_raw").value
+        self.info_topic = p("camera_info_topic", "/wrist_camera/camera_info").value
+
+        self.model = UR5Model()
+        self.arm = ArmClient(self, self.model)
+        self.group = ReentrantCallbackGroup()
+        self.busy = threading.Lock()
+        self.frame_cond = threading.Condition()
+        self.frame: Frame | None = None
+        self.camera_info: CameraInfo | None = None
+        self.server = ActionServer(
+            self,
+            Capture,
+            "/mira/capture",
+            execute_callback=self.execute,
+            goal_callback=self.on_goal,
+            cancel_callback=self.on_cancel,
+            callback_group=self.group,
+        )
+        self.get_logger().info(f"capture node ready: default {self.default_path}")
+
+    # -- action plumbing -------------------------------------------------------------------
+    def on_goal(self, goal: Capture.Goal) -> GoalResponse:
+        if self.busy.locked():
+            self.get_logger().warning("capture refused: another capture is running")
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    def on_cancel(self, goal_handle) -> CancelResponse:
+        self.get_logger().info("capture cancel requested: stopping the arm")
+        self.arm.cancel()
+        return CancelResponse.ACCEPT
+
+    def path_for(self, goal: Capture.Goal) -> CirclePath:
+        d = self.default_path
+        center = (goal.center.x, goal.center.y, goal.center.z) if goal.override_center else d.center_m
+        return CirclePath(
+            center_m=center,
+            radius_m=goal.radius_m or d.radius_m,
+            height_m=goal.height_m or d.height_m,
+            num_views=goal.num_views or d.num_views,
+        )
+
+    def execute(self, goal_handle) -> Capture.Result:
+        with self.busy:
+            self.arm.clear_cancel()
+            result = Capture.Result()
+            images, poses, joints, stamps = [], [], [], []
+            times = {"planning": 0.0, "motion": 0.0, "image_wait": 0.0}
+            subs = self.open_camera()
+            try:
+                self.run_capture(goal_handle, images, poses, joints, stamps, times)
+                result.success = True
+                result.message = f"captured {len(images)} views"
+            except CaptureFailed as exc:
+                result.success = False
+                result.message = str(exc)
+            finally:
+                for sub in subs:
+                    self.destroy_subscription(sub)
+            intrinsics = self.intrinsics()
+            if images and intrinsics is not None:
+                capture = CaptureSet(images, np.array(poses), intrinsics, np.array(joints), np.array(stamps))
+                result.capture_set = capture_set_to_msg(capture)
+                if goal_handle.request.save_dir:
+                    try:
+                        capture.save(goal_handle.request.save_dir)
+                        result.message += f"; saved to {goal_handle.request.save_dir}"
+                    except OSError as exc:
+                        result.success = False
+                        result.message += f"; saving to {goal_handle.request.save_dir} failed: {exc}"
+            result.planning_s, result.motion_s, result.image_wait_s = (
+                times["planning"],
+                times["motion"],
+                times["image_wait"],
+            )
+            summary = (
+                f"capture: {result.message} (planning {result.planning_s:.2f} s, motion {result.motion_s:.2f} s, "
+                f"image wait {result.image_wait_s:.2f} s)"
+            )
+            if result.success:
+                self.get_logger().info(summary)
+            else:
+                self.get_logger().error(summary)
+            if goal_handle.is_cancel_requested:
+                goal_handle.canceled()
+            elif result.success:
+                goal_handle.succeed()
+            else:
+                goal_handle.abort()
+            return result
+
+    # -- the capture itself ----------------------------------------------------------------
+    def run_capture(self, goal_handle, images, poses, joints, stamps, times) -> None:
+        def feedback(stage: str, done: int, total: int) -> None:
+            goal_handle.publish_feedback(Capture.Feedback(views_done=done, views_total=total, stage=stage))
+
+        t0 = time.monotonic()
+        feedback("planning", 0, 0)
+        state = self.arm.wait_for_joint_state(2.0, newer_than_s=time.monotonic())
+        if state is None:
+            raise CaptureFailed("no /joint_states: is the robot driver running?")
+        try:
+            path = self.path_for(goal_handle.request)
+            plan = plan_capture(
+                path, self.model, self.T_flange_camera, state.positions, self.table_z_m, self.clearance_m
+            )
+        except (UnreachablePath, ValueError) as exc:
+            raise CaptureFailed(f"refused before motion: {exc}") from None
+        times["planning"] = time.monotonic() - t0
+        total = len(plan.order)
+        for k, q_view in enumerate(plan.joint_positions):
+            feedback("moving", k, total)
+            t_move = time.monotonic()
+            motion = self.arm.move_to(q_view, self.speed_fraction, settle_timeout_s=self.settle_timeout_s)
+            if goal_handle.is_cancel_requested:
+                raise CaptureFailed(f"cancelled at view {k + 1} of {total}; the arm was stopped")
+            if not motion.success:
+                raise CaptureFailed(f"view {k + 1} of {total}: {motion.message}")
+            feedback("settling", k, total)
+            settled = self.wait_settled()
+            times["motion"] += time.monotonic() - t_move
+            feedback("imaging", k, total)
+            t_img = time.monotonic()
+            frame = self.wait_frame_after(settled)
+            times["image_wait"] += time.monotonic() - t_img
+            sample = self.arm.sample_near(frame.stamp_s)
+            images.append(image_from_msg(frame.rgb_msg))
+            poses.append(self.model.fk(sample.positions, self.T_flange_camera))
+            joints.append(sample.positions)
+            stamps.append(frame.stamp_s)
+        feedback("done", total, total)
+
+    def wait_settled(self) -> float:
+        """Stamp of the first joint state after which the arm is still; raises on timeout."""
+        deadline = time.monotonic() + self.settle_timeout_s
+        last = self.arm.latest()
+        while time.monotonic() < deadline:
+            sample = self.arm.wait_for_joint_state(1.0, newer_than_s=last.received_s)
+            if sample is None:
+                raise CaptureFailed("/joint_states stopped arriving while settling")
+            if (
+                np.abs(sample.velocities).max() < self.settle_velocity
+                and np.abs(sample.positions - last.positions).max() < 1e-5
+            ):
+                return sample.stamp_s
+            last = sample
+        raise CaptureFailed(f"the arm did not settle within {self.settle_timeout_s:.1f} s")
+
+    def open_camera(self) -> list:
+        """Subscribe only while capturing: a simulated camera renders only for listeners."""
+        with self.frame_cond:
+            self.frame = None
+        qos = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)
+        return [
+            self.create_subscription(Image, self.image_topic, self.on_image, qos, callback_group=self.group),
+            self.create_subscription(CameraInfo, self.info_topic, self.on_info, qos, callback_group=self.group),
+        ]
+
+    def on_image(self, msg: Image) -> None:
+        with self.frame_cond:
+            self.frame = Frame(msg, time_from_msg(msg.header.stamp))
+            self.frame_cond.notify_all()
+
+    def on_info(self, msg: CameraInfo) -> None:
+        self.camera_info = msg
+
+    def intrinsics(self) -> CameraIntrinsics | None:
+        return intrinsics_from_camera_info(self.camera_info) if self.camera_info is not None else None
+
+    def wait_frame_after(self, stamp_s: float) -> Frame:
+        deadline = time.monotonic() + self.image_timeout_s
+        with self.frame_cond:
+            while self.frame is None or self.frame.stamp_s <= stamp_s:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or not self.frame_cond.wait(remaining):
+                    raise CaptureFailed(
+                        f"no {self.image_topic} frame stamped after settling within {self.image_timeout_s:.1f} s"
+                    )
+            if self.frame.rgb_msg.encoding not in ("rgb8", "bgr8"):
+                raise CaptureFailed(f"{self.image_topic} has encoding {self.frame.rgb_msg.encoding}; need rgb8")
+            return self.frame
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = CaptureNode()
+        executor = MultiThreadedExecutor(num_threads=4)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,76 @@
+"""The suction pick-and-place primitive as a list of tip waypoints (pure NumPy).
+
+Poses are of the suction cup TIP frame in base_link; its z axis points into the surface it
+touches (the approach direction). Each waypoint is a motion followed by an optional suction
+change: ``suction`` (True on, False off, None unchanged) is applied once the motion ends, and
+``until_contact`` motions stop as soon as the cup touches something. ``linear`` asks for a
+straight-line tip path (descents, lifts, retreats); otherwise any joint-space path will do.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mira_common.frames import translation
+
+
+@dataclass(frozen=True)
+class SuctionPrimitiveConfig:
+    approach_distance_m: float = 0.10  # pre-pick / pre-place: back along the tip z axis
+    lift_height_m: float = 0.15  # after the grasp, straight up in base z
+    contact_overtravel_m: float = 0.02  # how far past the pick pose the descent may go
+    place_offset_m: float = 0.004  # release this far before the place pose (the part drops in)
+    retreat_distance_m: float = 0.10  # after release, back along the tip z axis
+
+    def __post_init__(self) -> None:
+        for name in ("approach_distance_m", "lift_height_m", "contact_overtravel_m", "retreat_distance_m"):
+            if getattr(self, name) < 0.0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    name: str
+    T_base_tip: np.ndarray  # 4x4 tip pose to reach
+    suction: bool | None  # set after the motion (None: leave as is)
+    until_contact: bool  # stop the motion as soon as the cup touches
+    linear: bool = False  # straight-line tip path
+
+
+def _along_tip_z(T_base_tip: np.ndarray, distance_m: float) -> np.ndarray:
+    return T_base_tip @ translation((0.0, 0.0, distance_m))
+
+
+def _raised(T_base_tip: np.ndarray, height_m: float) -> np.ndarray:
+    T = T_base_tip.copy()
+    T[2, 3] += height_m
+    return T
+
+
+def plan_suction_primitive(
+    T_base_tip_pick: np.ndarray, T_base_tip_place: np.ndarray, config: SuctionPrimitiveConfig | None = None
+) -> list[Waypoint]:
+    """pre_pick, pick (descend until contact, suction on), lift, transfer, pre_place,
+    place (descend, suction off), retreat."""
+    config = config or SuctionPrimitiveConfig()
+    T_pick = np.asarray(T_base_tip_pick, dtype=float)
+    T_place = np.asarray(T_base_tip_place, dtype=float)
+    for name, T in (("pick", T_pick), ("place", T_place)):
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise ValueError(f"T_base_tip_{name} must be a finite 4x4 transform")
+    T_pre_pick = _along_tip_z(T_pick, -config.approach_distance_m)
+    T_pre_place = _along_tip_z(T_place, -config.approach_distance_m)
+    T_lift = _raised(T_pick, config.lift_height_m)
+    # Transfer at whichever is higher: the lift or the pre-place pose raised by the lift height's margin.
+    T_transfer = _raised(T_pre_place, max(0.0, T_lift[2, 3] - T_pre_place[2, 3]))
+    return [
+        Waypoint("pre_pick", T_pre_pick, None, False),
+        Waypoint("pick", _along_tip_z(T_pick, config.contact_overtravel_m), True, True, linear=True),
+        Waypoint("lift", T_lift, None, False, linear=True),
+        Waypoint("transfer", T_transfer, None, False),
+        Waypoint("pre_place", T_pre_place, None, False, linear=True),
+        Waypoint("place", _along_tip_z(T_place, -config.place_offset_m), False, False, linear=True),
+        Waypoint("retreat", _along_tip_z(T_place, -config.retreat_distance_m), None, False, linear=True),
+    ]

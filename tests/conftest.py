@@ -1,0 +1,66 @@
+"""Graph-in-the-loop fixtures: node processes on a private DDS domain, and a client node in the test."""
+
+from __future__ import annotations
+
+import os
+import random
+import threading
+import time
+from collections.abc import Callable, Iterator
+
+import pytest
+
+# Before rclpy is imported anywhere: stay on localhost, on a domain of this run's own.
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randint(101, 199)))
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import rclpy
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+
+from mira_bringup.executables import config_file
+from mira_bringup.processes import NodeSpec, ProcessGroup
+
+
+@pytest.fixture(scope="session")
+def client_node() -> Iterator[Node]:
+    """An rclpy node in the test process, spun by a background executor (the 'operator GUI')."""
+    rclpy.init()
+    node = rclpy.create_node("mira_test_client")
+    executor = MultiThreadedExecutor(num_threads=4)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    yield node
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+def bridge_spec(**parameters: object) -> NodeSpec:
+    return NodeSpec(
+        "mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=[config_file("cell.yaml")], parameters=parameters
+    )
+
+
+@pytest.fixture(scope="module")
+def sim_bridge(request) -> Iterator[ProcessGroup]:
+    """The pybullet bridge as its own process; parameters from the module's BRIDGE_PARAMETERS."""
+    parameters = getattr(request.module, "BRIDGE_PARAMETERS", {})
+    group = ProcessGroup([bridge_spec(**parameters)], echo=False).start()
+    if not group["sim_bridge"].wait_for_output("sim cell up", timeout_s=60.0):
+        output = group["sim_bridge"].output
+        group.stop()
+        pytest.fail(f"sim bridge did not start:\n{output}")
+    yield group
+    group.stop()
+
+
+def wait_until(predicate: Callable[[], bool], timeout_s: float, period_s: float = 0.02) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(period_s)
+    return predicate()

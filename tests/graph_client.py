@@ -1,0 +1,52 @@
+"""Small blocking helpers for tests that talk to node processes from the test process."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from mira_common.service_call import call_service
+
+
+class TopicRecorder:
+    """Keeps every message of one topic (thread-safe) while it exists."""
+
+    def __init__(self, node: Node, msg_type: type, topic: str, depth: int = 50) -> None:
+        self.node = node
+        self.messages: list = []
+        self.times: list[float] = []
+        self._lock = threading.Lock()
+        qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+        self.sub = node.create_subscription(msg_type, topic, self._on, qos)
+
+    def _on(self, msg) -> None:
+        with self._lock:
+            self.messages.append(msg)
+            self.times.append(time.monotonic())
+
+    def snapshot(self) -> list:
+        with self._lock:
+            return list(self.messages)
+
+    def wait_for(self, predicate: Callable[[list], bool], timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if predicate(self.snapshot()):
+                return True
+            time.sleep(0.02)
+        return predicate(self.snapshot())
+
+    def close(self) -> None:
+        self.node.destroy_subscription(self.sub)
+
+
+def call(node: Node, srv_type: type, name: str, request=None, timeout_s: float = 10.0):
+    client = node.create_client(srv_type, name)
+    try:
+        return call_service(client, request if request is not None else srv_type.Request(), timeout_s, 15.0)
+    finally:
+        node.destroy_client(client)
