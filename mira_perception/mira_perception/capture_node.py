@@ -68,6 +68,7 @@ class CaptureNode(Node):
         self.clearance_m = p("table_clearance_m", 0.05).value
         self.image_topic = p("image_topic", "/wrist_camera/image_raw").value
         self.info_topic = p("camera_info_topic", "/wrist_camera/camera_info").value
+        action_name = p("action_name", "/mira/capture").value
 
         self.model = UR5Model()
         self.arm = ArmClient(self, self.model)
@@ -79,7 +80,7 @@ class CaptureNode(Node):
         self.server = ActionServer(
             self,
             Capture,
-            "/mira/capture",
+            action_name,
             execute_callback=self.execute,
             goal_callback=self.on_goal,
             cancel_callback=self.on_cancel,

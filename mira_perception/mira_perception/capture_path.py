@@ -16,8 +16,9 @@ import numpy as np
 from mira_common.frames import look_at_rotation, make_transform
 from mira_common.ur5 import UR5Model
 
-# Two neighbouring views further apart than this in any joint mean the IK switched branch
-# (a wrist flip): the arm would swing through the workspace between two photos.
+# Two neighbouring views further apart than this in any joint (plus the views' angular
+# spacing on the circle) mean the IK switched branch (a wrist flip): the arm would swing
+# through the workspace between two photos.
 MAX_JOINT_STEP_RAD = 1.5
 
 
@@ -99,6 +100,7 @@ def plan_capture(
     first = int(np.argmin([np.linalg.norm(T[:3, 3] - cam_now) for T in targets]))
     best: CapturePlan | None = None
     best_failures: list[PoseFailure] | None = None
+    max_step = MAX_JOINT_STEP_RAD + 2.0 * np.pi / n
     for direction in (1, -1):
         order = [(first + direction * k) % n for k in range(n)]
         q = np.asarray(q_start, dtype=float)
@@ -112,7 +114,7 @@ def plan_capture(
             if reason:
                 failures.append(PoseFailure(view, reason))
                 continue
-            if solutions and np.abs(sol.q - solutions[-1]).max() > MAX_JOINT_STEP_RAD:
+            if solutions and np.abs(sol.q - solutions[-1]).max() > max_step:
                 failures.append(PoseFailure(view, "IK changes branch here (a wrist flip between neighbouring views)"))
                 continue
             solutions.append(sol.q)
