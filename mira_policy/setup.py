@@ -17,7 +17,6 @@ setup(
     description="Pick and pick-conditioned place over rendered views (MIRA policy).",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [
-        ],
+        "console_scripts": [],
     },
 )

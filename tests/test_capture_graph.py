@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
 from graph_client import TopicRecorder, call
-from rclpy.action import ActionClient
 from sensor_msgs.msg import JointState
 
 from mira_bringup.executables import config_file
 from mira_bringup.processes import NodeSpec, ProcessGroup
+from mira_common.action_call import run_action
 from mira_common.capture_set import CaptureSet
 from mira_common.frames import pose_error
 from mira_common.ros_conversions import capture_set_from_msg, time_from_msg, transform_from_msg
@@ -57,30 +57,9 @@ def cell(client_node):
 
 
 def run_goal(node, goal: Capture.Goal, action: str = "/mira/capture", timeout_s: float = 180.0, on_feedback=None):
-    client = ActionClient(node, Capture, action)
-    assert client.wait_for_server(timeout_sec=15.0), f"{action} not available"
-    feedback = []
-
-    def keep(msg):
-        feedback.append(msg.feedback)
-        if on_feedback:
-            on_feedback(msg.feedback, handle_box)
-
-    handle_box: list = []
-    send = client.send_goal_async(goal, feedback_callback=keep)
-    deadline = time.monotonic() + 15.0
-    while not send.done() and time.monotonic() < deadline:
-        time.sleep(0.01)
-    handle = send.result()
-    assert handle.accepted
-    handle_box.append(handle)
-    result_future = handle.get_result_async()
-    deadline = time.monotonic() + timeout_s
-    while not result_future.done():
-        assert time.monotonic() < deadline, "capture did not finish"
-        time.sleep(0.05)
-    client.destroy()
-    return result_future.result(), feedback
+    outcome = run_action(node, Capture, action, goal, timeout_s, on_feedback)
+    assert outcome.accepted
+    return outcome.result, outcome.feedback
 
 
 def test_default_capture_records_30_views_at_their_true_poses(client_node, cell, tmp_path):
@@ -92,9 +71,8 @@ def test_default_capture_records_30_views_at_their_true_poses(client_node, cell,
         30.0,
     ).success
     truth = TopicRecorder(client_node, PoseStamped, "/mira_sim/true_camera_pose", depth=1000)
-    wrapped, feedback = run_goal(client_node, Capture.Goal(save_dir=str(tmp_path / "capture")))
+    result, feedback = run_goal(client_node, Capture.Goal(save_dir=str(tmp_path / "capture")))
     truth.close()
-    result = wrapped.result
     assert result.success, result.message
     capture = capture_set_from_msg(result.capture_set)
     assert len(capture) == 30
@@ -123,9 +101,9 @@ def test_unreachable_path_is_refused_before_motion(client_node, cell):
     joints = TopicRecorder(client_node, JointState, "/joint_states", depth=2000)
     time.sleep(0.5)
     for goal, words in ((Capture.Goal(radius_m=0.6), "beyond reach"), (Capture.Goal(height_m=0.03), "below the table")):
-        wrapped, _ = run_goal(client_node, goal)
-        assert not wrapped.result.success
-        assert "refused before motion" in wrapped.result.message and words in wrapped.result.message
+        result, _ = run_goal(client_node, goal)
+        assert not result.success
+        assert "refused before motion" in result.message and words in result.message
     joints.close()
     positions = np.array([m.position for m in joints.snapshot()])
     assert np.abs(positions - positions[0]).max() < 1e-4, "the arm moved"
@@ -135,16 +113,16 @@ def test_cancel_stops_the_arm_within_a_fraction_of_a_second(client_node, cell):
     joints = TopicRecorder(client_node, JointState, "/joint_states", depth=5000)
     cancel_time: list[float] = []
 
-    def cancel_when_moving(fb, handle_box):
-        if fb.stage == "moving" and fb.views_done >= 2 and not cancel_time and handle_box:
+    def cancel_when_moving(fb, handle):
+        if fb.stage == "moving" and fb.views_done >= 2 and not cancel_time:
             cancel_time.append(time.monotonic())
-            handle_box[0].cancel_goal_async()
+            handle.cancel_goal_async()
 
-    wrapped, _ = run_goal(client_node, Capture.Goal(), on_feedback=cancel_when_moving)
+    result, _ = run_goal(client_node, Capture.Goal(), on_feedback=cancel_when_moving)
     joints.close()
     assert cancel_time, "never saw the arm moving"
-    assert not wrapped.result.success and "cancel" in wrapped.result.message
-    assert len(capture_set_from_msg(wrapped.result.capture_set)) >= 2  # what was recorded is returned
+    assert not result.success and "cancel" in result.message
+    assert len(capture_set_from_msg(result.capture_set)) >= 2  # what was recorded is returned
     moving_after = [
         t for m, t in zip(joints.snapshot(), joints.times) if t > cancel_time[0] and np.abs(m.velocity).max() > 0.02
     ]
@@ -154,8 +132,8 @@ def test_cancel_stops_the_arm_within_a_fraction_of_a_second(client_node, cell):
 
 def test_silent_camera_times_out_with_an_error(client_node, cell):
     t0 = time.monotonic()
-    wrapped, _ = run_goal(client_node, Capture.Goal(), action="/mira/capture_silent", timeout_s=60.0)
-    assert not wrapped.result.success
-    assert "/wrist_camera/silent" in wrapped.result.message and "within" in wrapped.result.message
+    result, _ = run_goal(client_node, Capture.Goal(), action="/mira/capture_silent", timeout_s=60.0)
+    assert not result.success
+    assert "/wrist_camera/silent" in result.message and "within" in result.message
     assert time.monotonic() - t0 < 30.0
     assert cell["capture_silent"].running()

@@ -1,0 +1,47 @@
+"""Shared bits of the benchmarks: the machine they ran on, and starting the cell's processes."""
+
+from __future__ import annotations
+
+import os
+import platform
+import random
+import threading
+
+
+def machine() -> dict:
+    model = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), "")
+    except OSError:
+        pass
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        load = float("nan")
+    return {
+        "platform": platform.platform(),
+        "cpu": model,
+        "cpus": os.cpu_count(),
+        "python": platform.python_version(),
+        "load_1min_at_end": round(load, 2),
+    }
+
+
+def private_dds_domain() -> None:
+    """Keep DDS on this machine, on a domain of this run's own (before rclpy is imported)."""
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ["ROS_DOMAIN_ID"] = os.environ.get("MIRA_BENCH_DOMAIN_ID", str(random.SystemRandom().randint(101, 199)))
+
+
+def spin_in_background(node_name: str):
+    """An rclpy node spun by a background executor; returns (node, executor)."""
+    import rclpy
+    from rclpy.executors import MultiThreadedExecutor
+
+    rclpy.init()
+    node = rclpy.create_node(node_name)
+    executor = MultiThreadedExecutor(num_threads=4)
+    executor.add_node(node)
+    threading.Thread(target=executor.spin, daemon=True).start()
+    return node, executor

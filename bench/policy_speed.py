@@ -1,0 +1,115 @@
+"""Times MIRA pick + place inference over the view grid (rendering excluded), shipped network sizes.
+
+Run: ``. ./env.sh && nice -n 10 python bench/policy_speed.py``. Prints a stage table and ends with one
+JSON line (views, pick_s, place_s, ..., machine). Inputs are random images over a flat table depth,
+which costs the same as real renderings: no stage depends on the image content.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import numpy as np
+import torch
+
+from mira_common.views import view_grid
+from mira_policy.agent import AgentConfig, MiraAgent
+from mira_policy.inputs import view_inputs
+
+
+def _loadavg() -> str:
+    try:
+        with open("/proc/loadavg") as f:
+            return f.read().strip()
+    except OSError:
+        return "n/a"
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--grid-k", type=int, default=11, help="views = k * k (11: the paper's 121)")
+    parser.add_argument(
+        "--fine-pairs", type=int, default=AgentConfig().fine_pairs, help="full-resolution (view, rotation) pairs"
+    )
+    parser.add_argument("--repeats", type=int, default=2, help="timed runs; the fastest is reported")
+    parser.add_argument("--device", default="cpu", help="cpu or cuda")
+    args = parser.parse_args(argv)
+
+    torch.manual_seed(0)
+    views = view_grid(k=args.grid_k)
+    n, h, w = len(views), views[0].height, views[0].width
+    rng = np.random.default_rng(0)
+    rgb = rng.random((n, h, w, 3), dtype=np.float32)
+    depth = np.stack([np.full((h, w), v.point_to_pixel(np.array([0.5, 0.0, 0.0]))[2], np.float32) for v in views])
+    agent = MiraAgent(AgentConfig(fine_pairs=args.fine_pairs)).to(args.device)
+    load_before = _loadavg()
+    agent.act(rgb[:11], depth[:11], views[:11])  # warm-up: allocator, kernels
+    best: dict[str, float] | None = None
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        x = view_inputs(rgb, depth, views, agent.config.inputs)
+        t_inputs = time.perf_counter() - t0
+        action = agent.act_on_inputs(x, depth, views)
+        timings = {"inputs": t_inputs, **action.timings_s}
+        if best is None or sum(timings.values()) < sum(best.values()):
+            best = timings
+    assert best is not None
+    params = agent.parameter_counts()
+    cfg = agent.config
+    tcfg = cfg.transport
+    pick_s = best["pick_fcn_argmax"]
+    place_s = sum(v for k, v in best.items() if k.startswith("place_"))
+    rows = [
+        ("view inputs (normalise RGB-D)", best["inputs"], "-"),
+        (f"pick FCN w{cfg.pick.fcn.base_width} L{cfg.pick.fcn.levels} + argmax, {n} views", pick_s, params["pick"]),
+        ("place query FCN (pick view) + 2x36 rotated crops", best["place_query_kernels"], params["transport_query"]),
+        (
+            f"place key FCN w{tcfg.fcn.base_width} L{tcfg.fcn.levels} -> {tcfg.fcn.out_channels} ch, {n} views",
+            best["place_key_fcn"],
+            params["transport_key"],
+        ),
+        (
+            f"place coarse FFT search 1/{tcfg.coarse_factor} res, {n} x {tcfg.n_rotations}",
+            best["place_search_coarse"],
+            "-",
+        ),
+        (f"place fine FFT search full res, {cfg.fine_pairs} pairs", best["place_search_fine"], "-"),
+    ]
+    print(f"{'stage':<60} {'time_s':>8} {'params':>9}")
+    for name, t, p in rows:
+        print(f"{name:<60} {t:>8.3f} {p!s:>9}")
+    print(f"{'total pick + place (excl. inputs)':<60} {pick_s + place_s:>8.3f} {sum(params.values()):>9}")
+    result = {
+        "views": n,
+        "height": h,
+        "width": w,
+        "pick_s": round(pick_s, 3),
+        "place_s": round(place_s, 3),
+        "inputs_s": round(best["inputs"], 3),
+        "total_s": round(pick_s + place_s, 3),
+        "stages_s": {k: round(v, 3) for k, v in best.items()},
+        "parameters": params,
+        "n_rotations": tcfg.n_rotations,
+        "crop_px": 2 * tcfg.crop_radius_px + 1,
+        "fine_pairs": cfg.fine_pairs,
+        "device": args.device,
+        "machine": {
+            "node": platform.node(),
+            "processor": platform.processor() or platform.machine(),
+            "cpus": os.cpu_count(),
+            "torch_threads": torch.get_num_threads(),
+            "torch": torch.__version__,
+            "loadavg_before": load_before,
+            "loadavg_after": _loadavg(),
+        },
+    }
+    print(json.dumps(result))
+    return result
+
+
+if __name__ == "__main__":
+    main()

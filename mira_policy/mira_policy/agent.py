@@ -1,0 +1,145 @@
+"""The MIRA agent: pick over all pixels of all views, then pick-conditioned Transport placing.
+
+Actions come back as base_link poses of the tool: the position is the view's ray through the chosen
+pixel at the rendered depth, the orientation is the view's rotation (tool z = ray direction), turned
+about the view axis by the place rotation. Pick uses no in-plane turn (the cup is round).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import nn
+
+from mira_common.frames import make_transform, rotation_z
+from mira_common.views import OrthographicView
+from mira_policy.inputs import InputConfig, view_inputs
+from mira_policy.models.fcn import parameter_count
+from mira_policy.models.pick import PickConfig, PickNet
+from mira_policy.models.transport import PlaceChoice, TransportConfig, TransportNet
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    pick: PickConfig = field(default_factory=PickConfig)
+    transport: TransportConfig = field(default_factory=TransportConfig)
+    inputs: InputConfig = field(default_factory=InputConfig)
+    fine_pairs: int = 24  # (view, rotation) pairs searched at full resolution after the coarse pass
+    view_batch: int = 11
+    channels_last: bool = True  # about 3x faster convolutions on CPU
+
+
+@dataclass(frozen=True)
+class PickChoice:
+    view_index: int
+    u: int
+    v: int
+    value: float
+
+
+@dataclass
+class PickPlaceAction:
+    T_base_pick: np.ndarray  # 4x4 tool pose (z = approach)
+    T_base_place: np.ndarray
+    pick: PickChoice
+    place: PlaceChoice
+    timings_s: dict[str, float]
+
+
+def pixel_to_pose(view: OrthographicView, u: float, v: float, depth_m: float, angle_rad: float = 0.0) -> np.ndarray:
+    """Tool pose at the surface point seen at (u, v), approaching along the view ray, turned about it."""
+    R = view.T_base_view[:3, :3] @ rotation_z(angle_rad)
+    return make_transform(R, view.pixel_to_point(u, v, depth_m))
+
+
+def pose_to_pixel(view: OrthographicView, T_base_tool: np.ndarray) -> tuple[float, float, float, float]:
+    """(u, v, depth_m, angle_rad) of a tool pose in a view; the tool z should match the view ray."""
+    u, v, depth = view.point_to_pixel(T_base_tool[:3, 3])
+    R_view_tool = view.T_base_view[:3, :3].T @ T_base_tool[:3, :3]
+    return u, v, depth, math.atan2(R_view_tool[1, 0], R_view_tool[0, 0])
+
+
+def rotation_bin(angle_rad: float, n_rotations: int) -> int:
+    return round(angle_rad / (2.0 * math.pi / n_rotations)) % n_rotations
+
+
+class MiraAgent(nn.Module):
+    def __init__(self, config: AgentConfig = AgentConfig()):
+        super().__init__()
+        self.config = config
+        self.pick_net = PickNet(config.pick)
+        self.transport = TransportNet(config.transport)
+
+    def parameter_counts(self) -> dict[str, int]:
+        return {
+            "pick": parameter_count(self.pick_net),
+            "transport_query": parameter_count(self.transport.query),
+            "transport_key": parameter_count(self.transport.key),
+        }
+
+    def _batched(self, net: nn.Module, x: torch.Tensor) -> torch.Tensor:
+        device = next(self.parameters()).device
+        outs = []
+        for i in range(0, x.shape[0], self.config.view_batch):
+            xb = x[i : i + self.config.view_batch].to(device)
+            if self.config.channels_last:
+                xb = xb.contiguous(memory_format=torch.channels_last)
+            outs.append(net(xb).contiguous())
+        return torch.cat(outs)
+
+    @torch.inference_mode()
+    def act(self, rgb: np.ndarray, depth_m: np.ndarray, views: Sequence[OrthographicView]) -> PickPlaceAction:
+        """(V, H, W, 3) RGB in [0, 1], (V, H, W) depth in metres, the V views they were rendered from."""
+        return self.act_on_inputs(view_inputs(rgb, depth_m, views, self.config.inputs), depth_m, views)
+
+    @torch.inference_mode()
+    def act_on_inputs(self, x: torch.Tensor, depth_m: np.ndarray, views: Sequence[OrthographicView]) -> PickPlaceAction:
+        was_training = self.training
+        self.eval()
+        if self.config.channels_last:
+            with torch.inference_mode(False):  # parameters must stay trainable after acting
+                self.to(memory_format=torch.channels_last)
+        timings: dict[str, float] = {}
+        t0 = time.perf_counter()
+        pick = self.choose_pick(x)
+        t1 = time.perf_counter()
+        timings["pick_fcn_argmax"] = t1 - t0
+        place, place_timings = self.choose_place(x, pick)
+        timings.update(place_timings)
+        self.train(was_training)
+        T_pick = pixel_to_pose(views[pick.view_index], pick.u, pick.v, float(depth_m[pick.view_index, pick.v, pick.u]))
+        T_place = pixel_to_pose(
+            views[place.view_index],
+            place.u,
+            place.v,
+            float(depth_m[place.view_index, place.v, place.u]),
+            place.angle_rad,
+        )
+        return PickPlaceAction(T_pick, T_place, pick, place, timings)
+
+    @torch.inference_mode()
+    def choose_pick(self, x: torch.Tensor) -> PickChoice:
+        """Argmax of the pick values over all pixels of all (V, 4, H, W) views."""
+        logits = self._batched(self.pick_net, x)
+        h, w = logits.shape[-2:]
+        flat = int(logits.flatten().argmax())
+        view, rest = divmod(flat, h * w)
+        return PickChoice(view, rest % w, rest // w, float(logits.flatten()[flat]))
+
+    @torch.inference_mode()
+    def choose_place(self, x: torch.Tensor, pick: PickChoice) -> tuple[PlaceChoice, dict[str, float]]:
+        t0 = time.perf_counter()
+        query = self._batched(self.transport.query, x[pick.view_index : pick.view_index + 1])
+        kernels_fine = self.transport.kernels(query, (pick.u, pick.v))
+        kernels_coarse = self.transport.kernels(query, (pick.u, pick.v), coarse=True)
+        t1 = time.perf_counter()
+        keys = self._batched(self.transport.key, x)
+        timings = {"place_query_kernels": t1 - t0, "place_key_fcn": time.perf_counter() - t1}
+        cfg = self.config
+        place = self.transport.search(kernels_fine, kernels_coarse, keys, cfg.fine_pairs, cfg.view_batch, timings)
+        return place, timings

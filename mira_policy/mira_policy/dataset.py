@@ -1,0 +1,112 @@
+"""Training examples from demonstrations rendered into views (the paper's tuple D plus negatives).
+
+A ``Demonstration`` holds the V views rendered of one scene and the demonstrated pick and place
+labels (view index, pixel, and for place the rotation bin). Where demonstrations come from sits
+behind ``EpisodeSource`` (``__len__`` and ``__getitem__``); ``InMemoryEpisodes`` is the one here.
+An example batches the positive view with ``n_negatives`` other views of the same scene: all
+their pixels are the negatives of equation 5.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from mira_common.views import OrthographicView
+from mira_policy.inputs import InputConfig, view_inputs
+
+
+@dataclass(frozen=True)
+class PixelLabel:
+    view_index: int
+    u: int  # column
+    v: int  # row
+    rotation_bin: int = 0  # place only: the part turns by 2 pi bin / R about the view's +z
+
+
+@dataclass
+class Demonstration:
+    rgb: np.ndarray  # (V, H, W, 3) in [0, 1]
+    depth_m: np.ndarray  # (V, H, W), along each view's rays from its plane
+    views: Sequence[OrthographicView]
+    pick: PixelLabel
+    place: PixelLabel
+
+    def __post_init__(self) -> None:
+        n, h, w = self.depth_m.shape
+        if self.rgb.shape != (n, h, w, 3) or len(self.views) != n:
+            raise ValueError("rgb, depth and views disagree")
+        for label in (self.pick, self.place):
+            if not (0 <= label.view_index < n and 0 <= label.u < w and 0 <= label.v < h):
+                raise ValueError(f"label {label} outside {n} views of {h} x {w}")
+
+
+class EpisodeSource(Protocol):
+    def __len__(self) -> int: ...
+
+    def __getitem__(self, index: int) -> Demonstration: ...
+
+
+class InMemoryEpisodes:
+    def __init__(self, demonstrations: Sequence[Demonstration]):
+        self._demos = list(demonstrations)
+
+    def __len__(self) -> int:
+        return len(self._demos)
+
+    def __getitem__(self, index: int) -> Demonstration:
+        return self._demos[index]
+
+
+@dataclass
+class TrainingExample:
+    pick_inputs: torch.Tensor  # (1 + n_neg, 4, H, W): positive pick view first
+    pick_label: PixelLabel  # view_index indexes pick_inputs
+    pick_view_input: torch.Tensor  # (1, 4, H, W): the demonstrated pick view, for the Transport query
+    pick_uv: tuple[int, int]
+    place_inputs: torch.Tensor  # (1 + n_neg, 4, H, W)
+    place_label: PixelLabel  # view_index indexes place_inputs
+    source_views: tuple[tuple[int, ...], tuple[int, ...]]  # view indices of the demo used, pick and place
+
+
+class DemoDataset:
+    """Samples ``TrainingExample``s; inputs of each demonstration are computed once and cached."""
+
+    def __init__(self, source: EpisodeSource, n_negatives: int = 3, input_config: InputConfig | None = None):
+        self.source = source
+        self.n_negatives = n_negatives
+        self.input_config = input_config if input_config is not None else InputConfig()
+        self._inputs: dict[int, torch.Tensor] = {}
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+    def inputs(self, index: int) -> torch.Tensor:
+        if index not in self._inputs:
+            demo = self.source[index]
+            self._inputs[index] = view_inputs(demo.rgb, demo.depth_m, demo.views, self.input_config)
+        return self._inputs[index]
+
+    def _views_with(self, positive: int, n_views: int, rng: np.random.Generator) -> tuple[int, ...]:
+        others = np.array([i for i in range(n_views) if i != positive], dtype=int)
+        k = min(self.n_negatives, len(others))
+        return (positive, *(int(i) for i in rng.choice(others, size=k, replace=False)))
+
+    def example(self, index: int, rng: np.random.Generator) -> TrainingExample:
+        demo = self.source[index]
+        x = self.inputs(index)
+        pick_views = self._views_with(demo.pick.view_index, x.shape[0], rng)
+        place_views = self._views_with(demo.place.view_index, x.shape[0], rng)
+        return TrainingExample(
+            pick_inputs=x[list(pick_views)],
+            pick_label=PixelLabel(0, demo.pick.u, demo.pick.v),
+            pick_view_input=x[demo.pick.view_index : demo.pick.view_index + 1],
+            pick_uv=(demo.pick.u, demo.pick.v),
+            place_inputs=x[list(place_views)],
+            place_label=PixelLabel(0, demo.place.u, demo.place.v, demo.place.rotation_bin),
+            source_views=(pick_views, place_views),
+        )

@@ -1,0 +1,80 @@
+import math
+
+import numpy as np
+import pytest
+
+from mira_common.frames import rotation_angle
+from mira_common.views import view_grid
+from mira_policy.agent import AgentConfig, MiraAgent, pixel_to_pose, pose_to_pixel, rotation_bin
+from mira_policy.inputs import view_inputs
+from mira_policy.models import FCNConfig, PickConfig, TransportConfig
+
+
+def test_pixel_to_pose_round_trips_through_the_view():
+    views = view_grid(k=3)
+    rng = np.random.default_rng(0)
+    for view in views:
+        u, v, depth, angle = rng.uniform(0, 320), rng.uniform(0, 160), rng.uniform(0.3, 0.7), rng.uniform(-3, 3)
+        T = pixel_to_pose(view, u, v, depth, angle)
+        assert np.allclose(view.point_to_pixel(T[:3, 3]), (u, v, depth), atol=1e-9)
+        assert np.allclose(T[:3, 2], view.direction, atol=1e-12)  # tool z = ray direction
+        assert np.allclose(pose_to_pixel(view, T), (u, v, depth, angle), atol=1e-9)
+        assert rotation_angle(T[:3, :3] @ view.T_base_view[:3, :3].T) == pytest.approx(abs(angle), abs=1e-9)
+
+
+def test_top_down_pick_pose_points_down_at_the_table():
+    top = view_grid()[60]
+    u, v, depth = top.point_to_pixel(np.array([0.6, 0.1, 0.0]))
+    T = pixel_to_pose(top, u, v, depth)
+    assert np.allclose(T[:3, 3], (0.6, 0.1, 0.0), atol=1e-9)
+    assert np.allclose(T[:3, 2], (0.0, 0.0, -1.0))
+
+
+def test_rotation_bin_wraps():
+    assert rotation_bin(0.0, 36) == 0
+    assert rotation_bin(2 * math.pi - 0.01, 36) == 0
+    assert rotation_bin(math.radians(94), 36) == 9
+    assert rotation_bin(-math.radians(10), 36) == 35
+
+
+def test_inputs_put_the_table_centre_at_zero_depth():
+    views = view_grid(k=3, width=16, height=8, pixel_size_m=0.05)
+    centre = np.array([0.5, 0.0, 0.0])
+    depth = np.stack([np.full((8, 16), view.point_to_pixel(centre)[2]) for view in views])
+    rgb = np.ones((9, 8, 16, 3))
+    x = view_inputs(rgb, depth, views)
+    assert x.shape == (9, 4, 8, 16)
+    assert np.allclose(x[:, :3].numpy(), 0.5)
+    assert np.allclose(x[:, 3].numpy(), 0.0, atol=1e-6)
+    depth[0, 0, 0] = np.nan  # a ray that hit nothing saturates instead of poisoning the batch
+    assert np.isfinite(view_inputs(rgb, depth, views)[0, 3].numpy()).all()
+
+
+def test_act_returns_poses_of_its_pixel_choices():
+    views = view_grid(k=2, width=48, height=24, pixel_size_m=0.02)
+    rng = np.random.default_rng(3)
+    rgb = rng.random((4, 24, 48, 3))
+    depth = 0.5 + 0.05 * rng.random((4, 24, 48))
+    cfg = AgentConfig(
+        pick=PickConfig(FCNConfig(out_channels=1, base_width=4, levels=2)),
+        transport=TransportConfig(FCNConfig(out_channels=4, base_width=4, levels=2), crop_radius_px=4, n_rotations=6),
+        fine_pairs=3,
+    )
+    agent = MiraAgent(cfg)
+    action = agent.act(rgb, depth, views)
+    p, q = action.pick, action.place
+    assert np.allclose(action.T_base_pick, pixel_to_pose(views[p.view_index], p.u, p.v, depth[p.view_index, p.v, p.u]))
+    expected = pixel_to_pose(
+        views[q.view_index], q.u, q.v, depth[q.view_index, q.v, q.u], 2 * math.pi * q.rotation_bin / 6
+    )
+    assert np.allclose(action.T_base_place, expected)
+    assert set(action.timings_s) == {
+        "pick_fcn_argmax",
+        "place_query_kernels",
+        "place_key_fcn",
+        "place_search_coarse",
+        "place_search_fine",
+    }
+    # acting leaves the networks trainable
+    agent.pick_net(view_inputs(rgb, depth, views)[:2]).sum().backward()
+    assert all(p.grad is not None for p in agent.pick_net.parameters())

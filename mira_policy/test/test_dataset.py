@@ -1,0 +1,40 @@
+import numpy as np
+import pytest
+import torch
+
+from mira_policy.dataset import DemoDataset, Demonstration, InMemoryEpisodes, PixelLabel
+from mira_policy.synthetic import SyntheticConfig, synthetic_demonstration
+
+
+def test_example_batches_the_positive_view_first_with_distinct_negatives():
+    cfg = SyntheticConfig(grid_k=3)
+    demo = synthetic_demonstration(np.random.default_rng(0), cfg, pick_view=4, place_view=7, rotation_bin=3)
+    ds = DemoDataset(InMemoryEpisodes([demo]), n_negatives=3)
+    x = ds.inputs(0)
+    ex = ds.example(0, np.random.default_rng(1))
+    pick_views, place_views = ex.source_views
+    assert pick_views[0] == 4 and place_views[0] == 7
+    assert len(set(pick_views)) == 4 and len(set(place_views)) == 4
+    assert torch.equal(ex.pick_inputs, x[list(pick_views)])
+    assert torch.equal(ex.place_inputs, x[list(place_views)])
+    assert torch.equal(ex.pick_view_input[0], x[4])
+    assert ex.pick_label == PixelLabel(0, demo.pick.u, demo.pick.v)
+    assert ex.place_label == PixelLabel(0, demo.place.u, demo.place.v, 3)
+    assert ex.pick_uv == (demo.pick.u, demo.pick.v)
+
+
+def test_synthetic_labels_sit_on_the_drawn_part_and_goal():
+    demo = synthetic_demonstration(np.random.default_rng(2))
+    p, q = demo.pick, demo.place
+    assert demo.rgb[p.view_index, p.v, p.u, 0] > 0.9 and demo.rgb[p.view_index, p.v, p.u, 1] < 0.2  # red part
+    assert demo.rgb[q.view_index, q.v, q.u, 1] > 0.8  # green goal
+    # the aligned view shows the part longer than the others
+    red = (demo.rgb[..., 0] > 0.9) & (demo.rgb[..., 1] < 0.2)
+    counts = red.reshape(red.shape[0], -1).sum(1)
+    assert counts.argmax() == p.view_index
+
+
+def test_demonstration_rejects_labels_outside_the_views():
+    demo = synthetic_demonstration(np.random.default_rng(0))
+    with pytest.raises(ValueError):
+        Demonstration(demo.rgb, demo.depth_m, demo.views, PixelLabel(0, 64, 0), demo.place)

@@ -1,0 +1,116 @@
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import mira_policy.training as training
+from mira_policy.agent import AgentConfig, MiraAgent
+from mira_policy.dataset import DemoDataset, InMemoryEpisodes
+from mira_policy.models import FCNConfig, PickConfig, TransportConfig
+from mira_policy.synthetic import SyntheticConfig, synthetic_demonstration
+from mira_policy.training import TrainConfig, load_checkpoint, save_checkpoint, train
+
+SYN = SyntheticConfig()
+
+
+def small_agent(seed: int) -> MiraAgent:
+    torch.manual_seed(seed)
+    cfg = AgentConfig(
+        pick=PickConfig(FCNConfig(out_channels=1, base_width=8, levels=3)),
+        transport=TransportConfig(
+            FCNConfig(out_channels=8, base_width=8, levels=3),
+            crop_radius_px=8,
+            n_rotations=SYN.n_rotations,
+            coarse_factor=2,
+        ),
+        fine_pairs=4,  # of 4 views x 8 rotations: the coarse pass must rank the right pair high
+        view_batch=4,
+    )
+    return MiraAgent(cfg)
+
+
+def demos(n: int = 4):
+    rng = np.random.default_rng(1)
+    return [
+        synthetic_demonstration(rng, SYN, pick_view=i % 4, place_view=(i + 1) % 4, rotation_bin=(2 * i + 1) % 8)
+        for i in range(n)
+    ]
+
+
+def test_overfits_pick_and_place_pixel_view_and_rotation():
+    episodes = demos()
+    agent = small_agent(0)
+    ds = DemoDataset(InMemoryEpisodes(episodes), n_negatives=2)
+    losses = []
+    train(agent, ds, TrainConfig(steps=120, learning_rate=3e-3, seed=0), progress=lambda p: losses.append(p.loss))
+    assert np.mean(losses[-10:]) < 0.1 * np.mean(losses[:10])
+    for demo in episodes:
+        a = agent.act(demo.rgb, demo.depth_m, demo.views)
+        assert (a.pick.view_index, a.pick.u, a.pick.v) == (demo.pick.view_index, demo.pick.u, demo.pick.v)
+        q = demo.place
+        assert (a.place.view_index, a.place.u, a.place.v, a.place.rotation_bin) == (
+            q.view_index,
+            q.u,
+            q.v,
+            q.rotation_bin,
+        )
+
+
+def test_without_multiview_negatives_only_the_positive_view_is_scored():
+    agent = small_agent(0)
+    ds = DemoDataset(InMemoryEpisodes(demos(1)), n_negatives=2)
+    ex = ds.example(0, np.random.default_rng(0))
+    dev = torch.device("cpu")
+    with torch.no_grad():
+        base = training.example_losses(agent, ex, False, 0.0, dev)
+        ex.pick_inputs[1:] = torch.randn_like(ex.pick_inputs[1:])  # negatives must not matter
+        ex.place_inputs[1:] = torch.randn_like(ex.place_inputs[1:])
+        same = training.example_losses(agent, ex, False, 0.0, dev)
+        with_neg = training.example_losses(agent, ex, True, 0.0, dev)
+    assert torch.equal(base[0], same[0]) and torch.equal(base[1], same[1])
+    assert not torch.equal(base[0], with_neg[0])
+
+
+def _state(agent: MiraAgent) -> dict:
+    return {k: v.clone() for k, v in agent.state_dict().items()}
+
+
+def test_resume_from_checkpoint_reaches_the_uninterrupted_state(tmp_path: Path):
+    ds = DemoDataset(InMemoryEpisodes(demos(2)), n_negatives=1)
+    full = small_agent(0)
+    r_full = train(
+        full, ds, TrainConfig(steps=6, learning_rate=1e-3, checkpoint_dir=str(tmp_path / "a"), checkpoint_every=3)
+    )
+    assert r_full.resumed_from_step is None and r_full.steps_done == 6
+
+    first = small_agent(0)
+    train(first, ds, TrainConfig(steps=3, learning_rate=1e-3, checkpoint_dir=str(tmp_path / "b"), checkpoint_every=3))
+    resumed = small_agent(99)  # different init: everything must come from the checkpoint
+    cfg = TrainConfig(steps=6, learning_rate=1e-3, checkpoint_dir=str(tmp_path / "b"), checkpoint_every=3)
+    r = train(resumed, ds, cfg)
+    assert r.resumed_from_step == 3 and r.steps_done == 6
+    a, b = _state(full), _state(resumed)
+    assert all(torch.allclose(a[k], b[k], rtol=0, atol=1e-6) for k in a)
+    assert any(not torch.equal(a[k], _state(small_agent(0))[k]) for k in a)  # training did move the weights
+
+
+def test_checkpoint_write_is_atomic(tmp_path: Path, monkeypatch):
+    agent = small_agent(0)
+    opt = torch.optim.Adam(agent.parameters())
+    rng = np.random.default_rng(5)
+    path = tmp_path / "last.pt"
+    save_checkpoint(path, agent, opt, 7, rng)
+
+    def torn_save(obj, f):
+        f.write(b"partial")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(training.torch, "save", torn_save)
+    with pytest.raises(OSError):
+        save_checkpoint(path, agent, opt, 8, rng)
+    monkeypatch.undo()
+    assert [p.name for p in tmp_path.iterdir()] == ["last.pt"]  # no temporary file left behind
+    other_rng = np.random.default_rng(0)
+    assert load_checkpoint(path, small_agent(1), torch.optim.Adam(small_agent(1).parameters()), other_rng) == 7
+    assert other_rng.integers(1 << 30) == np.random.default_rng(5).integers(1 << 30)

@@ -1,0 +1,64 @@
+"""Send an action goal and wait for its result, from a thread outside the node's executor."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from rclpy.action import ActionClient
+from rclpy.node import Node
+
+
+@dataclass
+class ActionOutcome:
+    accepted: bool
+    status: int  # action_msgs/GoalStatus
+    result: object | None
+    feedback: list = field(default_factory=list)
+
+
+def run_action(
+    node: Node,
+    action_type: type,
+    name: str,
+    goal: object,
+    timeout_s: float,
+    on_feedback: Callable[[object, object], None] | None = None,
+    server_timeout_s: float = 15.0,
+) -> ActionOutcome:
+    """``on_feedback(feedback, goal_handle)`` runs for every feedback message (it may cancel)."""
+    client = ActionClient(node, action_type, name)
+    try:
+        if not client.wait_for_server(timeout_sec=server_timeout_s):
+            raise TimeoutError(f"action server {name} is not available")
+        outcome = ActionOutcome(False, 0, None)
+        handle_box: list = []
+
+        def keep(msg) -> None:
+            outcome.feedback.append(msg.feedback)
+            if on_feedback is not None and handle_box:
+                on_feedback(msg.feedback, handle_box[0])
+
+        send = client.send_goal_async(goal, feedback_callback=keep)
+        _wait(send, server_timeout_s, f"{name} did not answer the goal")
+        handle = send.result()
+        if not handle.accepted:
+            return outcome
+        outcome.accepted = True
+        handle_box.append(handle)
+        result = handle.get_result_async()
+        _wait(result, timeout_s, f"{name} did not finish within {timeout_s:.0f} s")
+        outcome.status = result.result().status
+        outcome.result = result.result().result
+        return outcome
+    finally:
+        client.destroy()
+
+
+def _wait(future, timeout_s: float, message: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not future.done():
+        if time.monotonic() > deadline:
+            raise TimeoutError(message)
+        time.sleep(0.01)
