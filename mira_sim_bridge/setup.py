@@ -19,7 +19,6 @@ setup(
     entry_points={
         "console_scripts": [
             "sim_bridge = mira_sim_bridge.bridge_node:main",
-            "oracle_episode = mira_sim_bridge.oracle_episode:main",
         ],
     },
 )

@@ -50,7 +50,7 @@ def test_transfer_is_high_enough_when_the_place_is_above_the_lift():
 
 
 def test_invalid_inputs_raise():
-    T_pick, T_place = _poses()
+    T_pick, _ = _poses()
     with pytest.raises(ValueError, match="T_base_tip_place"):
         plan_suction_primitive(T_pick, np.full((4, 4), np.nan))
     with pytest.raises(ValueError, match="approach_distance_m"):

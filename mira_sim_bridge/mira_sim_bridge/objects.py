@@ -1,0 +1,181 @@
+"""Procedural parts for the tasks: compounds of boxes, tilted stands with lips, pedestals.
+
+A body's frame is its centre of mass for free parts (pybullet reports base poses in the
+inertial frame), so every part list given here is already expressed about that point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from mira_common.frames import make_transform, pos_quat_from_transform, quat_xyzw_from_rotation, transform_from_pos_quat
+
+Colour = tuple[float, float, float, float]
+
+COLOURS: dict[str, Colour] = {
+    "red": (0.85, 0.12, 0.1, 1.0),
+    "green": (0.15, 0.7, 0.2, 1.0),
+    "blue": (0.15, 0.3, 0.85, 1.0),
+    "yellow": (0.95, 0.85, 0.15, 1.0),
+    "purple": (0.55, 0.2, 0.7, 1.0),
+    "orange": (0.95, 0.55, 0.1, 1.0),
+    "cyan": (0.1, 0.8, 0.85, 1.0),
+    "brown": (0.5, 0.33, 0.18, 1.0),
+    "white": (0.92, 0.92, 0.92, 1.0),
+    "pink": (0.95, 0.5, 0.7, 1.0),
+    "grey": (0.5, 0.5, 0.5, 1.0),
+    "wood": (0.72, 0.58, 0.4, 1.0),
+    "fixture": (0.35, 0.4, 0.5, 1.0),
+}
+
+
+@dataclass(frozen=True)
+class BoxPart:
+    """An axis-aligned box of a compound, in the body frame."""
+
+    half_extents_m: tuple[float, float, float]
+    center_m: tuple[float, float, float]
+
+    @staticmethod
+    def from_bounds(lo: tuple[float, float, float], hi: tuple[float, float, float]) -> BoxPart:
+        lo_a, hi_a = np.asarray(lo, float), np.asarray(hi, float)
+        return BoxPart(tuple((hi_a - lo_a) / 2.0), tuple((hi_a + lo_a) / 2.0))
+
+    def corners(self) -> np.ndarray:
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+        return np.asarray(self.center_m) + signs * np.asarray(self.half_extents_m)
+
+
+def parts_centroid(parts: list[BoxPart]) -> np.ndarray:
+    """Volume-weighted centre of a compound (uniform density)."""
+    volumes = np.array([np.prod(part.half_extents_m) for part in parts])
+    centers = np.array([part.center_m for part in parts])
+    return (volumes[:, None] * centers).sum(0) / volumes.sum()
+
+
+def shift_parts(parts: list[BoxPart], offset_m: np.ndarray) -> list[BoxPart]:
+    return [BoxPart(part.half_extents_m, tuple(np.asarray(part.center_m) + offset_m)) for part in parts]
+
+
+def create_compound(
+    client_id: int,
+    parts: list[BoxPart],
+    T_base_body: np.ndarray,
+    rgba: Colour,
+    mass_kg: float = 0.0,
+    lateral_friction: float = 1.0,
+    collide: bool = True,
+) -> int:
+    """A body made of boxes; ``mass_kg = 0`` makes it fixed. Free bodies get frictionAnchor so
+    they do not creep on slopes (shared/SIM_NOTES.md)."""
+    n = len(parts)
+    half = [list(part.half_extents_m) for part in parts]
+    centers = [list(part.center_m) for part in parts]
+    identity = [[0.0, 0.0, 0.0, 1.0]] * n
+    visual = p.createVisualShapeArray(
+        shapeTypes=[p.GEOM_BOX] * n,
+        halfExtents=half,
+        visualFramePositions=centers,
+        visualFrameOrientations=identity,
+        rgbaColors=[list(rgba)] * n,
+        physicsClientId=client_id,
+    )
+    collision = -1
+    if collide:
+        collision = p.createCollisionShapeArray(
+            shapeTypes=[p.GEOM_BOX] * n,
+            halfExtents=half,
+            collisionFramePositions=centers,
+            collisionFrameOrientations=identity,
+            physicsClientId=client_id,
+        )
+    position, quat = pos_quat_from_transform(T_base_body)
+    body = p.createMultiBody(
+        baseMass=mass_kg,
+        baseCollisionShapeIndex=collision,
+        baseVisualShapeIndex=visual,
+        basePosition=list(position),
+        baseOrientation=list(quat),
+        physicsClientId=client_id,
+    )
+    if collide:
+        p.changeDynamics(
+            body,
+            -1,
+            lateralFriction=lateral_friction,
+            spinningFriction=0.001,
+            rollingFriction=0.0001,
+            frictionAnchor=1,
+            physicsClientId=client_id,
+        )
+    return body
+
+
+def body_pose(client_id: int, body: int) -> np.ndarray:
+    position, quat = p.getBasePositionAndOrientation(body, physicsClientId=client_id)
+    return transform_from_pos_quat(position, quat)
+
+
+def lowest_point_z(parts: list[BoxPart], R_base_body: np.ndarray) -> float:
+    """Lowest z of the parts rotated by ``R_base_body`` about the body origin."""
+    corners = np.vstack([part.corners() for part in parts])
+    return float((corners @ R_base_body.T)[:, 2].min())
+
+
+def create_pedestal(client_id: int, top_xyz_m: np.ndarray, rgba: Colour = COLOURS["grey"]) -> int | None:
+    """A visual-only post from the table (z = 0) up to ``top_xyz_m`` under a raised fixed part."""
+    height = float(top_xyz_m[2])
+    if height < 0.004:
+        return None
+    part = BoxPart((0.012, 0.012, height / 2.0), (0.0, 0.0, 0.0))
+    T = make_transform(np.eye(3), (top_xyz_m[0], top_xyz_m[1], height / 2.0))
+    return create_compound(client_id, [part], T, rgba, collide=False)
+
+
+def raised_pose(
+    parts: list[BoxPart], R_base_body: np.ndarray, xy_m: np.ndarray, clearance_m: float = 0.008
+) -> np.ndarray:
+    """Pose with rotation ``R_base_body`` at ``xy_m`` raised until the parts clear the table."""
+    z = max(0.0, -lowest_point_z(parts, R_base_body)) + clearance_m
+    return make_transform(R_base_body, (xy_m[0], xy_m[1], z))
+
+
+def create_raised_fixed_part(
+    client_id: int, parts: list[BoxPart], R_base_body: np.ndarray, xy_m: np.ndarray, rgba: Colour
+) -> tuple[int, np.ndarray, list[int]]:
+    """A fixed compound above the table at ``xy_m`` with a post under it.
+    Returns (body, T_base_body, every body created)."""
+    T = raised_pose(parts, R_base_body, xy_m)
+    body = create_compound(client_id, parts, T, rgba)
+    created = [body]
+    # The post stops below the part's lowest point so it never shows through a tilted top.
+    top = np.array([xy_m[0], xy_m[1], T[2, 3] + lowest_point_z(parts, R_base_body) + 0.002])
+    post = create_pedestal(client_id, top)
+    if post is not None:
+        created.append(post)
+    return body, T, created
+
+
+def stand_parts(
+    footprint_half_m: tuple[float, float], R_base_stand: np.ndarray, lip_height_m: float = 0.012
+) -> tuple[list[BoxPart], np.ndarray]:
+    """A plate whose top is the stand frame's z = 0, with lips on its downhill edges only (so a
+    part lifted straight up in base z moves away from them). Returns (parts, downhill signs (sx, sy))."""
+    ax, ay = footprint_half_m
+    thickness, lip_t = 0.008, 0.006
+    gravity_stand = R_base_stand.T @ np.array([0.0, 0.0, -1.0])
+    signs = np.where(gravity_stand[:2] >= 0.0, 1.0, -1.0)
+    parts = [BoxPart.from_bounds((-ax, -ay, -thickness), (ax, ay, 0.0))]
+    sx, sy = signs
+    x0, x1 = sorted((sx * ax, sx * (ax + lip_t)))
+    parts.append(BoxPart.from_bounds((x0, -ay - lip_t, -thickness), (x1, ay + lip_t, lip_height_m)))
+    y0, y1 = sorted((sy * ay, sy * (ay + lip_t)))
+    parts.append(BoxPart.from_bounds((-ax, y0, -thickness), (ax, y1, lip_height_m)))
+    return parts, signs
+
+
+def quat_of(R: np.ndarray) -> list[float]:
+    return [float(v) for v in quat_xyzw_from_rotation(R)]

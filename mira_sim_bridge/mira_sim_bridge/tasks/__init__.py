@@ -1,0 +1,23 @@
+"""Task registry: a new task family is a module plus one line here."""
+
+from __future__ import annotations
+
+from mira_sim_bridge.tasks.base import OraclePoses, SceneObject, Task, TaskEvaluation
+from mira_sim_bridge.tasks.block_insertion import BlockInsertion
+from mira_sim_bridge.tasks.calibration_markers import CalibrationMarkers
+from mira_sim_bridge.tasks.place_red_in_green import PlaceRedInGreen
+
+TASKS: dict[str, type[Task]] = {
+    BlockInsertion.name: BlockInsertion,
+    PlaceRedInGreen.name: PlaceRedInGreen,
+    CalibrationMarkers.name: CalibrationMarkers,
+}
+
+
+def make_task(name: str) -> Task:
+    if name not in TASKS:
+        raise ValueError(f"unknown task {name!r}; valid tasks: {', '.join(sorted(TASKS))}")
+    return TASKS[name]()
+
+
+__all__ = ["TASKS", "OraclePoses", "SceneObject", "Task", "TaskEvaluation", "make_task"]

@@ -1,0 +1,151 @@
+"""block-insertion: put an L-shaped block, resting on a tilted stand, into a tilted L-shaped slot."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mira_common.frames import make_transform, pose_error, rotation_from_rpy
+from mira_sim_bridge.objects import (
+    COLOURS,
+    BoxPart,
+    body_pose,
+    create_compound,
+    create_raised_fixed_part,
+    parts_centroid,
+    shift_parts,
+    stand_parts,
+)
+from mira_sim_bridge.pose_distribution import sample_tilt
+from mira_sim_bridge.tasks.base import OraclePoses, Task, TaskEvaluation, ranked_rolled_grasps, top_face_grasp
+
+ARM_LENGTH_M = 0.06
+ARM_WIDTH_M = 0.03  # wide enough for a 12 mm-radius cup on the corner square
+BLOCK_HEIGHT_M = 0.03
+BLOCK_MASS_KG = 0.1
+SLOT_CLEARANCE_M = 0.003
+SLOT_WALL_HEIGHT_M = 0.018
+SLOT_WALL_THICKNESS_M = 0.01
+
+# The block's L in corner coordinates: a long arm along x and a short one along y.
+_L_CORNER_PARTS = [
+    BoxPart.from_bounds((0.0, 0.0, 0.0), (ARM_LENGTH_M, ARM_WIDTH_M, BLOCK_HEIGHT_M)),
+    BoxPart.from_bounds((0.0, ARM_WIDTH_M, 0.0), (ARM_WIDTH_M, ARM_LENGTH_M, BLOCK_HEIGHT_M)),
+]
+_CORNER_TO_COM = -parts_centroid(_L_CORNER_PARTS)
+BLOCK_PARTS = shift_parts(_L_CORNER_PARTS, _CORNER_TO_COM)  # body frame at the centre of mass
+# The corner square's centre on the top face: the cup sits fully on the block there.
+GRASP_POINT_BLOCK = np.array([ARM_WIDTH_M / 2, ARM_WIDTH_M / 2, BLOCK_HEIGHT_M]) + _CORNER_TO_COM
+# Block footprint's bounding-box centre, in the block frame.
+_BBOX_CENTER_BLOCK = np.array([ARM_LENGTH_M / 2, ARM_LENGTH_M / 2, BLOCK_HEIGHT_M / 2]) + _CORNER_TO_COM
+
+
+def slot_fixture_parts() -> list[BoxPart]:
+    """Fixture frame: origin at the slot floor's centre, z up out of the slot. The cavity is the
+    block's L grown by the clearance; the L's missing square is filled."""
+    h, c, t = ARM_LENGTH_M / 2, SLOT_CLEARANCE_M, SLOT_WALL_THICKNESS_M
+    hw, floor = SLOT_WALL_HEIGHT_M, 0.008
+    outer = h + c + t
+    return [
+        BoxPart.from_bounds((-outer, -outer, -floor), (outer, outer, 0.0)),
+        BoxPart.from_bounds((-outer, -outer, 0.0), (-h - c, outer, hw)),
+        BoxPart.from_bounds((h + c, -outer, 0.0), (outer, outer, hw)),
+        BoxPart.from_bounds((-h - c, -outer, 0.0), (h + c, -h - c, hw)),
+        BoxPart.from_bounds((-h - c, h + c, 0.0), (h + c, outer, hw)),
+        # the L's notch: corner coordinates [w, 2w] x [w, 2w] about the bounding-box centre
+        BoxPart.from_bounds((ARM_WIDTH_M - h + c, ARM_WIDTH_M - h + c, 0.0), (h + c, h + c, hw)),
+    ]
+
+
+# Block pose in the fixture frame when seated: footprint centred on the slot, resting on its floor.
+T_FIXTURE_BLOCK_GOAL = make_transform(
+    np.eye(3), np.array([-_BBOX_CENTER_BLOCK[0], -_BBOX_CENTER_BLOCK[1], BLOCK_HEIGHT_M / 2])
+)
+
+STAND_MARGIN_M = 0.012
+POSITION_TOLERANCE_M = 0.01
+ROTATION_TOLERANCE_RAD = np.radians(15.0)
+# Stand and fixture centres: inside the arm's comfortable reach, apart by at least this.
+REACH_X_M = (0.38, 0.62)
+REACH_Y_M = (-0.22, 0.22)
+MIN_SEPARATION_M = 0.19
+# Raised tilted parts must not stand between the base and each other: the forearm reaches low
+# over anything on the line from the base to a steep pick or place.
+MIN_BEARING_SEPARATION_RAD = np.radians(20.0)
+
+
+def bearings_apart(a_xy: np.ndarray, b_xy: np.ndarray, min_rad: float = MIN_BEARING_SEPARATION_RAD) -> bool:
+    difference = np.arctan2(a_xy[1], a_xy[0]) - np.arctan2(b_xy[1], b_xy[0])
+    return abs(np.arctan2(np.sin(difference), np.cos(difference))) >= min_rad
+
+
+def sample_separated_xy(rng: np.random.Generator, count: int, min_separation_m: float) -> list[np.ndarray]:
+    """``count`` positions in the reach region, apart in distance and in bearing from the base."""
+    for _ in range(1000):
+        points = [np.array([rng.uniform(*REACH_X_M), rng.uniform(*REACH_Y_M)]) for _ in range(count)]
+        pairs = [(a, b) for i, a in enumerate(points) for b in points[i + 1 :]]
+        if all(np.linalg.norm(a - b) >= min_separation_m and bearings_apart(a, b) for a, b in pairs):
+            return points
+    raise RuntimeError("could not place the parts apart")
+
+
+def place_on_stand(
+    client_id: int, rng: np.random.Generator, distribution: str, xy_m: np.ndarray, footprint_half_m: float
+) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """A tilted stand at ``xy_m``; returns (T_base_stand, downhill lip signs, bodies created)."""
+    roll, pitch, yaw = sample_tilt(rng, distribution)
+    R = rotation_from_rpy(roll, pitch, yaw)
+    parts, signs = stand_parts((footprint_half_m, footprint_half_m), R)
+    _, T_stand, created = create_raised_fixed_part(client_id, parts, R, xy_m, COLOURS["wood"])
+    return T_stand, signs, created
+
+
+class BlockInsertion(Task):
+    name = "block-insertion"
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.T_base_goal: np.ndarray | None = None
+
+    def build(self, client_id: int, rng: np.random.Generator, distribution: str) -> list[str]:
+        stand_xy, fixture_xy = sample_separated_xy(rng, 2, MIN_SEPARATION_M)
+        half = ARM_LENGTH_M / 2
+        T_stand, signs, stand_bodies = place_on_stand(client_id, rng, distribution, stand_xy, half + STAND_MARGIN_M)
+        for i, body in enumerate(stand_bodies):
+            self.add_object("stand" if i == 0 else "stand_post", body, movable=False)
+        # Block in the downhill corner, 1 mm off the lips and the plate, aligned with the stand.
+        bbox_in_stand = np.array([*(signs * (STAND_MARGIN_M - 0.001)), BLOCK_HEIGHT_M / 2 + 0.001])
+        T_stand_block = make_transform(np.eye(3), bbox_in_stand - [*_BBOX_CENTER_BLOCK[:2], 0.0])
+        block = create_compound(client_id, BLOCK_PARTS, T_stand @ T_stand_block, COLOURS["red"], BLOCK_MASS_KG)
+        self.add_object("block", block, movable=True)
+
+        roll, pitch, yaw = sample_tilt(rng, distribution)
+        R_fixture = rotation_from_rpy(roll, pitch, yaw)
+        _, T_fixture, fixture_bodies = create_raised_fixed_part(
+            client_id, slot_fixture_parts(), R_fixture, fixture_xy, COLOURS["fixture"]
+        )
+        for i, body in enumerate(fixture_bodies):
+            self.add_object("fixture" if i == 0 else "fixture_post", body, movable=False)
+        self.T_base_goal = T_fixture @ T_FIXTURE_BLOCK_GOAL
+        return [obj.name for obj in self.objects]
+
+    def evaluate(self, client_id: int) -> TaskEvaluation:
+        T_block = body_pose(client_id, self.body("block"))
+        position_error, rotation_error = pose_error(T_block, self.T_base_goal)  # the L has no symmetry
+        success = position_error <= POSITION_TOLERANCE_M and rotation_error <= ROTATION_TOLERANCE_RAD
+        verdict = "block seated in the slot" if success else "block not in the slot"
+        return TaskEvaluation(
+            success,
+            position_error,
+            rotation_error,
+            POSITION_TOLERANCE_M,
+            ROTATION_TOLERANCE_RAD,
+            f"{verdict}: {position_error * 1e3:.1f} mm, {np.degrees(rotation_error):.1f} deg from the goal",
+        )
+
+    def oracle_candidates(self, client_id: int) -> list[OraclePoses]:
+        T_block = body_pose(client_id, self.body("block"))
+        pairs = ranked_rolled_grasps(top_face_grasp(T_block, GRASP_POINT_BLOCK), T_block, [self.T_base_goal])
+        return [OraclePoses(T_pick, T_place, "block") for T_pick, T_place in pairs]
+
+
+__all__ = ["BlockInsertion"]

@@ -1,0 +1,108 @@
+"""Tasks: registry, distributions, determinism, and the oracle solving each task in the loop.
+
+MIRA_ORACLE_SEEDS=20 python -m pytest test/test_tasks.py -k oracle   # the full 20-seed measurement
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from mira_sim_bridge.cell import SimCell
+from mira_sim_bridge.pose_distribution import DISTRIBUTIONS, sample_tilt
+from mira_sim_bridge.scripted_execution import WaypointExecutor, run_oracle_episode
+from mira_sim_bridge.tasks import TASKS, make_task
+
+ORACLE_SEEDS = int(os.environ.get("MIRA_ORACLE_SEEDS", "3"))
+PICK_AND_PLACE_TASKS = ("block-insertion", "place-red-in-green")
+
+
+@pytest.fixture(scope="module")
+def cell():
+    sim = SimCell()
+    yield sim
+    sim.close()
+
+
+def test_registry_and_invalid_names(cell):
+    assert {"block-insertion", "place-red-in-green"} <= set(TASKS)
+    with pytest.raises(ValueError, match="block-insertion"):
+        make_task("stack-everything")
+    with pytest.raises(ValueError, match="valid tasks"):
+        cell.reset_task("nope", 0, "in-distribution")
+    with pytest.raises(ValueError, match="in-distribution, out-of-distribution"):
+        cell.reset_task("block-insertion", 0, "sideways")
+
+
+def test_tilt_distributions():
+    rng = np.random.default_rng(0)
+    inside = np.array([sample_tilt(rng, "in-distribution") for _ in range(500)])
+    assert np.all(np.abs(inside[:, :2]) <= np.radians(30.0)) and np.abs(inside[:, :2]).max() > np.radians(28)
+    outside = np.array([sample_tilt(rng, "out-of-distribution") for _ in range(500)])
+    magnitudes = np.abs(outside[:, :2])
+    assert np.all((magnitudes >= np.radians(30.0)) & (magnitudes <= np.radians(45.0)))
+    assert (outside[:, :2] > 0).mean() == pytest.approx(0.5, abs=0.08)
+    for yaws in (inside[:, 2], outside[:, 2]):
+        assert np.all(np.abs(yaws) <= np.pi) and yaws.min() < -2.9 and yaws.max() > 2.9
+    with pytest.raises(ValueError, match="valid values"):
+        sample_tilt(rng, "uniform")
+
+
+@pytest.mark.parametrize("task", PICK_AND_PLACE_TASKS)
+def test_untouched_scene_fails_and_same_seed_repeats(task):
+    poses = []
+    for _ in range(2):
+        with SimCell() as sim:
+            sim.reset_task(task, 7, "out-of-distribution")
+            assert not sim.evaluate().success
+            poses.append(sim.object_poses())
+    assert poses[0].keys() == poses[1].keys()
+    for name in poses[0]:
+        assert np.array_equal(poses[0][name], poses[1][name]), name
+    with SimCell() as sim:
+        sim.reset_task(task, 8, "out-of-distribution")
+        other = sim.object_poses()
+    assert any(not np.allclose(other[name], poses[0][name]) for name in poses[0] if name in other)
+
+
+def test_reset_task_removes_the_old_bodies(cell):
+    import pybullet as p
+
+    cell.reset_task("place-red-in-green", 3, "in-distribution")
+    old_ids = [obj.body_id for obj in cell.task.objects]
+    n_before = p.getNumBodies(physicsClientId=cell.client_id)
+    names = cell.reset_task("block-insertion", 3, "in-distribution")
+    assert "block" in names and "red_block" not in names and cell.task_name == "block-insertion"
+    assert p.getNumBodies(physicsClientId=cell.client_id) == n_before - len(old_ids) + len(cell.task.objects)
+    live = {
+        p.getBodyUniqueId(i, physicsClientId=cell.client_id)
+        for i in range(p.getNumBodies(physicsClientId=cell.client_id))
+    }
+    assert not (set(old_ids) - {obj.body_id for obj in cell.task.objects}) & live
+    assert cell.grasped_object() is None and not cell.suction_on
+
+
+def test_parts_do_not_creep_after_settling(cell):
+    for task in PICK_AND_PLACE_TASKS:
+        cell.reset_task(task, 4, "out-of-distribution")
+        before = cell.object_poses()
+        cell.step(int(5 * cell.config.physics_hz))
+        after = cell.object_poses()
+        for name in before:
+            assert np.linalg.norm(after[name][:3, 3] - before[name][:3, 3]) < 2e-4, name
+
+
+@pytest.mark.parametrize("distribution", DISTRIBUTIONS)
+@pytest.mark.parametrize("task", PICK_AND_PLACE_TASKS)
+def test_oracle_solves_the_task(cell, task, distribution):
+    executor = WaypointExecutor(cell)
+    failures = []
+    for seed in range(100, 100 + ORACLE_SEEDS):
+        cell.reset_task(task, seed, distribution)
+        episode = run_oracle_episode(cell, executor)
+        if not episode.evaluation.success:
+            failures.append(f"seed {seed}: {episode.execution.message}; {episode.evaluation.message}")
+    allowed = ORACLE_SEEDS // 20  # at least 19 of 20
+    assert len(failures) <= allowed, failures
