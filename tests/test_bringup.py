@@ -1,0 +1,121 @@
+"""The pip environment's stand-ins for ros2 run / ros2 launch, the parameter file and the docker files."""
+
+from __future__ import annotations
+
+import ast
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from mira_bringup.executables import config_file, resolve_executable
+from mira_bringup.stack import STACK_NAMES, stack_nodes
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_ros2_run_resolves_through_the_ament_index():
+    path = resolve_executable("mira_sim_bridge", "sim_bridge")
+    assert path.parts[-3:] == ("lib", "mira_sim_bridge", "sim_bridge")
+    with pytest.raises(LookupError, match="not found in the ament index"):
+        resolve_executable("no_such_package", "x")
+    with pytest.raises(LookupError, match="has \\["):
+        resolve_executable("mira_sim_bridge", "no_such_exe")
+
+
+def test_ros2_shim_reports_bad_usage_and_unknown_executables():
+    shim = shutil.which("ros2")
+    assert shim, "env.sh puts a ros2 command on PATH"
+    bad = subprocess.run([shim, "launch", "x"], capture_output=True, text=True, timeout=30)
+    assert bad.returncode == 2 and "usage" in bad.stderr
+    unknown = subprocess.run([shim, "run", "mira_sim_bridge", "nope"], capture_output=True, text=True, timeout=30)
+    assert unknown.returncode == 1 and "no executable 'nope'" in unknown.stderr
+
+
+def test_parameter_file_covers_every_node_of_every_stack():
+    params = yaml.safe_load(config_file("cell.yaml").read_text())
+    for stack in STACK_NAMES:
+        for spec in stack_nodes(stack):
+            assert spec.name in params, f"{spec.name} has no section in cell.yaml"
+            assert "ros__parameters" in params[spec.name]
+            resolve_executable(spec.package, spec.executable)
+
+
+def processes_in_domain(domain: str) -> list[int]:
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            env = (entry / "environ").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if f"ROS_DOMAIN_ID={domain}".encode() in env and b"MIRA_STACK_TEST=1" in env:
+            pids.append(int(entry.name))
+    return pids
+
+
+@pytest.mark.graph
+def test_stack_starts_the_nodes_and_stops_them_all_on_sigint():
+    domain = str(int(os.environ["ROS_DOMAIN_ID"]) + 50)
+    env = {**os.environ, "ROS_DOMAIN_ID": domain, "MIRA_STACK_TEST": "1"}
+    stack = subprocess.Popen(
+        [sys.executable, "-m", "mira_bringup.stack", "sim-capture"],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        output = ""
+        while "capture node ready" not in output or "sim cell up" not in output:
+            assert time.monotonic() < deadline, output
+            output += stack.stdout.readline()
+        assert len(processes_in_domain(domain)) >= 3  # the stack and its two nodes
+        stack.send_signal(signal.SIGINT)
+        rest, _ = stack.communicate(timeout=30)
+        assert stack.returncode == 0, output + rest
+        assert "stopped" in rest
+        time.sleep(0.5)
+        assert processes_in_domain(domain) == [], "orphan node processes left behind"
+    finally:
+        if stack.poll() is None:
+            os.killpg(stack.pid, signal.SIGKILL)
+
+
+def test_dockerfile_passes_hadolint():
+    result = subprocess.run(["hadolint", str(ROOT / "docker/Dockerfile")], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_compose_services_run_executables_and_files_that_exist():
+    compose = yaml.safe_load((ROOT / "docker/compose.yaml").read_text())
+    assert compose["services"]
+    install = Path(os.environ["COLCON_PREFIX_PATH"].split(":")[0]) if "COLCON_PREFIX_PATH" in os.environ else None
+    for name, service in compose["services"].items():
+        command = service["command"]
+        assert command[:2] == ["ros2", "run"], name
+        resolve_executable(command[2], command[3])
+        assert service["environment"]["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+        if "--params-file" in command and install is not None:
+            image_path = command[command.index("--params-file") + 1]
+            local = install / image_path.removeprefix("/mira/ros2_ws/install/")
+            assert local.is_file(), f"{name}: {image_path} is not installed by the workspace"
+    dockerfile = (ROOT / "docker/Dockerfile").read_text()
+    assert dockerfile.startswith("#") and "FROM ros:jazzy" in dockerfile
+
+
+def test_launch_file_uses_the_same_node_lists():
+    source = (ROOT / "ros2_ws/src/mira_bringup/launch/sim_cell.launch.py").read_text()
+    tree = ast.parse(source)
+    imported = {alias.name for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) for alias in node.names}
+    assert {"stack_nodes", "Node", "generate_launch_description"} & imported >= {"stack_nodes", "Node"}
+    assert any(isinstance(n, ast.FunctionDef) and n.name == "generate_launch_description" for n in ast.walk(tree))
