@@ -20,3 +20,6 @@ services:
     <<: *mira
     depends_on: [sim_bridge]
     command: ["ros2", "run", "mira_perception", "capture_node", "--ros-args", "--params-file", "/mira/ros2_ws/install/mira_bringup/share/mira_bringup/config/cell.yaml"]
+  nerf_node:
+    <<: *mira
+    command: ["ros2", "run", "mira_perception", "nerf_node", "--ros-args", "--params-file", "/mira/ros2_ws/install/mira_bringup/share/mira_bringup/config/cell.yaml"]

@@ -19,6 +19,7 @@ setup(
     entry_points={
         "console_scripts": [
             "capture_node = mira_perception.capture_node:main",
+            "nerf_node = mira_perception.nerf_node:main",
         ],
     },
 )

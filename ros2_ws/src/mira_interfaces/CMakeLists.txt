@@ -14,7 +14,12 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/EvaluateTask.srv"
   "srv/GetOraclePoses.srv"
   "srv/GetCameraPose.srv"
+  "srv/RenderViews.srv"
+  "srv/QueryPick.srv"
+  "srv/QueryPlace.srv"
   "action/Capture.action"
+  "action/FitScene.action"
+  "action/Kit.action"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs sensor_msgs
 )
 

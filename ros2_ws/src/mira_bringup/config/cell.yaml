@@ -36,3 +36,12 @@ capture_node:
     table_clearance_m: 0.05         # every arm link stays this far above the table
     image_topic: /wrist_camera/image_raw
     camera_info_topic: /wrist_camera/camera_info
+
+nerf_node:
+  ros__parameters:
+    time_budget_s: 60.0          # fitting wall time per scene (default of /mira/fit_scene goals)
+    max_iterations: 100000
+    max_scenes: 3                # most recent fitted scenes kept for /mira/render_views
+    max_render_pixels: 20000000  # refuse bigger render requests (121 views of 160x320 are 6.2 M)
+    depth_estimator: median      # median (weight crosses 0.5) | expected (termination)
+    device: auto                 # auto (CUDA when present) | cpu | cuda

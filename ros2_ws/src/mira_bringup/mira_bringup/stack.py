@@ -2,6 +2,7 @@
 
     ros2 run mira_bringup stack sim            # the simulated cell: pybullet UR5 bridge
     ros2 run mira_bringup stack sim-capture    # + the capture node
+    ros2 run mira_bringup stack sim-perception # + the NeRF node
 
 The same node lists feed ``launch/sim_cell.launch.py`` on a real ROS 2 install, so the two
 ways of starting the cell cannot drift apart. Ctrl-C (or SIGTERM) stops every process.
@@ -23,13 +24,14 @@ def stack_nodes(stack: str, params_file: Path | None = None) -> list[NodeSpec]:
     params = [params_file or config_file("cell.yaml")]
     bridge = NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params)
     capture = NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=params)
-    stacks = {"sim": [bridge], "sim-capture": [bridge, capture]}
+    nerf = NodeSpec("mira_perception", "nerf_node", "nerf_node", parameter_files=params)
+    stacks = {"sim": [bridge], "sim-capture": [bridge, capture], "sim-perception": [bridge, capture, nerf]}
     if stack not in stacks:
         raise ValueError(f"unknown stack {stack!r}; choose from {sorted(stacks)}")
     return stacks[stack]
 
 
-STACK_NAMES = ("sim", "sim-capture")
+STACK_NAMES = ("sim", "sim-capture", "sim-perception")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -38,7 +40,9 @@ def main(argv: list[str] | None = None) -> int:
     args_in = remove_ros_args(sys.argv if argv is None else argv)[1:]
     parser = argparse.ArgumentParser(prog="stack", description="Start the MIRA cell's nodes; Ctrl-C stops them all.")
     parser.add_argument("stack", choices=STACK_NAMES, help="which set of nodes to run")
-    parser.add_argument("--params-file", type=Path, default=None, help="parameter YAML (default: mira_bringup's cell.yaml)")
+    parser.add_argument(
+        "--params-file", type=Path, default=None, help="parameter YAML (default: mira_bringup's cell.yaml)"
+    )
     args = parser.parse_args(args_in)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

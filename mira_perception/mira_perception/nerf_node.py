@@ -1,0 +1,210 @@
+"""NeRF node: ``/mira/fit_scene`` fits a radiance field per capture, ``/mira/render_views`` renders it.
+
+The method lives in ``mira_perception.nerf`` (no ROS); this node converts messages, keeps
+the most recent scenes (a bounded number), and answers bad requests with
+``success=false`` and the reason while it keeps serving.
+"""
+
+from __future__ import annotations
+
+import itertools
+import threading
+import time
+from collections import OrderedDict
+
+import numpy as np
+import rclpy
+from rclpy.action import ActionServer, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+
+from mira_common.camera import CameraIntrinsics
+from mira_common.capture_set import CaptureSet
+from mira_common.ros_conversions import capture_set_from_msg, depth_to_msg, rgb_to_msg, transform_from_msg
+from mira_common.views import OrthographicView
+from mira_interfaces.action import FitScene
+from mira_interfaces.srv import RenderViews
+from mira_perception.nerf.scene import Scene
+from mira_perception.nerf.trainer import FitConfig, fit_scene
+
+
+class NerfNode(Node):
+    def __init__(self) -> None:
+        super().__init__("nerf_node")
+        p = self.declare_parameter
+        self.time_budget_s = p("time_budget_s", 60.0).value
+        self.max_iterations = p("max_iterations", 100000).value
+        self.max_scenes = p("max_scenes", 3).value
+        self.max_render_pixels = p("max_render_pixels", 20_000_000).value
+        self.depth_estimator = p("depth_estimator", "median").value
+        device = p("device", "auto").value
+        self.device = None if device == "auto" else device
+        self.scenes: OrderedDict[str, Scene] = OrderedDict()
+        self.scenes_lock = threading.Lock()
+        self.fit_lock = threading.Lock()
+        self.ids = itertools.count(1)
+        ActionServer(
+            self,
+            FitScene,
+            "/mira/fit_scene",
+            execute_callback=self.execute_fit,
+            goal_callback=self.on_fit_goal,
+            callback_group=ReentrantCallbackGroup(),
+        )
+        self.create_service(
+            RenderViews, "/mira/render_views", self.on_render, callback_group=MutuallyExclusiveCallbackGroup()
+        )
+        self.get_logger().info(
+            f"nerf node ready: fit budget {self.time_budget_s:.0f} s, keeps {self.max_scenes} scenes, "
+            f"device {self.device or 'auto'}"
+        )
+
+    # -- fitting ---------------------------------------------------------------------------
+    def on_fit_goal(self, goal: FitScene.Goal) -> GoalResponse:
+        if self.fit_lock.locked():
+            self.get_logger().warning("fit refused: another fit is running")
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    def load_capture(self, goal: FitScene.Goal) -> CaptureSet:
+        if len(goal.capture_set.images) == 0 and goal.capture_dir:
+            return CaptureSet.load(goal.capture_dir)
+        capture = capture_set_from_msg(goal.capture_set)
+        capture.validate()
+        return capture
+
+    def execute_fit(self, goal_handle) -> FitScene.Result:
+        result = FitScene.Result()
+        with self.fit_lock:
+            goal = goal_handle.request
+            try:
+                capture = self.load_capture(goal)
+            except (ValueError, OSError, KeyError) as exc:
+                result.success, result.message = False, f"bad capture set: {exc}"
+                self.get_logger().error(result.message)
+                goal_handle.abort()
+                return result
+            config = FitConfig(
+                device=self.device,
+                time_budget_s=goal.time_budget_s or self.time_budget_s,
+                max_iterations=goal.max_iterations or self.max_iterations,
+            )
+
+            def progress(iteration: int, loss: float, psnr_db: float, elapsed_s: float) -> None:
+                goal_handle.publish_feedback(
+                    FitScene.Feedback(iteration=iteration, loss=loss, psnr_db=psnr_db, elapsed_s=elapsed_s)
+                )
+
+            try:
+                scene, stats = fit_scene(capture, config, progress)
+            except ValueError as exc:
+                result.success, result.message = False, f"fit refused: {exc}"
+                self.get_logger().error(result.message)
+                goal_handle.abort()
+                return result
+            scene_id = f"scene-{next(self.ids):04d}"
+            with self.scenes_lock:
+                self.scenes[scene_id] = scene
+                while len(self.scenes) > self.max_scenes:
+                    dropped, _ = self.scenes.popitem(last=False)
+                    self.get_logger().info(f"dropped {dropped} (keeping {self.max_scenes} scenes)")
+            result.success = True
+            result.scene_id = scene_id
+            result.iterations = stats.iterations
+            result.fit_s = stats.elapsed_s
+            result.final_psnr_db = stats.final_psnr_db
+            result.occupancy_fraction = stats.occupancy_fraction
+            result.message = (
+                f"{scene_id}: {len(capture)} views, {stats.iterations} iterations in {stats.elapsed_s:.1f} s, "
+                f"training PSNR {stats.final_psnr_db:.1f} dB on {stats.device}"
+            )
+            self.get_logger().info(f"fit {result.message}")
+            goal_handle.succeed()
+            return result
+
+    # -- rendering -------------------------------------------------------------------------
+    def parse_render(self, request: RenderViews.Request) -> tuple[Scene, str, list, CameraIntrinsics | None]:
+        """The scene and the cameras of a render request; ValueError with the reason if it is bad."""
+        with self.scenes_lock:
+            scene = self.scenes.get(request.scene_id)
+            known = list(self.scenes)
+        if scene is None:
+            raise ValueError(f"unknown scene id {request.scene_id!r}; known: {known}")
+        if request.projection not in ("orthographic", "perspective"):
+            raise ValueError(f"projection must be 'orthographic' or 'perspective', got {request.projection!r}")
+        if not request.view_poses:
+            raise ValueError("no view poses given")
+        if request.width == 0 or request.height == 0:
+            raise ValueError(f"image size {request.width}x{request.height} is empty")
+        pixels = len(request.view_poses) * request.width * request.height
+        if pixels > self.max_render_pixels:
+            raise ValueError(f"request of {pixels} pixels exceeds the limit of {self.max_render_pixels}")
+        if not (np.isfinite(request.near_m) and np.isfinite(request.far_m) and 0 <= request.near_m < request.far_m):
+            raise ValueError(f"need 0 <= near < far, got near {request.near_m} far {request.far_m}")
+        poses = []
+        for i, pose in enumerate(request.view_poses):
+            try:
+                poses.append(transform_from_msg(pose))
+            except ValueError as exc:
+                raise ValueError(f"view pose {i}: {exc}") from None
+        if request.projection == "orthographic":
+            if not (np.isfinite(request.pixel_size_m) and request.pixel_size_m > 0):
+                raise ValueError(f"orthographic views need a positive pixel_size_m, got {request.pixel_size_m}")
+            views = [
+                OrthographicView(
+                    T, int(request.width), int(request.height), request.pixel_size_m, request.near_m, request.far_m
+                )
+                for T in poses
+            ]
+            return scene, "orthographic", views, None
+        intrinsics = CameraIntrinsics(
+            int(request.width), int(request.height), request.fx, request.fy, request.cx, request.cy
+        )
+        return scene, "perspective", poses, intrinsics
+
+    def on_render(self, request: RenderViews.Request, response: RenderViews.Response) -> RenderViews.Response:
+        t0 = time.perf_counter()
+        try:
+            scene, projection, cameras, intrinsics = self.parse_render(request)
+        except ValueError as exc:
+            response.success, response.message = False, str(exc)
+            self.get_logger().warning(f"render refused: {exc}")
+            return response
+        if projection == "orthographic":
+            out = scene.render_orthographic(cameras, depth=self.depth_estimator)
+        else:
+            out = scene.render_perspective(
+                np.array(cameras), intrinsics, request.near_m, request.far_m, depth=self.depth_estimator
+            )
+        rgb = out.rgb_uint8()
+        response.rgb = [rgb_to_msg(image, frame_id=request.scene_id) for image in rgb]
+        response.depth = [depth_to_msg(depth, frame_id=request.scene_id) for depth in out.depth_m]
+        response.render_s = time.perf_counter() - t0
+        response.success = True
+        response.message = (
+            f"{len(rgb)} {projection} views of {request.width}x{request.height} in {response.render_s:.2f} s"
+        )
+        self.get_logger().info(f"render {request.scene_id}: {response.message}")
+        return response
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = NerfNode()
+        executor = MultiThreadedExecutor(num_threads=3)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,132 @@
+"""Bridge, capture node and NeRF node as separate processes; fit and render called from this one."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from graph_client import call
+
+from mira_bringup.executables import config_file
+from mira_bringup.processes import NodeSpec, ProcessGroup
+from mira_common.action_call import run_action
+from mira_common.ros_conversions import capture_set_from_msg, capture_set_to_msg, image_from_msg, pose_to_msg
+from mira_common.views import orthographic_view
+from mira_interfaces.action import Capture, FitScene
+from mira_interfaces.srv import RenderViews, ResetTask
+from mira_sim_bridge.cell import SimCell
+
+pytestmark = pytest.mark.graph
+SEED = 5
+FIT_SECONDS = 20.0
+
+
+@pytest.fixture(scope="module")
+def cell(client_node):
+    params = [config_file("cell.yaml")]
+    specs = [
+        NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params),
+        NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=params),
+        NodeSpec("mira_perception", "nerf_node", "nerf_node", parameter_files=params, parameters={"max_scenes": 2}),
+    ]
+    group = ProcessGroup(specs, echo=False).start()
+    for name, text in (
+        ("sim_bridge", "sim cell up"),
+        ("capture_node", "capture node ready"),
+        ("nerf_node", "nerf node ready"),
+    ):
+        if not group[name].wait_for_output(text, 90.0):
+            out = group[name].output
+            group.stop()
+            pytest.fail(f"{name} did not start:\n{out}")
+    yield group
+    group.stop()
+
+
+@pytest.fixture(scope="module")
+def fitted(client_node, cell):
+    request = ResetTask.Request(task="block-insertion", seed=SEED, distribution="in-distribution")
+    assert call(client_node, ResetTask, "/mira_sim/reset_task", request, 30.0).success
+    capture = run_action(client_node, Capture, "/mira/capture", Capture.Goal(), 180.0)
+    assert capture.result.success, capture.result.message
+    fit = run_action(
+        client_node,
+        FitScene,
+        "/mira/fit_scene",
+        FitScene.Goal(capture_set=capture.result.capture_set, time_budget_s=FIT_SECONDS),
+        180.0,
+    )
+    assert fit.result.success, fit.result.message
+    assert fit.feedback and fit.feedback[-1].iteration > 0 and fit.feedback[-1].elapsed_s > 0
+    return fit.result, capture.result.capture_set
+
+
+def top_down_request(scene_id: str, **overrides) -> RenderViews.Request:
+    view = orthographic_view(0.0, 0.0)
+    request = RenderViews.Request(
+        scene_id=scene_id,
+        view_poses=[pose_to_msg(view.T_base_view)],
+        projection="orthographic",
+        width=view.width,
+        height=view.height,
+        pixel_size_m=view.pixel_size_m,
+        near_m=0.0,
+        far_m=1.0,
+    )
+    for key, value in overrides.items():
+        setattr(request, key, value)
+    return request
+
+
+def psnr_db(a: np.ndarray, b: np.ndarray) -> float:
+    mse = np.mean((a.astype(float) / 255 - b.astype(float) / 255) ** 2)
+    return float(10 * np.log10(1.0 / mse))
+
+
+def test_rendered_orthographic_view_matches_the_simulators(client_node, fitted):
+    fit, _ = fitted
+    assert fit.fit_s <= FIT_SECONDS + 10 and fit.iterations > 0
+    response = call(client_node, RenderViews, "/mira/render_views", top_down_request(fit.scene_id), 60.0)
+    assert response.success, response.message
+    rgb, depth = image_from_msg(response.rgb[0]), image_from_msg(response.depth[0])
+    assert rgb.shape == (160, 320, 3) and depth.shape == (160, 320)
+    # Ground truth: the same scene (same task, seed) rendered by pybullet with the same view.
+    view = orthographic_view(0.0, 0.0)
+    with SimCell() as truth:
+        truth.reset_task("block-insertion", SEED, "in-distribution")
+        rgb_true, depth_true = truth.render_orthographic(
+            view.T_base_view, view.width, view.height, view.pixel_size_m, 0.0, 1.0
+        )
+    assert psnr_db(rgb, rgb_true) > 17.0
+    valid = np.isfinite(depth)
+    assert valid.mean() > 0.9
+    error_mm = np.abs(depth[valid] - depth_true[valid]) * 1e3
+    assert np.median(error_mm) < 10.0, f"median depth error {np.median(error_mm):.1f} mm"
+
+
+def test_bad_requests_get_reasons_and_the_node_keeps_serving(client_node, fitted, cell):
+    fit, capture_msg = fitted
+    bad = {
+        "unknown scene id": top_down_request("scene-9999"),
+        "NaN": top_down_request(fit.scene_id),
+        "exceeds the limit": top_down_request(fit.scene_id, width=20000, height=2000),
+        "projection": top_down_request(fit.scene_id, projection="fisheye"),
+        "pixel_size_m": top_down_request(fit.scene_id, pixel_size_m=0.0),
+    }
+    bad["NaN"].view_poses[0].position.x = float("nan")
+    for reason, request in bad.items():
+        response = call(client_node, RenderViews, "/mira/render_views", request, 30.0)
+        assert not response.success and reason in response.message, (reason, response.message)
+    empty = run_action(client_node, FitScene, "/mira/fit_scene", FitScene.Goal(), 30.0)
+    assert not empty.result.success and "empty" in empty.result.message
+    capture = capture_set_from_msg(capture_msg)
+    mismatched = capture_set_to_msg(capture)
+    mismatched.camera_info.width = 320
+    result = run_action(client_node, FitScene, "/mira/fit_scene", FitScene.Goal(capture_set=mismatched), 30.0).result
+    assert not result.success and "does not match intrinsics" in result.message
+    nan_pose = capture_set_to_msg(capture)
+    nan_pose.camera_poses[3].orientation.w = float("nan")
+    result = run_action(client_node, FitScene, "/mira/fit_scene", FitScene.Goal(capture_set=nan_pose), 30.0).result
+    assert not result.success and "camera pose 3" in result.message
+    # Still serving: a valid render succeeds.
+    assert call(client_node, RenderViews, "/mira/render_views", top_down_request(fit.scene_id), 60.0).success
+    assert cell["nerf_node"].running()
