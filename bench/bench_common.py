@@ -31,7 +31,7 @@ def machine() -> dict:
 def private_dds_domain() -> None:
     """Keep DDS on this machine, on a domain of this run's own (before rclpy is imported)."""
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ["ROS_DOMAIN_ID"] = os.environ.get("MIRA_BENCH_DOMAIN_ID", str(random.SystemRandom().randint(101, 199)))
+    os.environ["ROS_DOMAIN_ID"] = os.environ.get("MIRA_BENCH_DOMAIN_ID", str(random.SystemRandom().randint(101, 160)))
 
 
 def spin_in_background(node_name: str):

@@ -19,6 +19,8 @@ setup(
     entry_points={
         "console_scripts": [
             "oracle_episode = mira_executor.oracle_episode:main",
+            "executor_node = mira_executor.executor_node:main",
+            "kit_once = mira_executor.kit_once:main",
         ],
     },
 )

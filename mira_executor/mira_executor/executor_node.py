@@ -1,0 +1,292 @@
+"""Executor node: the ``/mira/kit`` action, one whole kitting cycle against the running graph.
+
+capturing (``/mira/capture``) -> fitting (``/mira/fit_scene``) -> picking (``/mira/query_pick``)
+-> placing (``/mira/query_place``) -> executing (the suction primitive over the UR driver's
+topics and ``/mira/suction``, after the safety checks). With ``pose_source: oracle`` (sim
+only) the poses come from ``/mira_sim/oracle`` instead of the policy, to test execution alone.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import rclpy
+from action_msgs.msg import GoalStatus
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+
+from mira_common.action_call import run_action
+from mira_common.arm_client import ArmClient
+from mira_common.ros_conversions import pose_to_msg, transform_from_msg, transform_from_xyz_rpy
+from mira_common.service_call import ServiceError, call_service
+from mira_common.suction_primitive import SuctionPrimitiveConfig, plan_suction_primitive
+from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner
+from mira_executor.safety import SafetyConfig, check_waypoints
+from mira_interfaces.action import Capture, ExecutePickPlace, FitScene, Kit
+from mira_interfaces.srv import GetOraclePoses, QueryPick, QueryPlace
+
+
+class CycleFailed(Exception):
+    pass
+
+
+class ExecutorNode(Node):
+    def __init__(self) -> None:
+        super().__init__("executor_node")
+        p = self.declare_parameter
+        self.pose_source = p("pose_source", "policy").value
+        self.fit_seconds = p("fit_time_budget_s", 0.0).value  # 0: the NeRF node's default
+        self.view_grid_size = p("view_grid_size", 0).value
+        self.T_flange_tip = transform_from_xyz_rpy(p("T_flange_tip_xyz_rpy", [0.0, 0.0, 0.10, 0.0, 0.0, 0.0]).value)
+        self.safety = SafetyConfig.from_lists(
+            p("safety.box_min_m", [0.15, -0.55, 0.0]).value,
+            p("safety.box_max_m", [0.85, 0.55, 0.6]).value,
+            table_z_m=p("safety.table_z_m", 0.0).value,
+            tip_table_margin_m=p("safety.tip_table_margin_m", 0.003).value,
+            link_table_margin_m=p("safety.link_table_margin_m", 0.03).value,
+        )
+        self.primitive = SuctionPrimitiveConfig(
+            approach_distance_m=p("primitive.approach_distance_m", 0.10).value,
+            lift_height_m=p("primitive.lift_height_m", 0.15).value,
+        )
+        if self.pose_source not in ("policy", "oracle"):
+            raise ValueError(f"pose_source must be 'policy' or 'oracle', got {self.pose_source!r}")
+        self.arm = ArmClient(self)
+        self.suction = SuctionClient(self)
+        self.runner = SuctionPrimitiveRunner(self, self.arm, self.suction, self.T_flange_tip)
+        self.group = ReentrantCallbackGroup()
+        self.pick_client = self.create_client(QueryPick, "/mira/query_pick", callback_group=self.group)
+        self.place_client = self.create_client(QueryPlace, "/mira/query_place", callback_group=self.group)
+        self.oracle_client = self.create_client(GetOraclePoses, "/mira_sim/oracle", callback_group=self.group)
+        self.busy = threading.Lock()
+        self.cancelled = threading.Event()
+        self.sub_goal = None  # the capture/fit goal handle in flight, to cancel it with the cycle
+        ActionServer(
+            self,
+            Kit,
+            "/mira/kit",
+            execute_callback=self.execute,
+            goal_callback=lambda goal: GoalResponse.REJECT if self.busy.locked() else GoalResponse.ACCEPT,
+            cancel_callback=self.on_cancel,
+            callback_group=self.group,
+        )
+        ActionServer(
+            self,
+            ExecutePickPlace,
+            "/mira/execute_pick_place",
+            execute_callback=self.execute_given_poses,
+            goal_callback=lambda goal: GoalResponse.REJECT if self.busy.locked() else GoalResponse.ACCEPT,
+            cancel_callback=self.on_cancel,
+            callback_group=self.group,
+        )
+        self.get_logger().info(f"executor ready: poses from {self.pose_source}")
+
+    def on_cancel(self, goal_handle) -> CancelResponse:
+        self.get_logger().info("kit cancel requested: stopping the robot")
+        self.cancelled.set()
+        self.arm.cancel()
+        if self.sub_goal is not None:
+            self.sub_goal.cancel_goal_async()
+        return CancelResponse.ACCEPT
+
+    def execute(self, goal_handle) -> Kit.Result:
+        with self.busy:
+            self.cancelled.clear()
+            self.arm.clear_cancel()
+            result = Kit.Result()
+            t_start = time.monotonic()
+            times = {"capture": 0.0, "fit": 0.0, "policy": 0.0, "motion": 0.0}
+            try:
+                self.cycle(goal_handle, result, times)
+                result.success = True
+            except CycleFailed as exc:
+                result.success = False
+                result.message = str(exc)
+            finally:
+                self.sub_goal = None
+            result.capture_s, result.fit_s = times["capture"], times["fit"]
+            result.policy_s, result.motion_s = times["policy"], times["motion"]
+            result.total_s = time.monotonic() - t_start
+            stages = ", ".join(f"{k} {v:.1f} s" for k, v in times.items())
+            if result.success:
+                self.get_logger().info(f"kit: {result.message} ({stages}; total {result.total_s:.1f} s)")
+            else:
+                self.get_logger().error(f"kit failed: {result.message} ({stages}; total {result.total_s:.1f} s)")
+            if goal_handle.is_cancel_requested:
+                goal_handle.canceled()
+            elif result.success:
+                goal_handle.succeed()
+            else:
+                goal_handle.abort()
+            return result
+
+    def execute_given_poses(self, goal_handle) -> ExecutePickPlace.Result:
+        """Operator path: run the primitive between two given poses (same checks as a kit cycle)."""
+        with self.busy:
+            self.cancelled.clear()
+            self.arm.clear_cancel()
+            result = ExecutePickPlace.Result()
+            t0 = time.monotonic()
+
+            def progress(stage: str, fraction: float, detail: str = "") -> None:
+                goal_handle.publish_feedback(ExecutePickPlace.Feedback(waypoint=detail or stage, progress=fraction))
+
+            try:
+                T_pick = transform_from_msg(goal_handle.request.pick_pose)
+                T_place = transform_from_msg(goal_handle.request.place_pose)
+                result.message = self.execute_poses(progress, T_pick, T_place)
+                result.success = True
+            except (CycleFailed, ValueError) as exc:
+                result.success, result.message = False, str(exc)
+                self.get_logger().error(f"execute_pick_place: {result.message}")
+            result.motion_s = time.monotonic() - t0
+            if goal_handle.is_cancel_requested:
+                goal_handle.canceled()
+            elif result.success:
+                goal_handle.succeed()
+            else:
+                goal_handle.abort()
+            return result
+
+    def feedback(self, goal_handle, stage: str, progress: float, detail: str = "") -> None:
+        goal_handle.publish_feedback(Kit.Feedback(stage=stage, progress=float(progress), detail=detail))
+
+    def check_cancel(self, stage: str) -> None:
+        if self.cancelled.is_set():
+            raise CycleFailed(f"cancelled while {stage}; the robot was stopped")
+
+    def sub_action(self, goal_handle, stage: str, action_type, name: str, goal, timeout_s: float, progress_of):
+        def forward(fb, handle) -> None:
+            self.sub_goal = handle
+            fraction, detail = progress_of(fb)
+            self.feedback(goal_handle, stage, fraction, detail)
+
+        try:
+            outcome = run_action(self, action_type, name, goal, timeout_s, forward)
+        except TimeoutError as exc:
+            raise CycleFailed(f"{stage}: {exc}") from None
+        self.sub_goal = None
+        self.check_cancel(stage)
+        if not outcome.accepted:
+            raise CycleFailed(f"{stage}: {name} refused the goal (busy?)")
+        if outcome.status != GoalStatus.STATUS_SUCCEEDED or not outcome.result.success:
+            raise CycleFailed(f"{stage}: {outcome.result.message}")
+        return outcome.result
+
+    def cycle(self, goal_handle, result: Kit.Result, times: dict[str, float]) -> None:
+        request = goal_handle.request
+        t0 = time.monotonic()
+        self.feedback(goal_handle, "capturing", 0.0)
+        capture = self.sub_action(
+            goal_handle,
+            "capturing",
+            Capture,
+            "/mira/capture",
+            Capture.Goal(),
+            600.0,
+            lambda fb: (fb.views_done / max(1, fb.views_total), f"{fb.stage} {fb.views_done}/{fb.views_total}"),
+        )
+        times["capture"] = time.monotonic() - t0
+        t0 = time.monotonic()
+        self.feedback(goal_handle, "fitting", 0.0)
+        budget = self.fit_seconds
+        fit = self.sub_action(
+            goal_handle,
+            "fitting",
+            FitScene,
+            "/mira/fit_scene",
+            FitScene.Goal(capture_set=capture.capture_set, time_budget_s=budget),
+            900.0,
+            lambda fb: (
+                fb.elapsed_s / budget if budget else 0.0,
+                f"iteration {fb.iteration}, PSNR {fb.psnr_db:.1f} dB",
+            ),
+        )
+        times["fit"] = time.monotonic() - t0
+        result.scene_id = fit.scene_id
+        t0 = time.monotonic()
+        T_pick, T_place = self.choose_poses(goal_handle, fit.scene_id, request.view_grid_size or self.view_grid_size)
+        times["policy"] = time.monotonic() - t0
+        result.pick_pose, result.place_pose = pose_to_msg(T_pick), pose_to_msg(T_place)
+        self.check_cancel("choosing poses")
+        if request.dry_run:
+            result.message = f"dry run: pick at {np.round(T_pick[:3, 3], 3).tolist()}, place at {np.round(T_place[:3, 3], 3).tolist()}"
+            return
+        t0 = time.monotonic()
+        message = self.execute_poses(lambda *a: self.feedback(goal_handle, *a), T_pick, T_place)
+        times["motion"] = time.monotonic() - t0
+        result.message = message
+
+    def choose_poses(self, goal_handle, scene_id: str, grid: int) -> tuple[np.ndarray, np.ndarray]:
+        try:
+            if self.pose_source == "oracle":
+                self.feedback(goal_handle, "picking", 0.0, "oracle")
+                oracle = call_service(self.oracle_client, GetOraclePoses.Request(), 30.0)
+                if not oracle.success:
+                    raise CycleFailed(f"picking: {oracle.message}")
+                self.feedback(goal_handle, "placing", 1.0, "oracle")
+                return transform_from_msg(oracle.pick_pose), transform_from_msg(oracle.place_pose)
+            self.feedback(goal_handle, "picking", 0.0)
+            pick = call_service(self.pick_client, QueryPick.Request(scene_id=scene_id, view_grid_size=grid), 300.0)
+            if not pick.success:
+                raise CycleFailed(f"picking: {pick.message}")
+            self.feedback(goal_handle, "placing", 0.0, f"pick score {pick.score:.3f} in view {pick.view_index}")
+            place = call_service(
+                self.place_client,
+                QueryPlace.Request(
+                    scene_id=scene_id,
+                    view_grid_size=grid,
+                    pick_view_index=pick.view_index,
+                    pick_u=pick.u,
+                    pick_v=pick.v,
+                    pick_pose=pick.pick_pose,
+                ),
+                300.0,
+            )
+            if not place.success:
+                raise CycleFailed(f"placing: {place.message}")
+            return transform_from_msg(pick.pick_pose), transform_from_msg(place.place_pose)
+        except ServiceError as exc:
+            raise CycleFailed(f"choosing poses: {exc}") from None
+
+    def execute_poses(self, progress, T_pick: np.ndarray, T_place: np.ndarray) -> str:
+        """Plan, check and run the primitive; ``progress(stage, fraction, detail)``."""
+        waypoints = plan_suction_primitive(T_pick, T_place, self.primitive)
+        problems = check_waypoints(waypoints, self.safety)
+        if problems:
+            raise CycleFailed("executing: refused before motion: " + "; ".join(problems))
+        names = [wp.name for wp in waypoints]
+        outcome = self.runner.run(
+            waypoints,
+            progress=lambda name: progress("executing", names.index(name) / len(names), name),
+        )
+        self.check_cancel("executing")
+        if not outcome.success:
+            raise CycleFailed(f"executing: {outcome.message}")
+        progress("done", 1.0)
+        return f"pick-and-place executed ({outcome.stage_times_s.get('total', 0.0):.1f} s of motion)"
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ExecutorNode()
+        executor = MultiThreadedExecutor(num_threads=6)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()

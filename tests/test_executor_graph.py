@@ -1,0 +1,156 @@
+"""Executor node with the whole perception graph, each in its own process; poses from the sim oracle.
+
+The learned-policy cycle is tested in test_kit_policy_graph.py; here the poses are known to be
+right, so what is tested is the cycle's plumbing, the execution and its safety.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from graph_client import TopicRecorder, call
+from sensor_msgs.msg import JointState
+
+from mira_bringup.executables import config_file, resolve_executable
+from mira_bringup.processes import NodeSpec, ProcessGroup
+from mira_common.action_call import run_action
+from mira_common.frames import make_transform, rotation_x
+from mira_common.ros_conversions import pose_to_msg
+from mira_interfaces.action import ExecutePickPlace, Kit
+from mira_interfaces.srv import EvaluateTask, ResetTask
+
+pytestmark = pytest.mark.graph
+DOWN = rotation_x(np.pi)  # tip z pointing down
+
+
+def cell_specs(**executor_parameters):
+    params = [config_file("cell.yaml")]
+    executor = {"pose_source": "oracle", "fit_time_budget_s": 6.0, **executor_parameters}
+    return [
+        NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params),
+        NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=params),
+        NodeSpec("mira_perception", "nerf_node", "nerf_node", parameter_files=params),
+        NodeSpec("mira_executor", "executor_node", "executor_node", parameter_files=params, parameters=executor),
+    ]
+
+
+def start(specs, env: dict[str, str] | None = None) -> ProcessGroup:
+    group = ProcessGroup(specs, env=env, echo=False).start()
+    ready = {
+        "sim_bridge": "sim cell up",
+        "capture_node": "capture node ready",
+        "nerf_node": "nerf node ready",
+        "executor_node": "executor ready",
+    }
+    for name, text in ready.items():
+        if not group[name].wait_for_output(text, 90.0):
+            out = group[name].output
+            group.stop()
+            pytest.fail(f"{name} did not start:\n{out}")
+    return group
+
+
+@pytest.fixture(scope="module")
+def cell(client_node):
+    group = start(cell_specs())
+    yield group
+    group.stop()
+
+
+def reset(node, seed: int) -> None:
+    request = ResetTask.Request(task="block-insertion", seed=seed, distribution="in-distribution")
+    assert call(node, ResetTask, "/mira_sim/reset_task", request, 30.0).success
+
+
+def test_unsafe_or_unreachable_poses_are_refused_before_motion(client_node, cell):
+    reset(client_node, 1)
+    joints = TopicRecorder(client_node, JointState, "/joint_states", depth=5000)
+    assert joints.wait_for(lambda m: len(m) > 10, 5.0)
+    good_place = make_transform(DOWN, (0.5, 0.2, 0.1))
+    cases = {
+        "outside the workspace box": make_transform(DOWN, (1.2, 0.0, 0.1)),
+        "below the table margin": make_transform(DOWN, (0.5, 0.0, -0.05)),
+        "beyond reach": make_transform(DOWN, (0.84, 0.5, 0.3)),  # inside the box, out of the arm's reach
+    }
+    for reason, T_pick in cases.items():
+        goal = ExecutePickPlace.Goal(pick_pose=pose_to_msg(T_pick), place_pose=pose_to_msg(good_place))
+        outcome = run_action(client_node, ExecutePickPlace, "/mira/execute_pick_place", goal, 60.0)
+        assert not outcome.result.success and reason in outcome.result.message, outcome.result.message
+    joints.close()
+    positions = np.array([m.position for m in joints.snapshot()])
+    assert len(positions) > 10 and np.abs(positions - positions[0]).max() < 1e-4, "the arm moved"
+
+
+def test_kit_cycle_runs_every_stage_and_solves_the_scene(client_node, cell):
+    reset(client_node, 3)
+    outcome = run_action(client_node, Kit, "/mira/kit", Kit.Goal(), 400.0)
+    result = outcome.result
+    assert result.success, result.message
+    stages = [f.stage for f in outcome.feedback]
+    assert [s for i, s in enumerate(stages) if i == 0 or stages[i - 1] != s][:6] == [
+        "capturing",
+        "fitting",
+        "picking",
+        "placing",
+        "executing",
+        "done",
+    ]
+    assert result.capture_s > 1.0 and result.fit_s > 1.0 and result.motion_s > 1.0
+    assert result.total_s >= result.capture_s + result.fit_s + result.motion_s
+    evaluation = call(client_node, EvaluateTask, "/mira_sim/evaluate")
+    assert evaluation.success and evaluation.task_succeeded, evaluation.message
+
+
+def test_cancelling_the_cycle_stops_the_arm(client_node, cell):
+    reset(client_node, 5)
+    joints = TopicRecorder(client_node, JointState, "/joint_states", depth=10000)
+    cancelled_at: list[float] = []
+
+    def cancel_while_capturing(fb, handle):
+        if fb.stage == "capturing" and "moving 3/" in fb.detail and not cancelled_at:
+            cancelled_at.append(time.monotonic())
+            handle.cancel_goal_async()
+
+    outcome = run_action(client_node, Kit, "/mira/kit", Kit.Goal(), 200.0, cancel_while_capturing)
+    joints.close()
+    assert cancelled_at, "never saw the capture moving"
+    assert not outcome.result.success and "cancel" in outcome.result.message
+    moving = [
+        t for m, t in zip(joints.snapshot(), joints.times) if t > cancelled_at[0] and np.abs(m.velocity).max() > 0.02
+    ]
+    assert not moving or max(moving) - cancelled_at[0] < 0.5
+
+
+def test_killing_the_bridge_mid_cycle_ends_kit_once_with_a_clear_error(client_node):
+    # A graph of its own: this test kills its robot.
+    group = start(cell_specs())
+    try:
+        kit_once = subprocess.Popen(
+            [str(resolve_executable("mira_executor", "kit_once"))],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        time.sleep(6.0)  # well into the capture
+        assert kit_once.poll() is None, kit_once.communicate()[0]
+        killed_at = time.monotonic()
+        group["sim_bridge"].signal_group(9)
+        out, _ = kit_once.communicate(timeout=30.0)
+        elapsed = time.monotonic() - killed_at
+        assert kit_once.returncode == 1
+        assert "FAILURE" in out and ("joint_states" in out or "not available" in out), out
+        assert elapsed < 10.0, f"took {elapsed:.1f} s to notice"
+        for name in ("capture_node", "nerf_node", "executor_node"):
+            assert group[name].running(), f"{name} died with the bridge"
+    finally:
+        group.stop()
+        if "kit_once" in locals() and kit_once.poll() is None:
+            kit_once.kill()
+
+
+if __name__ == "__main__":
+    sys.exit(pytest.main([__file__, "-q"]))
