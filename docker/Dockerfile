@@ -10,6 +10,7 @@ SHELL ["/bin/bash", "-o", "pipefail", "-c"]
 # hadolint ignore=DL3008
 RUN apt-get update \
     && apt-get install -y --no-install-recommends python3-pip python3-opencv python3-yaml \
+        ros-jazzy-ur ros-jazzy-usb-cam \
     && rm -rf /var/lib/apt/lists/*
 RUN pip3 install --no-cache-dir --break-system-packages \
         torch==2.13.0 numpy==1.26.4 pin==4.1.0 example-robot-data==6.0.0 pybullet==3.2.7

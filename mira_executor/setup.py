@@ -21,6 +21,7 @@ setup(
             "oracle_episode = mira_executor.oracle_episode:main",
             "executor_node = mira_executor.executor_node:main",
             "kit_once = mira_executor.kit_once:main",
+            "ur_io_adapter = mira_executor.ur_io_adapter:main",
         ],
     },
 )

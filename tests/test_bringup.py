@@ -113,6 +113,17 @@ def test_compose_services_run_executables_and_files_that_exist():
     assert dockerfile.startswith("#") and "FROM ros:jazzy" in dockerfile
 
 
+def test_real_cell_compose_launches_an_installed_launch_file():
+    compose = yaml.safe_load((ROOT / "docker/compose.real.yaml").read_text())
+    (service,) = compose["services"].values()
+    command = service["command"]
+    assert command[:3] == ["ros2", "launch", "mira_bringup"]
+    from ament_index_python.packages import get_package_share_directory
+
+    assert (Path(get_package_share_directory("mira_bringup")) / "launch" / command[3]).is_file()
+    assert any(arg.startswith("robot_ip:=") for arg in command)
+
+
 def test_launch_file_uses_the_same_node_lists():
     source = (ROOT / "ros2_ws/src/mira_bringup/launch/sim_cell.launch.py").read_text()
     tree = ast.parse(source)

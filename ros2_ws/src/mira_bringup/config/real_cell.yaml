@@ -1,0 +1,16 @@
+# Overrides of cell.yaml for the real UR5 cell. Measure these on your cell.
+capture_node:
+  ros__parameters:
+    # Hand-eye calibration: the camera's optical frame in tool0, [x, y, z, roll, pitch, yaw] (m, rad).
+    T_flange_camera_xyz_rpy: [0.0, -0.10, 0.0, 0.0, 0.0, 0.0]
+    speed_fraction: 0.3          # slower than in simulation near people
+executor_node:
+  ros__parameters:
+    pose_source: policy
+    T_flange_tip_xyz_rpy: [0.0, 0.0, 0.10, 0.0, 0.0, 0.0]   # measured cup tip
+ur_io_adapter:
+  ros__parameters:
+    valve_pin: 0                 # standard digital output wired to the vacuum valve
+    sensor_pin: 0                # standard digital input of the vacuum switch
+    sensor_active_high: true
+    set_io_timeout_s: 2.0
