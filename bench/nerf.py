@@ -62,6 +62,18 @@ def main() -> None:
     gt_hit = gt_depth < np.array([v.far_m for v in views])[:, None, None] - 1e-4
     table_id = 0  # the first body built
     obj = gt_hit & (gt_seg > table_id)
+    # "Workspace": ground-truth surface points inside the field's box (the table reaches beyond it).
+    box = FitConfig().field.box
+    in_box = np.zeros_like(gt_hit)
+    for i, v in enumerate(views):
+        h, w = gt_depth[i].shape
+        uu, vv = np.meshgrid(np.arange(w), np.arange(h))
+        R, t = v.T_base_view[:3, :3], v.T_base_view[:3, 3]
+        local = np.stack([(uu - v.cx) * v.pixel_size_m, (vv - v.cy) * v.pixel_size_m, gt_depth[i]], -1)
+        pts = local @ R.T + t
+        in_box[i] = np.all((pts > np.array(box.lo) + 1e-3) & (pts < np.array(box.hi) - 1e-3), axis=-1)
+    gt_hit &= in_box
+    obj &= in_box
 
     rows, result = [], {}
     for budget in args.fit_seconds:

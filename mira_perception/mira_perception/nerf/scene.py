@@ -1,0 +1,93 @@
+"""A fitted scene: renders orthographic views and perspective cameras, RGB and depth.
+
+Empty pixels: where the field's accumulated opacity stays below 0.5 (the ray leaves the box
+without meeting a surface) ``mask`` is False, ``depth`` is NaN, and ``rgb`` shows the learnt
+background seen past the box.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from mira_common.camera import CameraIntrinsics
+from mira_common.views import OrthographicView
+from mira_perception.nerf.field import RadianceField
+from mira_perception.nerf.occupancy import OccupancyGrid
+from mira_perception.nerf.rays import RayBundle, orthographic_rays, perspective_rays
+from mira_perception.nerf.rendering import render_rays
+
+
+@dataclass
+class SceneRender:
+    rgb: np.ndarray  # (V, H, W, 3) float32 in [0, 1]
+    depth_m: np.ndarray  # (V, H, W) float32; orthographic: along d from the view plane; perspective: z-depth
+    mask: np.ndarray  # (V, H, W) bool: a surface was hit (opacity >= 0.5)
+    opacity: np.ndarray  # (V, H, W) float32
+
+    def rgb_uint8(self) -> np.ndarray:
+        return np.clip(np.round(self.rgb * 255.0), 0, 255).astype(np.uint8)
+
+
+class Scene:
+    def __init__(self, field: RadianceField, occupancy: OccupancyGrid, step_per_voxel: float = 1.0) -> None:
+        # Rendering marches one voxel per step by default: the median depth is solved inside
+        # the crossing step, so a coarser step than training's costs little depth accuracy.
+        self.field = field
+        self.occupancy = occupancy
+        self.step_per_voxel = step_per_voxel
+
+    @property
+    def device(self) -> torch.device:
+        return self.field.lo.device
+
+    @property
+    def step_m(self) -> float:
+        return self.step_per_voxel * self.field.voxel_size_m
+
+    def _render(
+        self, bundles: list[RayBundle], height: int, width: int, depth: str, chunk: int, step_m: float | None
+    ) -> SceneRender:
+        if depth not in ("median", "expected"):
+            raise ValueError(f"depth must be 'median' or 'expected', got {depth!r}")
+        v = len(bundles)
+        if v == 0:
+            e = np.zeros((0, height, width), np.float32)
+            return SceneRender(np.zeros((0, height, width, 3), np.float32), e, e.astype(bool), e)
+        rays = RayBundle.cat(bundles).to(self.device)
+        out = render_rays(self.field, self.occupancy, rays, step_m or self.step_m, chunk=chunk)
+        d = out.depth_median if depth == "median" else out.depth_expected
+        shape = (v, height, width)
+        return SceneRender(
+            rgb=out.rgb.clamp(0, 1).reshape(*shape, 3).cpu().numpy(),
+            depth_m=d.reshape(shape).cpu().numpy(),
+            mask=(out.opacity >= 0.5).reshape(shape).cpu().numpy(),
+            opacity=out.opacity.reshape(shape).cpu().numpy(),
+        )
+
+    def render_orthographic(
+        self, views: list[OrthographicView], depth: str = "median", chunk: int = 65536, step_m: float | None = None
+    ) -> SceneRender:
+        """Render views of one size together (rays of all views share chunks)."""
+        sizes = {(vw.height, vw.width) for vw in views}
+        if len(sizes) > 1:
+            raise ValueError(f"views must share one image size, got {sorted(sizes)}")
+        h, w = sizes.pop() if sizes else (0, 0)
+        return self._render([orthographic_rays(vw) for vw in views], h, w, depth, chunk, step_m)
+
+    def render_perspective(
+        self,
+        T_base_camera: np.ndarray,
+        intrinsics: CameraIntrinsics,
+        near_m: float = 0.02,
+        far_m: float = 5.0,
+        depth: str = "median",
+        chunk: int = 65536,
+        step_m: float | None = None,
+    ) -> SceneRender:
+        """Render (V, 4, 4) (or one 4x4) camera poses with shared intrinsics; depth is z-depth."""
+        T = np.asarray(T_base_camera, dtype=float).reshape(-1, 4, 4)
+        bundles = [perspective_rays(t, intrinsics, near_m, far_m) for t in T]
+        return self._render(bundles, intrinsics.height, intrinsics.width, depth, chunk, step_m)

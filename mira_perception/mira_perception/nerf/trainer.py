@@ -1,0 +1,170 @@
+"""Fitting a radiance field to a capture set under an iteration and a wall-time budget."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+import torch
+
+from mira_common.capture_set import CaptureSet
+from mira_perception.nerf.field import FieldConfig, RadianceField
+from mira_perception.nerf.occupancy import OccupancyGrid
+from mira_perception.nerf.rays import RayBundle, perspective_rays
+from mira_perception.nerf.rendering import render_samples
+from mira_perception.nerf.sampler import sample_rays
+from mira_perception.nerf.scene import Scene
+
+# progress(iteration, loss, psnr_db, elapsed_s)
+ProgressFn = Callable[[int, float, float, float], None]
+
+
+@dataclass
+class FitConfig:
+    field: FieldConfig = field(default_factory=FieldConfig)
+    device: str | None = None  # None: CUDA when available, else CPU
+    time_budget_s: float = 60.0
+    max_iterations: int = 100_000
+    image_scale: float = 0.5  # training images are area-downsampled by this factor
+    batch_rays: int = 4096
+    warmup_batch_rays: int = 1024  # before the occupancy grid has pruned anything every ray is long
+    # Coarse to fine: (fraction of the budget elapsed, voxel size m); the first entry starts at 0.
+    voxel_schedule: tuple[tuple[float, float], ...] = ((0.0, 0.016), (0.15, 0.008), (0.4, 0.004))
+    step_per_voxel: float = 0.5  # ray-marching step as a fraction of the current voxel size
+    render_step_per_voxel: float = 1.0  # the fitted Scene's default step
+    lr_grid: float = 0.04
+    lr_basis: float = 0.005
+    adam_eps: float = 1e-15  # tiny density gradients stall at 1e-8 (NERF_CPU_NOTES)
+    occupancy_cell_m: float = 0.008
+    occupancy_warmup_iters: int = 16
+    occupancy_every: int = 16
+    occupancy_opacity: float = 1e-2  # prune cells less opaque than this over one step
+    min_transmittance: float = 1e-4  # samples behind this get neither evaluation nor gradient
+    near_m: float = 0.02
+    far_m: float = 5.0
+    progress_every: int = 25
+    seed: int = 0
+
+
+@dataclass
+class FitStats:
+    iterations: int
+    elapsed_s: float
+    final_loss: float
+    final_psnr_db: float  # on the last training batches (smoothed)
+    occupancy_fraction: float
+    samples_per_s: float
+    device: str
+    history: list[tuple[int, float, float, float]] = field(default_factory=list)  # (it, elapsed, loss, psnr)
+
+
+def _check_capture_set(capture_set: CaptureSet) -> None:
+    if not isinstance(capture_set, CaptureSet):
+        raise ValueError(f"expected a CaptureSet, got {type(capture_set).__name__}")
+    capture_set.validate()  # empty set, image/intrinsics mismatch, non-finite or non-rigid poses
+
+
+def _training_rays(
+    capture_set: CaptureSet, scale: float, near_m: float, far_m: float
+) -> tuple[RayBundle, torch.Tensor]:
+    k = capture_set.intrinsics if scale == 1.0 else capture_set.intrinsics.scaled(scale)
+    bundles, colors = [], []
+    for image, T in zip(capture_set.images, capture_set.T_base_camera):
+        if scale != 1.0:
+            image = cv2.resize(image, (k.width, k.height), interpolation=cv2.INTER_AREA)
+        bundles.append(perspective_rays(T, k, near_m, far_m))
+        colors.append(torch.from_numpy(image.reshape(-1, 3).astype(np.float32) / 255.0))
+    return RayBundle.cat(bundles), torch.cat(colors)
+
+
+def resolve_device(device: str | None) -> torch.device:
+    if device is None:
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device)
+
+
+def fit_scene(
+    capture_set: CaptureSet, config: FitConfig | None = None, progress: ProgressFn | None = None
+) -> tuple[Scene, FitStats]:
+    """Fit a field to the posed images; stops at ``max_iterations`` or ``time_budget_s``."""
+    config = config or FitConfig()
+    _check_capture_set(capture_set)
+    if not (config.time_budget_s > 0 and config.max_iterations > 0 and config.batch_rays > 0):
+        raise ValueError("time budget, iteration budget and batch size must be positive")
+    if not (0 < config.image_scale <= 1.0):
+        raise ValueError(f"image_scale must be in (0, 1], got {config.image_scale}")
+    schedule = sorted(config.voxel_schedule)
+    if not schedule or schedule[0][0] != 0.0:
+        raise ValueError("voxel_schedule must start at fraction 0.0")
+    start = time.perf_counter()
+    device = resolve_device(config.device)
+    gen = torch.Generator(device="cpu").manual_seed(config.seed)
+    dev_gen = torch.Generator(device=device).manual_seed(config.seed)
+
+    rays, target = _training_rays(capture_set, config.image_scale, config.near_m, config.far_m)
+    rays, target = rays.to(device), target.to(device)
+    n_rays = len(rays)
+
+    field_model = RadianceField(config.field, schedule[0][1], generator=gen).to(device)
+    occupancy = OccupancyGrid(config.field.box, config.occupancy_cell_m, device)
+    stage = 0
+
+    def make_optimizer() -> torch.optim.Optimizer:
+        groups = field_model.parameter_groups(config.lr_grid, config.lr_basis)
+        return torch.optim.Adam(groups, eps=config.adam_eps, betas=(0.9, 0.99))
+
+    optimizer = make_optimizer()
+    history: list[tuple[int, float, float, float]] = []
+    it, total_samples, loss_ema = 0, 0, None
+    elapsed = 0.0
+    while it < config.max_iterations:
+        elapsed = time.perf_counter() - start
+        if elapsed >= config.time_budget_s:
+            break
+        frac = max(elapsed / config.time_budget_s, it / config.max_iterations)
+        if stage + 1 < len(schedule) and frac >= schedule[stage + 1][0]:
+            stage += 1
+            field_model.upsample(schedule[stage][1])
+            optimizer = make_optimizer()
+        step_m = config.step_per_voxel * field_model.voxel_size_m
+
+        n_batch = config.warmup_batch_rays if it < 2 * config.occupancy_warmup_iters else config.batch_rays
+        idx = torch.randint(0, n_rays, (n_batch,), device=device, generator=dev_gen)
+        batch = rays[idx]
+        samples = sample_rays(batch, field_model.box, occupancy, step_m, jitter=True, generator=dev_gen)
+        out = render_samples(field_model, samples, config.min_transmittance, with_depth=False)
+        loss = torch.mean((out.rgb - target[idx]) ** 2)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        it += 1
+        total_samples += out.samples
+
+        if it >= config.occupancy_warmup_iters and it % config.occupancy_every == 0:
+            occupancy.update(field_model.density_on_grid, step_m, config.occupancy_opacity)
+        lv = float(loss.detach())
+        loss_ema = lv if loss_ema is None else 0.9 * loss_ema + 0.1 * lv
+        if it % config.progress_every == 0 or it == 1:
+            psnr = -10.0 * math.log10(max(loss_ema, 1e-12))
+            history.append((it, time.perf_counter() - start, loss_ema, psnr))
+            if progress is not None:
+                progress(it, loss_ema, psnr, time.perf_counter() - start)
+
+    elapsed = time.perf_counter() - start
+    final = loss_ema if loss_ema is not None else float("nan")
+    stats = FitStats(
+        iterations=it,
+        elapsed_s=elapsed,
+        final_loss=final,
+        final_psnr_db=-10.0 * math.log10(max(final, 1e-12)) if loss_ema is not None else float("nan"),
+        occupancy_fraction=occupancy.fraction,
+        samples_per_s=total_samples / max(elapsed, 1e-9),
+        device=str(device),
+        history=history,
+    )
+    field_model.eval()
+    return Scene(field_model, occupancy, step_per_voxel=config.render_step_per_voxel), stats

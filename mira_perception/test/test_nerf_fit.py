@@ -1,0 +1,86 @@
+"""Fitting on a small pybullet tabletop, and input validation."""
+
+import nerf_sim_scene
+import numpy as np
+import pytest
+
+from mira_common.camera import CameraIntrinsics
+from mira_common.capture_set import CaptureSet
+from mira_common.views import orthographic_view
+from mira_perception.nerf import FitConfig, fit_scene
+
+SMALL = CameraIntrinsics().scaled(0.25)  # 160 x 120
+# Measured on this 2-core machine: 97 iterations reached 25.8 dB held-out, 65 reached 21.0;
+# the unfitted field renders ~16 dB.
+MIN_HELDOUT_PSNR_DB = 22.0
+
+
+def _psnr(a: np.ndarray, b: np.ndarray) -> float:
+    return float(-10 * np.log10(np.mean((a.astype(float) / 255 - b.astype(float) / 255) ** 2)))
+
+
+@pytest.fixture(scope="module")
+def small_scene():
+    cid = nerf_sim_scene.build_scene()
+    train = nerf_sim_scene.capture(cid, nerf_sim_scene.ring_poses(30), SMALL)
+    held = nerf_sim_scene.capture(cid, nerf_sim_scene.ring_poses(3, phase=0.5), SMALL)
+    return train, held
+
+
+def test_small_fit_converges(small_scene):
+    train, held = small_scene
+    seen = []
+    # An iteration budget (with a time cap) keeps the test meaningful when other jobs load the cores.
+    cfg = FitConfig(max_iterations=100, time_budget_s=45.0, image_scale=1.0, progress_every=10)
+    scene, stats = fit_scene(train, cfg, progress=lambda it, loss, psnr, t: seen.append((it, loss, psnr, t)))
+    assert stats.iterations > 10 and stats.elapsed_s < 45.0 + 10.0
+    assert seen and seen[-1][0] <= stats.iterations and all(np.isfinite(s[1]) for s in seen)
+    r = scene.render_perspective(held.T_base_camera, held.intrinsics)
+    psnr = np.mean([_psnr(a, b) for a, b in zip(r.rgb_uint8(), held.images)])
+    print(f"held-out PSNR {psnr:.2f} dB after {stats.iterations} iterations, {stats.elapsed_s:.1f} s")
+    assert psnr > MIN_HELDOUT_PSNR_DB
+    assert 0.0 < stats.occupancy_fraction < 0.5  # empty space was pruned
+    # Top-down orthographic depth around the ring centre: mostly the table top (z = 0), 0.5 m away.
+    view = orthographic_view(0.0, 0.0, width=20, height=10, pixel_size_m=0.01, standoff_m=0.5)
+    depth = scene.render_orthographic([view]).depth_m
+    assert abs(np.nanmedian(depth) - 0.5) < 0.02  # 12 mm measured after 78 iterations: coarse geometry only
+
+
+def test_iteration_budget_is_respected(small_scene):
+    train, _ = small_scene
+    _, stats = fit_scene(train, FitConfig(max_iterations=3, image_scale=1.0))
+    assert stats.iterations == 3
+
+
+def _good() -> CaptureSet:
+    k = CameraIntrinsics(16, 12, 10.0, 10.0, 8.0, 6.0)
+    return CaptureSet(
+        images=[np.zeros((12, 16, 3), np.uint8)] * 2, T_base_camera=np.stack([np.eye(4)] * 2), intrinsics=k
+    )
+
+
+def test_empty_capture_set_is_rejected():
+    cs = CaptureSet(images=[], T_base_camera=np.zeros((0, 4, 4)), intrinsics=CameraIntrinsics())
+    with pytest.raises(ValueError, match="empty"):
+        fit_scene(cs, FitConfig(max_iterations=1))
+
+
+def test_nan_pose_is_rejected():
+    cs = _good()
+    cs.T_base_camera[1, 0, 3] = np.nan
+    with pytest.raises(ValueError, match="not finite"):
+        fit_scene(cs, FitConfig(max_iterations=1))
+
+
+def test_mismatched_intrinsics_are_rejected():
+    cs = _good()
+    cs.intrinsics = CameraIntrinsics(32, 24, 10.0, 10.0, 16.0, 12.0)
+    with pytest.raises(ValueError, match="does not match intrinsics"):
+        fit_scene(cs, FitConfig(max_iterations=1))
+
+
+def test_bad_config_is_rejected():
+    with pytest.raises(ValueError, match="image_scale"):
+        fit_scene(_good(), FitConfig(image_scale=0.0))
+    with pytest.raises(ValueError, match="voxel_schedule"):
+        fit_scene(_good(), FitConfig(voxel_schedule=((0.5, 0.01),)))

@@ -1,0 +1,137 @@
+"""Rays, volume rendering and depth on analytic fields (fast, CPU)."""
+
+import numpy as np
+import pytest
+import torch
+
+from mira_common.camera import CameraIntrinsics
+from mira_common.frames import look_at_rotation, make_transform
+from mira_common.views import orthographic_view
+from mira_perception.nerf import Box, FieldConfig, OccupancyGrid, RadianceField, Scene
+from mira_perception.nerf.rays import RayBundle, intersect_box, orthographic_rays, perspective_rays
+
+SURFACE_Z_M = 0.05
+
+
+def test_orthographic_rays_are_parallel_and_start_on_the_view_plane():
+    view = orthographic_view(np.deg2rad(20), np.deg2rad(-30), width=40, height=20)
+    rays = orthographic_rays(view)
+    d = view.T_base_view[:3, 2]
+    assert torch.allclose(rays.directions, torch.tensor(d, dtype=torch.float32).expand(len(rays), 3), atol=1e-6)
+    offsets = rays.origins.double().numpy() - view.T_base_view[:3, 3]
+    assert np.abs(offsets @ d).max() < 1e-6
+    # Pixel (u, v) = (3, 5) is row 5, column 3 and lands where OrthographicView says.
+    o = rays.origins[5 * view.width + 3].double().numpy()
+    assert np.allclose(o, view.pixel_to_point(3, 5, 0.0), atol=1e-6)
+
+
+def test_perspective_rays_reproject_to_their_pixels():
+    k = CameraIntrinsics(64, 48, 50.0, 52.0, 31.0, 23.5)
+    eye = np.array([0.3, -0.2, 0.5])
+    T = make_transform(look_at_rotation(eye, (0.5, 0.0, 0.0)), eye)
+    rays = perspective_rays(T, k)
+    pts = rays.origins.double().numpy() + 0.7 * rays.directions.double().numpy()
+    cam = (pts - T[:3, 3]) @ T[:3, :3]
+    assert np.allclose(cam[:, 2], 0.7, atol=1e-5)  # t is z-depth
+    uv = k.project(cam)
+    u, v = np.meshgrid(np.arange(k.width), np.arange(k.height))
+    assert np.allclose(uv, np.column_stack([u.ravel(), v.ravel()]), atol=1e-3)
+
+
+def test_box_intersection():
+    rays = RayBundle(
+        torch.tensor([[0.5, 0.0, 1.0], [0.5, 0.0, 1.0], [2.0, 0.0, 1.0]]),
+        torch.tensor([[0.0, 0.0, -1.0], [0.0, 0.0, -2.0], [0.0, 0.0, -1.0]]),
+        torch.zeros(3),
+        torch.full((3,), 10.0),
+    )
+    t0, t1 = intersect_box(rays, Box())
+    assert torch.allclose(t0[:2], torch.tensor([0.7, 0.35])) and torch.allclose(t1[:2], torch.tensor([1.02, 0.51]))
+    assert t1[2] <= t0[2]  # misses
+
+
+def _slab_field() -> RadianceField:
+    """Opaque below z = SURFACE_Z_M (between grid points 35 and 36 of a 2 mm grid), empty above;
+    colour varies with x and y so images have content."""
+    field = RadianceField(FieldConfig(), voxel_size_m=0.002, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        for p in [*field.density_planes, *field.color_planes]:
+            p.zero_()
+        for line in [*field.density_lines, *field.color_lines]:
+            line.zero_()
+        field.density_planes[0][0, 0] = 1.0  # xy plane x z line
+        z = torch.linspace(field.box.lo[2], field.box.hi[2], field.density_lines[0].shape[2])
+        field.density_lines[0][0, 0, :, 0] = torch.where(z <= SURFACE_Z_M + 1e-6, 40.0, -40.0)
+        g = torch.Generator().manual_seed(1)
+        field.color_planes[0].copy_(torch.randn(field.color_planes[0].shape, generator=g) * 3.0)
+        field.color_lines[0].fill_(1.0)
+    return field
+
+
+def _scene(field: RadianceField) -> Scene:
+    occ = OccupancyGrid(field.box, 0.008)
+    occ.update(field.density_on_grid, 0.001, 1e-2)
+    return Scene(field, occ, step_per_voxel=0.5)  # 1 mm steps: the expected depth is not interpolated
+
+
+def test_density_on_grid_matches_pointwise_density():
+    field = _slab_field()
+    grid = field.density_on_grid((6, 10, 16))
+    lo, size = np.array(field.box.lo), field.box.size
+    idx = np.array([[1, 2, 3], [5, 9, 0], [3, 4, 4], [0, 0, 15]])
+    pts = lo + (idx + 0.5) / np.array([6, 10, 16]) * size
+    pointwise = field.density(torch.tensor(pts, dtype=torch.float32))
+    assert torch.allclose(grid[tuple(idx.T)], pointwise, rtol=1e-4, atol=1e-3)
+
+
+@pytest.mark.parametrize("estimator", ["median", "expected"])
+def test_depth_of_a_plane(estimator):
+    scene = _scene(_slab_field())
+    # The surface is where the interpolated density rises, within one 2 mm voxel above z = 0.05.
+    view = orthographic_view(0.0, 0.0, width=32, height=16, pixel_size_m=0.01, standoff_m=0.5)
+    r = scene.render_orthographic([view], depth=estimator)
+    assert r.mask.all()
+    surface_depth = 0.5 - SURFACE_Z_M
+    assert np.abs(r.depth_m - (surface_depth - 0.001)).max() < 0.0015
+    # Tilted: depth along the ray is the slant distance to the plane.
+    tilt = np.deg2rad(30)
+    view_t = orthographic_view(tilt, 0.0, width=32, height=16, pixel_size_m=0.005, standoff_m=0.5)
+    r_t = scene.render_orthographic([view_t], depth=estimator)
+    rays = orthographic_rays(view_t)
+    o_z, d_z = rays.origins[:, 2].double().numpy(), rays.directions[:, 2].double().numpy()
+    expected = ((SURFACE_Z_M + 0.001 - o_z) / d_z).reshape(r_t.depth_m.shape)
+    assert r_t.mask.all() and np.abs(r_t.depth_m - expected).max() < 0.0015 / np.cos(tilt)
+    # Perspective camera looking straight down from 0.4 m: z-depth is uniform.
+    k = CameraIntrinsics(32, 24, 30.0, 30.0, 15.5, 11.5)
+    eye = np.array([0.5, 0.0, 0.4])
+    T = make_transform(look_at_rotation(eye, (0.5, 0.0, 0.0), up_hint=(1.0, 0.0, 0.0)), eye)
+    rp = scene.render_perspective(T, k, depth=estimator)
+    assert np.abs(rp.depth_m - (0.4 - SURFACE_Z_M - 0.001)).max() < 0.0015
+
+
+def test_empty_space_has_nan_depth_and_no_mask():
+    field = _slab_field()
+    scene = _scene(field)
+    # A view whose rays run parallel to the table above it meets nothing.
+    R = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # d = +x
+    from mira_common.views import OrthographicView
+
+    view = OrthographicView(make_transform(R, (0.0, 0.0, 0.2)), width=16, height=8, pixel_size_m=0.005)
+    r = scene.render_orthographic([view])
+    assert not r.mask.any() and np.isnan(r.depth_m).all()
+
+
+def test_orthographic_shift_moves_the_image_by_whole_pixels():
+    scene = _scene(_slab_field())
+    base = orthographic_view(np.deg2rad(10), np.deg2rad(-15), width=48, height=32, pixel_size_m=0.004)
+    du, dv = 3, 2
+    T = base.T_base_view.copy()
+    T[:3, 3] += base.pixel_size_m * (du * T[:3, 0] + dv * T[:3, 1])  # same rays as cx, cy moved by -du, -dv
+    from dataclasses import replace
+
+    shifted = replace(base, T_base_view=T)
+    r = scene.render_orthographic([base, shifted])
+    a, b = r.rgb[0], r.rgb[1]
+    assert a.std() > 0.05  # the image has content
+    assert np.abs(b[:-dv, :-du] - a[dv:, du:]).max() < 2e-3
+    assert np.abs(r.depth_m[1][:-dv, :-du] - r.depth_m[0][dv:, du:]).max() < 1e-4
