@@ -12,7 +12,8 @@ import pytest
 
 # Before rclpy is imported anywhere: stay on localhost, on a domain of this run's own.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randint(101, 160)))
+# (env.sh's per-checkout domain is for interactive use; a test run never shares it.)
+os.environ["ROS_DOMAIN_ID"] = os.environ.get("MIRA_TEST_DOMAIN_ID", str(random.SystemRandom().randint(101, 160)))
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import rclpy

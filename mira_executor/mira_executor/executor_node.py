@@ -25,7 +25,7 @@ from mira_common.ros_conversions import pose_to_msg, transform_from_msg, transfo
 from mira_common.service_call import ServiceError, call_service
 from mira_common.suction_primitive import SuctionPrimitiveConfig, plan_suction_primitive
 from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner
-from mira_executor.safety import SafetyConfig, check_waypoints
+from mira_executor.safety import SafetyConfig, check_speeds, check_waypoints, planning_config
 from mira_interfaces.action import Capture, ExecutePickPlace, FitScene, Kit
 from mira_interfaces.srv import GetOraclePoses, QueryPick, QueryPlace
 
@@ -57,7 +57,24 @@ class ExecutorNode(Node):
             raise ValueError(f"pose_source must be 'policy' or 'oracle', got {self.pose_source!r}")
         self.arm = ArmClient(self)
         self.suction = SuctionClient(self)
-        self.runner = SuctionPrimitiveRunner(self, self.arm, self.suction, self.T_flange_tip)
+        speeds = {
+            "transfer": p("speeds.transfer_fraction", 0.5).value,
+            "linear": p("speeds.linear_fraction", 0.15).value,
+            "contact": p("speeds.contact_fraction", 0.05).value,
+        }
+        problems = check_speeds(speeds, self.safety)
+        if problems:
+            raise ValueError("; ".join(problems))
+        self.runner = SuctionPrimitiveRunner(
+            self,
+            self.arm,
+            self.suction,
+            self.T_flange_tip,
+            transfer_speed=speeds["transfer"],
+            linear_speed=speeds["linear"],
+            contact_speed=speeds["contact"],
+            planning=planning_config(self.safety),
+        )
         self.group = ReentrantCallbackGroup()
         self.pick_client = self.create_client(QueryPick, "/mira/query_pick", callback_group=self.group)
         self.place_client = self.create_client(QueryPlace, "/mira/query_place", callback_group=self.group)

@@ -50,7 +50,7 @@ class OracleEpisodes(Node):
         if not reset.success:
             record["message"] = f"reset refused: {reset.message}"
             return record
-        oracle = call_service(self.oracle_client, GetOraclePoses.Request(), 10.0)
+        oracle = call_service(self.oracle_client, GetOraclePoses.Request(), 30.0)
         if not oracle.success:
             record["message"] = f"oracle refused: {oracle.message}"
             return record

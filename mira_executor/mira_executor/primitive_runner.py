@@ -21,13 +21,10 @@ from std_msgs.msg import Bool
 from std_srvs.srv import SetBool
 
 from mira_common.arm_client import ArmClient
-from mira_common.frames import make_transform
+from mira_common.primitive_planning import PrimitivePlanner, PrimitivePlanningConfig, PrimitivePlanningError
 from mira_common.service_call import ServiceError, call_service
 from mira_common.suction_primitive import Waypoint
 from mira_common.ur5 import UR5Model
-
-# Straight tool moves are split into IK steps of this length so the tip stays on the line.
-LINE_STEP_M = 0.01
 
 
 @dataclass
@@ -78,15 +75,6 @@ class SuctionClient:
         return bool(response.success), response.message
 
 
-def straight_line(T_from: np.ndarray, T_to: np.ndarray, step_m: float = LINE_STEP_M) -> list[np.ndarray]:
-    """Poses along the segment from T_from to T_to (same orientation as T_to), excluding T_from."""
-    distance = float(np.linalg.norm(T_to[:3, 3] - T_from[:3, 3]))
-    n = max(1, int(np.ceil(distance / step_m)))
-    return [
-        make_transform(T_to[:3, :3], T_from[:3, 3] + (T_to[:3, 3] - T_from[:3, 3]) * k / n) for k in range(1, n + 1)
-    ]
-
-
 class SuctionPrimitiveRunner:
     def __init__(
         self,
@@ -98,6 +86,7 @@ class SuctionPrimitiveRunner:
         transfer_speed: float = 0.5,
         linear_speed: float = 0.15,
         contact_speed: float = 0.05,
+        planning: PrimitivePlanningConfig | None = None,
     ) -> None:
         self.node = node
         self.arm = arm
@@ -107,32 +96,17 @@ class SuctionPrimitiveRunner:
         self.transfer_speed = transfer_speed
         self.linear_speed = linear_speed
         self.contact_speed = contact_speed
+        # The same planner the sim's oracle checks its answers with (mira_common.primitive_planning).
+        self.planner = PrimitivePlanner(self.model, T_flange_tip, planning)
 
     def solve(self, waypoints: list[Waypoint], q_start: np.ndarray) -> tuple[list[list[np.ndarray]], str]:
-        """IK for every waypoint (as dense joint paths), seeded along the way; '' or the reason it fails."""
-        paths: list[list[np.ndarray]] = []
-        q = q_start
-        T_prev = self.model.fk(q_start, self.T_flange_tip)
-        for wp in waypoints:
-            targets = straight_line(T_prev, wp.T_base_tip) if wp.linear else [wp.T_base_tip]
-            path = []
-            for T in targets:
-                sol = self.model.solve_ik(T, q, self.T_flange_tip)
-                if not sol.success:
-                    return (
-                        paths,
-                        f"waypoint '{wp.name}' at {np.round(wp.T_base_tip[:3, 3], 3).tolist()} m: {sol.message}",
-                    )
-                q = sol.q
-                path.append(q)
-            if (
-                wp.linear
-                and np.abs(np.diff(np.vstack([paths[-1][-1] if paths else q_start, *path]), axis=0)).max() > 0.3
-            ):
-                return paths, f"waypoint '{wp.name}': the straight move needs a large joint flip (IK branch change)"
-            paths.append(path)
-            T_prev = wp.T_base_tip
-        return paths, ""
+        """Joint paths for every waypoint (dense along straight moves) from ``q_start``, by the shared
+        primitive planner; ([], reason) when any part of the primitive cannot be executed."""
+        try:
+            plan = self.planner.solve(waypoints, q_start)
+        except PrimitivePlanningError as exc:
+            return [], str(exc)
+        return [list(path) for path in plan.paths], ""
 
     def run(self, waypoints: list[Waypoint], progress: Callable[[str], None] | None = None) -> PrimitiveResult:
         t_start = time.monotonic()

@@ -1,8 +1,10 @@
-"""Safety checks on a planned primitive, before anything moves.
+"""Safety checks on a primitive, before anything moves.
 
-A plan is refused whole, with every reason, when a waypoint leaves the configured workspace
-box, the tip or any arm link comes closer to the table than its margin, a joint path leaves
-the joint limits, or the requested speeds exceed the joint velocity limits.
+Here: every tip waypoint inside the configured workspace box and above the table by its
+margin, and speeds within the joint velocity limits. The joint paths themselves (joint
+limits, every arm link above the table by ``link_table_margin_m``, no branch flips) are
+checked by the shared primitive planner, configured from the same SafetyConfig
+(``planning_config``), so there is one implementation of each check.
 """
 
 from __future__ import annotations
@@ -11,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mira_common.primitive_planning import PrimitivePlanningConfig
 from mira_common.suction_primitive import Waypoint
-from mira_common.ur5 import UR5_JOINT_NAMES, UR5Model
 
 
 @dataclass(frozen=True)
@@ -23,7 +25,6 @@ class SafetyConfig:
     table_z_m: float = 0.0
     tip_table_margin_m: float = 0.003  # the cup may touch parts lying on the table, not the table
     link_table_margin_m: float = 0.03  # every arm link origin stays this far above the table
-    joint_limit_margin_rad: float = 0.01
     max_speed_fraction: float = 1.0  # of each joint's velocity limit
 
     @classmethod
@@ -31,6 +32,19 @@ class SafetyConfig:
         if len(box_min) != 3 or len(box_max) != 3 or np.any(np.asarray(box_min) >= np.asarray(box_max)):
             raise ValueError(f"workspace box needs min < max in x, y, z; got {box_min} .. {box_max}")
         return cls(box_min_m=tuple(box_min), box_max_m=tuple(box_max), **kwargs)
+
+
+def planning_config(config: SafetyConfig) -> PrimitivePlanningConfig:
+    """The shared planner's settings that enforce this safety config on the joint paths."""
+    return PrimitivePlanningConfig(min_link_height_m=config.table_z_m + config.link_table_margin_m)
+
+
+def check_speeds(speed_fractions: dict[str, float], config: SafetyConfig) -> list[str]:
+    return [
+        f"{name} speed {value:.2f} of the joint velocity limits exceeds {config.max_speed_fraction:.2f}"
+        for name, value in speed_fractions.items()
+        if not 0.0 < value <= config.max_speed_fraction
+    ]
 
 
 def check_waypoints(waypoints: list[Waypoint], config: SafetyConfig) -> list[str]:
@@ -50,37 +64,4 @@ def check_waypoints(waypoints: list[Waypoint], config: SafetyConfig) -> list[str
             problems.append(
                 f"{wp.name}: tip {p[2]:.3f} m is below the table margin ({config.table_z_m + config.tip_table_margin_m:.3f} m)"
             )
-    return problems
-
-
-def check_joint_paths(
-    paths: list[list[np.ndarray]], names: list[str], model: UR5Model, config: SafetyConfig, speed_fractions: list[float]
-) -> list[str]:
-    """Reasons the joint paths are unsafe: joint limits, link clearance over the table, speeds."""
-    problems = []
-    for name, path, speed in zip(names, paths, speed_fractions):
-        if speed > config.max_speed_fraction:
-            problems.append(
-                f"{name}: speed {speed:.2f} of the joint velocity limits exceeds {config.max_speed_fraction:.2f}"
-            )
-        for q in path:
-            if not model.within_limits(q, config.joint_limit_margin_rad):
-                bad = [
-                    UR5_JOINT_NAMES[i]
-                    for i in range(6)
-                    if not (
-                        model.lower_limits[i] + config.joint_limit_margin_rad
-                        <= q[i]
-                        <= model.upper_limits[i] - config.joint_limit_margin_rad
-                    )
-                ]
-                problems.append(f"{name}: {', '.join(bad)} within {config.joint_limit_margin_rad} rad of a limit")
-                break
-            low = [(link, z) for link, z in model.link_heights(q) if z < config.table_z_m + config.link_table_margin_m]
-            if low:
-                link, z = low[0]
-                problems.append(
-                    f"{name}: {link} would pass {z - config.table_z_m:.3f} m above the table (margin {config.link_table_margin_m:.3f} m)"
-                )
-                break
     return problems

@@ -4,10 +4,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mira_common.cell_geometry import DEFAULT_T_FLANGE_TIP
 from mira_common.frames import make_transform, rotation_x
+from mira_common.primitive_planning import PrimitivePlanner
 from mira_common.suction_primitive import plan_suction_primitive
 from mira_common.ur5 import HOME_JOINT_POSITIONS, UR5Model
-from mira_executor.safety import SafetyConfig, check_joint_paths, check_waypoints
+from mira_executor.safety import SafetyConfig, check_speeds, check_waypoints, planning_config
 from mira_executor.ur_io import SuctionIOConfig, grasped_from_digital_inputs, valve_request
 
 DOWN = rotation_x(np.pi)
@@ -44,13 +46,14 @@ def test_safety_refuses_waypoints_outside_the_box_or_below_the_table():
     assert any("below the table margin" in p for p in check_waypoints(below, config))
 
 
-def test_safety_refuses_joint_paths_near_limits_or_the_table():
-    model, config = UR5Model(), SafetyConfig()
-    ok = check_joint_paths([[HOME_JOINT_POSITIONS]], ["home"], model, config, [0.5])
-    assert ok == []
-    near_limit = HOME_JOINT_POSITIONS.copy()
-    near_limit[2] = model.upper_limits[2] - 0.001
-    assert "limit" in check_joint_paths([[near_limit]], ["x"], model, config, [0.5])[0]
-    low = HOME_JOINT_POSITIONS + np.array([0.0, 0.9, 0.0, 0.0, 0.0, 0.0])  # shoulder down: the wrist meets the table
-    assert "above the table" in check_joint_paths([[low]], ["x"], model, config, [0.5])[0]
-    assert "speed" in check_joint_paths([[HOME_JOINT_POSITIONS]], ["x"], model, config, [1.5])[0]
+def test_safety_margins_reach_the_shared_planner_and_speeds_are_bounded():
+    model = UR5Model()
+    config = SafetyConfig(link_table_margin_m=0.08)
+    planner = PrimitivePlanner(model, DEFAULT_T_FLANGE_TIP, planning_config(config))
+    low = HOME_JOINT_POSITIONS + np.array([0.0, 0.8, 0.0, 0.0, 0.0, 0.0])  # shoulder down: the wrist nears the table
+    heights = dict(model.link_heights(low))
+    assert min(heights.values()) < 0.08
+    assert "above the table" in planner.configuration_problem(low)
+    assert planner.configuration_problem(HOME_JOINT_POSITIONS) == ""
+    assert check_speeds({"transfer": 0.5}, config) == []
+    assert "exceeds" in check_speeds({"transfer": 1.5}, config)[0]

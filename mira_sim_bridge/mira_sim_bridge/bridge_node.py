@@ -235,16 +235,17 @@ class SimBridge(Node):
     def on_oracle(self, request: GetOraclePoses.Request, response: GetOraclePoses.Response) -> GetOraclePoses.Response:
         try:
             with self.lock:
-                oracle = self.cell.oracle()
+                verified = self.cell.verified_oracle()  # planned and trial-run under the lock
         except (ValueError, RuntimeError) as exc:
             response.success, response.message = False, str(exc)
             return response
+        oracle = verified.poses
         response.success = True
         response.frame_id = BASE_FRAME
         response.pick_pose = pose_to_msg(oracle.T_base_tip_pick)
         response.place_pose = pose_to_msg(oracle.T_base_tip_place)
         response.object_name = oracle.object_name
-        response.message = f"pick and place {oracle.object_name}"
+        response.message = f"pick and place {oracle.object_name}: {verified.message} ({verified.wall_time_s:.2f} s)"
         return response
 
     def on_camera_pose(

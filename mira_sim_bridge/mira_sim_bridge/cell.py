@@ -7,7 +7,9 @@ client id, so several cells can live in one process.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 import pybullet as p
@@ -22,6 +24,12 @@ from mira_sim_bridge.pose_distribution import check_distribution
 from mira_sim_bridge.rendering import Renderer
 from mira_sim_bridge.robot_description import write_cell_robot_urdf
 from mira_sim_bridge.tasks import OraclePoses, Task, TaskEvaluation, make_task
+
+if TYPE_CHECKING:
+    from mira_common.suction_primitive import SuctionPrimitiveConfig
+    from mira_sim_bridge.scripted_execution import VerifiedOracle, WaypointExecutor
+
+Result = TypeVar("Result")
 
 # Table: a thin slab whose top is z = 0, under the workspace and the robot base.
 TABLE_X_M = (-0.35, 0.95)
@@ -299,6 +307,35 @@ class SimCell:
 
     def oracle_candidates(self) -> list[OraclePoses]:
         return self._require_task().oracle_candidates(self.client_id)
+
+    def verified_oracle(
+        self,
+        executor: WaypointExecutor | None = None,
+        primitive: SuctionPrimitiveConfig | None = None,
+        max_candidates: int = 24,
+        max_trials: int = 4,
+    ) -> VerifiedOracle:
+        """The first oracle candidate that the shared primitive planner can execute from here and
+        that solves the task in a trial run from the present state (scripted_execution.verify_oracle)."""
+        from mira_sim_bridge.scripted_execution import verify_oracle  # it drives this cell
+
+        self._require_task()
+        return verify_oracle(self, executor, primitive, max_candidates, max_trials)
+
+    def trial(self, run: Callable[[], Result]) -> Result:
+        """Run ``run()`` (which may step, move and grip), then put the cell back exactly as it was:
+        bodies, joints, contacts (pybullet saveState/restoreState), suction and targets, clock."""
+        saved = (self._q_target.copy(), self._qd_target.copy(), self.suction_on, self._steps)
+        if self._constraint_id is not None:
+            raise RuntimeError("cannot run a trial while a part is held")
+        state = p.saveState(physicsClientId=self.client_id)
+        try:
+            return run()
+        finally:
+            self._release()  # a suction constraint made in the trial is not part of the saved state
+            p.restoreState(stateId=state, physicsClientId=self.client_id)
+            p.removeState(state, physicsClientId=self.client_id)
+            self._q_target, self._qd_target, self.suction_on, self._steps = saved
 
     def object_poses(self) -> dict[str, np.ndarray]:
         return self._require_task().object_poses(self.client_id) if self.task else {}

@@ -1,18 +1,33 @@
-"""In-process execution of suction-primitive waypoints in a SimCell (the oracle's hands, for tests
-and data generation; the ROS executor does the same through the driver interfaces)."""
+"""In-process execution of suction-primitive waypoints in a SimCell (the oracle's hands, for tests,
+data generation and the oracle's trial runs; the ROS executor does the same through the driver).
+
+Both executors get their joint paths from ``mira_common.primitive_planning``; this one only times
+them: smoothstep joint-space moves, straight-line paths followed knot to knot at a tip speed, and
+descents with suction on that stop as soon as the cup grips (as a vacuum gripper's seal sensor
+tells the ROS executor).
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mira_common.frames import make_transform, rotation_about_axis
+from mira_common.primitive_planning import (
+    PrimitiveJointPlan,
+    PrimitivePlanner,
+    PrimitivePlanningConfig,
+    PrimitivePlanningError,
+)
 from mira_common.suction_primitive import SuctionPrimitiveConfig, Waypoint, plan_suction_primitive
-from mira_common.ur5 import HOME_JOINT_POSITIONS, UR5Model
-from mira_sim_bridge.cell import SimCell
-from mira_sim_bridge.tasks import TaskEvaluation
+from mira_common.ur5 import UR5Model
+from mira_sim_bridge.tasks import OraclePoses, TaskEvaluation
+
+if TYPE_CHECKING:
+    from mira_sim_bridge.cell import SimCell
 
 
 @dataclass(frozen=True)
@@ -20,26 +35,10 @@ class ExecutionConfig:
     joint_speed_rad_s: float = 1.0  # largest joint's speed in joint-space moves
     linear_speed_m_s: float = 0.10  # tip speed in straight-line moves
     contact_speed_m_s: float = 0.04  # tip speed in until-contact moves
-    press_after_contact_m: float = 0.001  # keep going this far once the cup touches
+    press_after_contact_m: float = 0.001  # contact moves without suction: keep going this far once touching
     settle_steps: int = 24  # after each waypoint
     suction_steps: int = 24  # after switching suction
     final_settle_s: float = 0.5
-
-
-# Wrist and shoulder variants of home, tried when a joint-space move's IK fails from nearer seeds.
-_SEED_OFFSETS = [
-    np.array(v)
-    for v in (
-        (0.0, 0.0, 0.0, 0.0, 0.0, np.pi),
-        (0.0, 0.0, 0.0, 0.0, 0.0, -np.pi),
-        (0.0, 0.0, 0.0, -0.8, 0.0, 0.0),
-        (0.0, 0.0, 0.0, 0.8, 0.0, 0.0),
-        (0.0, 0.3, -0.5, 0.0, 0.8, 0.0),
-        (0.0, 0.3, -0.5, 0.0, -0.8, 0.0),
-        (0.6, 0.0, 0.0, 0.0, 0.0, 0.0),
-        (-0.6, 0.0, 0.0, 0.0, 0.0, 0.0),
-    )
-]
 
 
 @dataclass(frozen=True)
@@ -50,40 +49,33 @@ class ExecutionResult:
     steps: int
 
 
-def _interpolate_pose(T0: np.ndarray, T1: np.ndarray, s: float) -> np.ndarray:
-    R_rel = T0[:3, :3].T @ T1[:3, :3]
-    angle = float(np.arccos(np.clip((np.trace(R_rel) - 1.0) / 2.0, -1.0, 1.0)))
-    R = T0[:3, :3]
-    if angle > 1e-9:
-        axis = np.array([R_rel[2, 1] - R_rel[1, 2], R_rel[0, 2] - R_rel[2, 0], R_rel[1, 0] - R_rel[0, 1]])
-        if np.linalg.norm(axis) < 1e-9:  # a half turn: any perpendicular axis of the symmetric part
-            axis = np.linalg.eigh(R_rel + np.eye(3))[1][:, -1]
-        R = T0[:3, :3] @ rotation_about_axis(axis, s * angle)
-    return make_transform(R, (1.0 - s) * T0[:3, 3] + s * T1[:3, 3])
-
-
 class WaypointExecutor:
-    def __init__(self, cell: SimCell, model: UR5Model | None = None, config: ExecutionConfig | None = None) -> None:
+    def __init__(
+        self,
+        cell: SimCell,
+        model: UR5Model | None = None,
+        config: ExecutionConfig | None = None,
+        planning: PrimitivePlanningConfig | None = None,
+    ) -> None:
         self.cell = cell
         self.model = model or UR5Model()
         self.config = config or ExecutionConfig()
+        self.planner = PrimitivePlanner(self.model, cell.config.T_flange_tip, planning)
 
-    def _ik(self, T_base_tip: np.ndarray, q_seed: np.ndarray, extra_seeds: bool = False) -> np.ndarray | None:
-        """IK from the seed, then (for joint moves) from home and wrist variants of home; among the
-        solutions the one nearest the seed wins."""
-        seeds = [q_seed, HOME_JOINT_POSITIONS]
-        if extra_seeds:
-            seeds += [HOME_JOINT_POSITIONS + offset for offset in _SEED_OFFSETS]
-        best = None
-        for seed in seeds:
-            solution = self.model.solve_ik(T_base_tip, seed, T_flange_frame=self.cell.config.T_flange_tip)
-            if solution.success:
-                q = solution.q
-                if best is None or np.abs(q - q_seed).max() < np.abs(best - q_seed).max():
-                    best = q
-                if not extra_seeds:
-                    break
-        return best
+    def _ik(self, T_base_tip: np.ndarray, q_seed: np.ndarray) -> np.ndarray | None:
+        """The planner's multi-seed IK for a joint-space goal (None when there is no sane solution)."""
+        return self.planner.solve_joint_goal(T_base_tip, q_seed)[0]
+
+    def plan(self, waypoints: list[Waypoint]) -> PrimitiveJointPlan:
+        """Joint paths from the arm's current targets; raises PrimitivePlanningError."""
+        return self.planner.solve(waypoints, self.cell.joint_targets())
+
+    def feasible(self, waypoints: list[Waypoint]) -> bool:
+        try:
+            self.plan(waypoints)
+        except PrimitivePlanningError:
+            return False
+        return True
 
     def _joint_move(self, q_goal: np.ndarray) -> None:
         cell, hz = self.cell, self.cell.config.physics_hz
@@ -99,58 +91,55 @@ class WaypointExecutor:
             cell.step()
         cell.set_joint_targets(q_goal)
 
-    def _linear_move(self, T_goal: np.ndarray, until_contact: bool) -> str | None:
-        """Straight tip path by IK at every physics step. Returns an error message or None."""
-        cell, hz = self.cell, self.cell.config.physics_hz
-        T0 = self.model.fk(cell.joint_targets(), cell.config.T_flange_tip)
-        distance = float(np.linalg.norm(T_goal[:3, 3] - T0[:3, 3]))
-        speed = self.config.contact_speed_m_s if until_contact else self.config.linear_speed_m_s
-        n = max(1, int(np.ceil(distance / speed * hz)))
-        q = cell.joint_targets()
-        press_steps = int(np.ceil(self.config.press_after_contact_m / speed * hz))
-        contact_at = None
+    def _path_move(self, path: np.ndarray, length_m: float, waypoint: Waypoint) -> str | None:
+        """Follow the straight-line joint path knot to knot at constant tip speed. Descents stop on
+        grip (suction on) or shortly after contact. Returns an error message or None."""
+        cell, cfg, hz = self.cell, self.config, self.cell.config.physics_hz
+        until_contact = waypoint.until_contact
+        gripping = until_contact and waypoint.suction is True
+        if gripping:
+            cell.set_suction(True)
+        speed = cfg.contact_speed_m_s if until_contact else cfg.linear_speed_m_s
+        knots = np.vstack([cell.joint_targets(), path])
+        n = max(1, int(np.ceil(length_m / speed * hz)))
+        press_steps = int(np.ceil(cfg.press_after_contact_m / speed * hz))
+        segments = len(knots) - 1
+        q_prev, contact_at = knots[0], None
         for i in range(1, n + 1):
-            q_next = self._ik(_interpolate_pose(T0, T_goal, i / n), q)
-            if q_next is None:
-                return f"no IK on the straight path at {i}/{n}"
-            cell.set_joint_targets(q_next, (q_next - q) * hz)
-            q = q_next
+            x = i / n * segments
+            k = min(int(x), segments - 1)
+            q = knots[k] + (x - k) * (knots[k + 1] - knots[k])
+            cell.set_joint_targets(q, (q - q_prev) * hz)
+            q_prev = q
             cell.step()
-            if until_contact and contact_at is None and cell.cup_in_contact():
-                contact_at = i
-            if contact_at is not None and i >= contact_at + press_steps:
+            if gripping and cell.grasped_object() is not None:
                 break
-        cell.set_joint_targets(q)
-        if until_contact and contact_at is None:
+            if until_contact and not gripping:
+                if contact_at is None and cell.cup_in_contact():
+                    contact_at = i
+                if contact_at is not None and i >= contact_at + press_steps:
+                    break
+        cell.set_joint_targets(q_prev)
+        if gripping and cell.grasped_object() is None:
+            touched = "touched something but did not grip" if cell.cup_in_contact() else "touched nothing"
+            return f"descended to the end of the overtravel: {touched}"
+        if until_contact and not gripping and contact_at is None:
             return "descended to the end of the overtravel without touching anything"
         return None
 
-    def feasible(self, waypoints: list[Waypoint], max_joint_jump_rad: float = 2.5) -> bool:
-        """Whether every waypoint has an IK solution chained from the current targets, with the
-        upper arm above the shoulder (no reaching under the table) and no huge joint-space jumps."""
-        q = self.cell.joint_targets()
-        for waypoint in waypoints:
-            q_next = self._ik(waypoint.T_base_tip, q, extra_seeds=not (waypoint.linear or waypoint.until_contact))
-            if q_next is None or not (-np.pi < q_next[1] < 0.0):
-                return False
-            if np.abs(q_next - q).max() > max_joint_jump_rad:
-                return False
-            q = q_next
-        return True
-
-    def execute(self, waypoints: list[Waypoint]) -> ExecutionResult:
+    def execute_plan(self, plan: PrimitiveJointPlan) -> ExecutionResult:
         cell, cfg = self.cell, self.config
         start_steps = cell.step_count
-        for k, waypoint in enumerate(waypoints):
+        T_prev = self.model.fk(plan.q_start, cell.config.T_flange_tip)
+        for k, (waypoint, path) in enumerate(zip(plan.waypoints, plan.paths)):
             if waypoint.linear or waypoint.until_contact:
-                error = self._linear_move(waypoint.T_base_tip, waypoint.until_contact)
+                length = float(np.linalg.norm(waypoint.T_base_tip[:3, 3] - T_prev[:3, 3]))
+                error = self._path_move(path, length, waypoint)
                 if error:
                     return ExecutionResult(False, f"{waypoint.name}: {error}", k, cell.step_count - start_steps)
             else:
-                q_goal = self._ik(waypoint.T_base_tip, cell.joint_targets(), extra_seeds=True)
-                if q_goal is None:
-                    return ExecutionResult(False, f"{waypoint.name}: no IK solution", k, cell.step_count - start_steps)
-                self._joint_move(q_goal)
+                self._joint_move(path[-1])
+            T_prev = waypoint.T_base_tip
             cell.step(cfg.settle_steps)
             if waypoint.suction is not None:
                 cell.set_suction(waypoint.suction)
@@ -158,7 +147,15 @@ class WaypointExecutor:
                 if waypoint.suction and cell.grasped_object() is None:
                     message = f"{waypoint.name}: suction on but nothing gripped"
                     return ExecutionResult(False, message, k, cell.step_count - start_steps)
-        return ExecutionResult(True, "all waypoints done", len(waypoints), cell.step_count - start_steps)
+        return ExecutionResult(True, "all waypoints done", len(plan.waypoints), cell.step_count - start_steps)
+
+    def execute(self, waypoints: list[Waypoint]) -> ExecutionResult:
+        """Plan from the current targets (refusing the whole primitive if any of it fails), then move."""
+        try:
+            plan = self.plan(waypoints)
+        except PrimitivePlanningError as exc:
+            return ExecutionResult(False, f"refused before motion: {exc}", 0, 0)
+        return self.execute_plan(plan)
 
 
 @dataclass(frozen=True)
@@ -169,24 +166,99 @@ class OracleEpisode:
     sim_time_s: float
 
 
+@dataclass(frozen=True)
+class VerifiedOracle:
+    """The oracle's answer and how it was checked."""
+
+    poses: OraclePoses
+    candidate_index: int  # in the task's ranked candidates
+    candidates_planned: int  # how many were planned
+    trials: int  # how many were executed in a trial run
+    verified: bool  # planned feasible and (with trials) solved the task in a trial run
+    message: str
+    wall_time_s: float
+
+
 def run_oracle_episode(
     cell: SimCell,
     executor: WaypointExecutor | None = None,
     primitive: SuctionPrimitiveConfig | None = None,
-    max_candidates: int = 16,
+    max_candidates: int = 24,
+    max_trials: int = 4,
 ) -> OracleEpisode:
-    """Plan the oracle's pick and place for the loaded task, execute it, let it settle, judge it."""
+    """Ask the cell's verified oracle for the pick and place, execute it, let it settle, judge it."""
     executor = executor or WaypointExecutor(cell)
     start_wall, start_sim = time.perf_counter(), cell.time_s
-    # The first candidate (grasp roll / goal symmetry) whose waypoints are all comfortably reachable.
-    candidates = cell.oracle_candidates()
-    plans = (
-        plan_suction_primitive(c.T_base_tip_pick, c.T_base_tip_place, primitive) for c in candidates[:max_candidates]
-    )
-    plan = next((waypoints for waypoints in plans if executor.feasible(waypoints)), None)
-    if plan is None:
-        plan = plan_suction_primitive(candidates[0].T_base_tip_pick, candidates[0].T_base_tip_place, primitive)
+    oracle = cell.verified_oracle(executor, primitive, max_candidates, max_trials)
+    plan = plan_suction_primitive(oracle.poses.T_base_tip_pick, oracle.poses.T_base_tip_place, primitive)
     result = executor.execute(plan)
     cell.step(round(executor.config.final_settle_s * cell.config.physics_hz))
     evaluation = cell.evaluate()
     return OracleEpisode(result, evaluation, time.perf_counter() - start_wall, cell.time_s - start_sim)
+
+
+def verify_oracle(
+    cell: SimCell,
+    executor: WaypointExecutor | None = None,
+    primitive: SuctionPrimitiveConfig | None = None,
+    max_candidates: int = 24,
+    max_trials: int = 4,
+    max_wall_s: float = 4.0,
+) -> VerifiedOracle:
+    """The first of the task's ranked candidates that the shared planner can execute from the arm's
+    present configuration and that (up to ``max_trials`` trial runs, 0 for none) solves the task when
+    executed in the simulator from the present state; the scene is restored after every trial.
+    Stops trying after ``max_wall_s`` (the service answers within seconds). Falls back to the first
+    plannable candidate, then to the first candidate, unverified."""
+    executor = executor or WaypointExecutor(cell)
+    start = time.perf_counter()
+    candidates = cell.oracle_candidates()
+    trial_allowed = max_trials > 0 and cell.grasped_object() is None
+    first_plannable, planned, trials, last_failure = None, 0, 0, ""
+    for index, candidate in enumerate(candidates[:max_candidates]):
+        if time.perf_counter() - start > max_wall_s:
+            last_failure = f"out of time after {planned} candidates; {last_failure}"
+            break
+        waypoints = plan_suction_primitive(candidate.T_base_tip_pick, candidate.T_base_tip_place, primitive)
+        planned += 1
+        try:
+            plan = executor.planner.solve(waypoints, cell.joint_positions())
+        except PrimitivePlanningError as exc:
+            last_failure = f"candidate {index}: {exc}"
+            continue
+        if first_plannable is None:
+            first_plannable = index
+        if not trial_allowed:
+            break
+        if trials >= max_trials:
+            break
+        trials += 1
+        outcome = cell.trial(lambda plan=plan: _trial_episode(cell, executor, plan))
+        if outcome.success:
+            message = f"candidate {index} of {len(candidates)}: solved the task in trial {trials}"
+            return VerifiedOracle(candidate, index, planned, trials, True, message, time.perf_counter() - start)
+        last_failure = f"candidate {index}: trial failed: {outcome.message}"
+    if first_plannable is not None:
+        verified = not trial_allowed
+        why = "plannable (no trial: a part is held)" if verified else f"plannable, no trial solved it ({last_failure})"
+        message = f"candidate {first_plannable} of {len(candidates)}: {why}"
+        return VerifiedOracle(
+            candidates[first_plannable],
+            first_plannable,
+            planned,
+            trials,
+            verified,
+            message,
+            time.perf_counter() - start,
+        )
+    message = f"no candidate is plannable from the present configuration ({last_failure}); the first given unchecked"
+    return VerifiedOracle(candidates[0], 0, planned, trials, False, message, time.perf_counter() - start)
+
+
+def _trial_episode(cell: SimCell, executor: WaypointExecutor, plan: PrimitiveJointPlan) -> TaskEvaluation:
+    result = executor.execute_plan(plan)
+    cell.step(round(executor.config.final_settle_s * cell.config.physics_hz))
+    evaluation = cell.evaluate()
+    if not result.success:
+        return dataclasses.replace(evaluation, success=False, message=f"{result.message}; {evaluation.message}")
+    return evaluation

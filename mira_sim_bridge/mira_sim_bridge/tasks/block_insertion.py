@@ -73,27 +73,67 @@ MIN_SEPARATION_M = 0.19
 MIN_BEARING_SEPARATION_RAD = np.radians(20.0)
 
 
+# A steep pick or place puts the wrist and forearm above the part, out along its surface normal:
+# other raised parts must stay clear of that corridor (the arm collided with them otherwise), and
+# the approach point (the primitive backs off 10 cm along the normal) must stay within easy reach.
+CORRIDOR_LENGTH_M = 0.25
+CORRIDOR_CLEARANCE_M = 0.05
+RAISED_PART_RADIUS_M = 0.065  # footprint radius of a stand, fixture or bowl (with margin)
+APPROACH_DISTANCE_M = 0.10
+MAX_APPROACH_RADIUS_M = 0.64  # horizontal distance of the approach point from the base axis
+
+
 def bearings_apart(a_xy: np.ndarray, b_xy: np.ndarray, min_rad: float = MIN_BEARING_SEPARATION_RAD) -> bool:
     difference = np.arctan2(a_xy[1], a_xy[0]) - np.arctan2(b_xy[1], b_xy[0])
     return abs(np.arctan2(np.sin(difference), np.cos(difference))) >= min_rad
 
 
-def sample_separated_xy(rng: np.random.Generator, count: int, min_separation_m: float) -> list[np.ndarray]:
-    """``count`` positions in the reach region, apart in distance and in bearing from the base."""
-    for _ in range(1000):
-        points = [np.array([rng.uniform(*REACH_X_M), rng.uniform(*REACH_Y_M)]) for _ in range(count)]
-        pairs = [(a, b) for i, a in enumerate(points) for b in points[i + 1 :]]
-        if all(np.linalg.norm(a - b) >= min_separation_m and bearings_apart(a, b) for a, b in pairs):
+def corridor_clear(a_xy: np.ndarray, a_normal: np.ndarray, b_xy: np.ndarray, b_radius_m: float) -> bool:
+    """Whether a part of radius ``b_radius_m`` at ``b_xy`` is clear of the arm's corridor over the
+    part at ``a_xy`` whose surface normal (unit, base frame) is ``a_normal``."""
+    end = a_xy + CORRIDOR_LENGTH_M * np.asarray(a_normal)[:2]
+    segment = end - a_xy
+    s = float(np.clip(np.dot(b_xy - a_xy, segment) / max(np.dot(segment, segment), 1e-12), 0.0, 1.0))
+    return float(np.linalg.norm(b_xy - (a_xy + s * segment))) >= b_radius_m + CORRIDOR_CLEARANCE_M
+
+
+def approach_in_reach(xy: np.ndarray, normal: np.ndarray) -> bool:
+    return float(np.linalg.norm(xy + APPROACH_DISTANCE_M * np.asarray(normal)[:2])) <= MAX_APPROACH_RADIUS_M
+
+
+def raised_parts_compatible(points: list[np.ndarray], normals: list[np.ndarray], min_separation_m: float) -> bool:
+    """Raised tilted parts apart in distance and bearing, out of each other's arm corridors, and
+    each approachable."""
+    if not all(approach_in_reach(xy, n) for xy, n in zip(points, normals)):
+        return False
+    for i, (a, na) in enumerate(zip(points, normals)):
+        for j, (b, nb) in enumerate(zip(points, normals)):
+            if j <= i:
+                continue
+            if np.linalg.norm(a - b) < min_separation_m or not bearings_apart(a, b):
+                return False
+            if not (corridor_clear(a, na, b, RAISED_PART_RADIUS_M) and corridor_clear(b, nb, a, RAISED_PART_RADIUS_M)):
+                return False
+    return True
+
+
+def sample_separated_xy(
+    rng: np.random.Generator, normals: list[np.ndarray], min_separation_m: float
+) -> list[np.ndarray]:
+    """Positions in the reach region for raised parts with these surface normals (see
+    raised_parts_compatible)."""
+    for _ in range(5000):
+        points = [np.array([rng.uniform(*REACH_X_M), rng.uniform(*REACH_Y_M)]) for _ in normals]
+        if raised_parts_compatible(points, normals, min_separation_m):
             return points
     raise RuntimeError("could not place the parts apart")
 
 
 def place_on_stand(
-    client_id: int, rng: np.random.Generator, distribution: str, xy_m: np.ndarray, footprint_half_m: float
+    client_id: int, tilt: tuple[float, float, float], xy_m: np.ndarray, footprint_half_m: float
 ) -> tuple[np.ndarray, np.ndarray, list[int]]:
-    """A tilted stand at ``xy_m``; returns (T_base_stand, downhill lip signs, bodies created)."""
-    roll, pitch, yaw = sample_tilt(rng, distribution)
-    R = rotation_from_rpy(roll, pitch, yaw)
+    """A stand tilted by (roll, pitch, yaw) at ``xy_m``; returns (T_base_stand, downhill lip signs, bodies)."""
+    R = rotation_from_rpy(*tilt)
     parts, signs = stand_parts((footprint_half_m, footprint_half_m), R)
     _, T_stand, created = create_raised_fixed_part(client_id, parts, R, xy_m, COLOURS["wood"])
     return T_stand, signs, created
@@ -107,9 +147,12 @@ class BlockInsertion(Task):
         self.T_base_goal: np.ndarray | None = None
 
     def build(self, client_id: int, rng: np.random.Generator, distribution: str) -> list[str]:
-        stand_xy, fixture_xy = sample_separated_xy(rng, 2, MIN_SEPARATION_M)
+        stand_tilt, fixture_tilt = sample_tilt(rng, distribution), sample_tilt(rng, distribution)
+        R_fixture = rotation_from_rpy(*fixture_tilt)
+        normals = [rotation_from_rpy(*stand_tilt)[:, 2], R_fixture[:, 2]]
+        stand_xy, fixture_xy = sample_separated_xy(rng, normals, MIN_SEPARATION_M)
         half = ARM_LENGTH_M / 2
-        T_stand, signs, stand_bodies = place_on_stand(client_id, rng, distribution, stand_xy, half + STAND_MARGIN_M)
+        T_stand, signs, stand_bodies = place_on_stand(client_id, stand_tilt, stand_xy, half + STAND_MARGIN_M)
         for i, body in enumerate(stand_bodies):
             self.add_object("stand" if i == 0 else "stand_post", body, movable=False)
         # Block in the downhill corner, 1 mm off the lips and the plate, aligned with the stand.
@@ -118,8 +161,6 @@ class BlockInsertion(Task):
         block = create_compound(client_id, BLOCK_PARTS, T_stand @ T_stand_block, COLOURS["red"], BLOCK_MASS_KG)
         self.add_object("block", block, movable=True)
 
-        roll, pitch, yaw = sample_tilt(rng, distribution)
-        R_fixture = rotation_from_rpy(roll, pitch, yaw)
         _, T_fixture, fixture_bodies = create_raised_fixed_part(
             client_id, slot_fixture_parts(), R_fixture, fixture_xy, COLOURS["fixture"]
         )

@@ -8,7 +8,14 @@ from mira_common.frames import make_transform, rotation_angle, rotation_from_rpy
 from mira_sim_bridge.objects import COLOURS, BoxPart, body_pose, create_compound, create_raised_fixed_part
 from mira_sim_bridge.pose_distribution import sample_tilt
 from mira_sim_bridge.tasks.base import OraclePoses, Task, TaskEvaluation, ranked_rolled_grasps, top_face_grasp
-from mira_sim_bridge.tasks.block_insertion import REACH_X_M, REACH_Y_M, bearings_apart, place_on_stand
+from mira_sim_bridge.tasks.block_insertion import (
+    REACH_X_M,
+    REACH_Y_M,
+    approach_in_reach,
+    bearings_apart,
+    corridor_clear,
+    place_on_stand,
+)
 
 CUBE_SIZE_M = 0.04
 CUBE_MASS_KG = 0.08
@@ -57,7 +64,10 @@ class PlaceRedInGreen(Task):
         super().__init__()
         self.bowl_names: list[str] = []
 
-    def _sample_layout(self, rng: np.random.Generator, kinds: list[str], n_primary: int) -> list[np.ndarray]:
+    def _sample_layout(self, rng: np.random.Generator, kinds: list[str], normals: list[np.ndarray]) -> list[np.ndarray]:
+        """Positions for ``kinds``; the first ``len(normals)`` are raised tilted parts with these
+        surface normals, kept apart in bearing and out of each other's arm corridors."""
+        n_primary = len(normals)
         for _ in range(2000):
             xy, radii = [], []
             for i, kind in enumerate(kinds):
@@ -67,7 +77,17 @@ class PlaceRedInGreen(Task):
                     r = _footprint_radius(kind)
                     apart = all(np.linalg.norm(candidate - q) >= r + rq + 0.01 for q, rq in zip(xy, radii))
                     if i < n_primary:
-                        apart = apart and all(bearings_apart(candidate, q) for q in xy[:i])
+                        n = normals[i]
+                        apart = (
+                            apart
+                            and approach_in_reach(candidate, n)
+                            and all(
+                                bearings_apart(candidate, q)
+                                and corridor_clear(candidate, n, q, rq)
+                                and corridor_clear(q, nq, candidate, r)
+                                for q, rq, nq in zip(xy[:i], radii[:i], normals[:i])
+                            )
+                        )
                     if apart:
                         xy.append(candidate)
                         radii.append(r)
@@ -83,10 +103,13 @@ class PlaceRedInGreen(Task):
         n_distractors = int(rng.integers(5, 11))
         distractor_kinds = [str(k) for k in rng.choice(["block", "small_bowl"], size=n_distractors, p=[0.6, 0.4])]
         kinds = ["stand"] + ["bowl"] * n_bowls + distractor_kinds
-        layout = self._sample_layout(rng, kinds, 1 + n_bowls)
+        stand_tilt = sample_tilt(rng, distribution)
+        R_bowls = [rotation_from_rpy(*sample_tilt(rng, distribution)) for _ in range(n_bowls)]
+        normals = [rotation_from_rpy(*stand_tilt)[:, 2]] + [R[:, 2] for R in R_bowls]
+        layout = self._sample_layout(rng, kinds, normals)
 
         T_stand, signs, stand_bodies = place_on_stand(
-            client_id, rng, distribution, layout[0], CUBE_SIZE_M / 2 + STAND_MARGIN_M
+            client_id, stand_tilt, layout[0], CUBE_SIZE_M / 2 + STAND_MARGIN_M
         )
         for i, body in enumerate(stand_bodies):
             self.add_object("stand" if i == 0 else "stand_post", body, movable=False)
@@ -94,8 +117,7 @@ class PlaceRedInGreen(Task):
         cube = create_compound(client_id, cube_parts(CUBE_SIZE_M), T_stand @ T_stand_cube, COLOURS["red"], CUBE_MASS_KG)
         self.add_object("red_block", cube, movable=True)
 
-        for b in range(n_bowls):
-            R = rotation_from_rpy(*sample_tilt(rng, distribution))
+        for b, R in enumerate(R_bowls):
             body, _, created = create_raised_fixed_part(
                 client_id, bowl_parts(BOWL_INNER_HALF_M), R, layout[1 + b], COLOURS["green"]
             )

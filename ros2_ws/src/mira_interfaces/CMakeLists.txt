@@ -20,6 +20,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "action/Capture.action"
   "action/FitScene.action"
   "action/Kit.action"
+  "action/ExecutePickPlace.action"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs sensor_msgs
 )
 

@@ -45,3 +45,36 @@ nerf_node:
     max_render_pixels: 20000000  # refuse bigger render requests (121 views of 160x320 are 6.2 M)
     depth_estimator: median      # median (weight crosses 0.5) | expected (termination)
     device: auto                 # auto (CUDA when present) | cpu | cuda
+
+executor_node:
+  ros__parameters:
+    pose_source: policy            # policy | oracle (sim only: ground-truth poses, to test execution alone)
+    fit_time_budget_s: 0.0         # 0: the NeRF node's default
+    view_grid_size: 0              # 0: the policy node's default (11 x 11)
+    T_flange_tip_xyz_rpy: [0.0, 0.0, 0.10, 0.0, 0.0, 0.0]   # suction cup tip on the flange
+    safety:
+      box_min_m: [0.15, -0.55, 0.0]   # every tip waypoint inside this base_link box
+      box_max_m: [0.85, 0.55, 0.6]
+      table_z_m: 0.0
+      tip_table_margin_m: 0.003
+      link_table_margin_m: 0.03
+    primitive:
+      approach_distance_m: 0.10
+      lift_height_m: 0.15
+    speeds:                        # fractions of each joint's velocity limit
+      transfer_fraction: 0.5
+      linear_fraction: 0.15
+      contact_fraction: 0.05       # the descent until the cup seals
+
+policy_node:
+  ros__parameters:
+    checkpoint: ""               # last.pt written by `ros2 run mira_policy train`; "" = no model (queries refused)
+    device: cpu                  # cpu | cuda | auto (CUDA when present)
+    grid_k: 11                   # default k x k roll/pitch grid of orthographic views (121 views)
+    max_tilt_rad: 0.7853981634   # grid spans roll and pitch in [-max, max] around top-down
+    view_width: 320              # rendered view size and resolution (the training views')
+    view_height: 160
+    pixel_size_m: 0.003125
+    render_timeout_s: 600.0      # for /mira/render_views of the whole grid
+    cache_size: 2                # rendered grids kept (per scene id and k) for /mira/query_place
+    confidence_floor: 0.0        # refuse when the chosen action's softmax probability is below this

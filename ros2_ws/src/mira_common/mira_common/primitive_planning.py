@@ -154,7 +154,9 @@ class PrimitivePlanner:
             too_far = np.nonzero(swing > np.asarray(cfg.max_joint_move_rad))[0]
             if too_far.size:
                 j = int(too_far[0])
-                reason = f"the nearest solution swings joint {j} by {swing[j]:.2f} rad (max {cfg.max_joint_move_rad[j]})"
+                reason = (
+                    f"the nearest solution swings joint {j} by {swing[j]:.2f} rad (max {cfg.max_joint_move_rad[j]})"
+                )
                 continue
             cost = float(swing.max())
             if cost < best_cost:
