@@ -17,6 +17,10 @@ setup(
     description="Pick and pick-conditioned place over rendered views (MIRA policy).",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "collect_demos = mira_policy.collect:main",
+            "train = mira_policy.train_cli:main",
+            "policy_node = mira_policy.policy_node:main",
+        ],
     },
 )

@@ -139,10 +139,16 @@ def test_killing_the_bridge_mid_cycle_ends_kit_once_with_a_clear_error(client_no
         assert kit_once.poll() is None, kit_once.communicate()[0]
         killed_at = time.monotonic()
         group["sim_bridge"].signal_group(9)
-        out, _ = kit_once.communicate(timeout=30.0)
+        try:
+            out, _ = kit_once.communicate(timeout=30.0)
+        except subprocess.TimeoutExpired:
+            kit_once.kill()
+            logs = "\n".join(f"--- {n}\n{group[n].output[-3000:]}" for n in ("capture_node", "executor_node"))
+            pytest.fail(f"kit_once still running 30 s after the bridge died\n{logs}")
         elapsed = time.monotonic() - killed_at
         assert kit_once.returncode == 1
-        assert "FAILURE" in out and ("joint_states" in out or "not available" in out), out
+        # The reason depends on where the cycle was (no joint states, target not reached, service gone).
+        assert "FAILURE - capturing:" in out, out
         assert elapsed < 10.0, f"took {elapsed:.1f} s to notice"
         for name in ("capture_node", "nerf_node", "executor_node"):
             assert group[name].running(), f"{name} died with the bridge"

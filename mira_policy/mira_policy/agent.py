@@ -21,7 +21,7 @@ from mira_common.views import OrthographicView
 from mira_policy.inputs import InputConfig, view_inputs
 from mira_policy.models.fcn import parameter_count
 from mira_policy.models.pick import PickConfig, PickNet
-from mira_policy.models.transport import PlaceChoice, TransportConfig, TransportNet
+from mira_policy.models.transport import PlaceChoice, TransportConfig, TransportNet, fft_correlate
 
 
 @dataclass(frozen=True)
@@ -123,9 +123,21 @@ class MiraAgent(nn.Module):
         return PickPlaceAction(T_pick, T_place, pick, place, timings)
 
     @torch.inference_mode()
+    def pick_logits(self, x: torch.Tensor) -> torch.Tensor:
+        """(V, 4, H, W) view inputs -> (V, H, W) pick action values."""
+        return self._batched(self.pick_net, x)
+
+    @torch.inference_mode()
+    def place_logits_in_view(self, x: torch.Tensor, pick_view_index: int, pick_uv: tuple[int, int], view_index: int):
+        """(R, H, W) full-resolution place values of one place view, for a pick at ``pick_uv`` of ``pick_view_index``."""
+        query = self._batched(self.transport.query, x[pick_view_index : pick_view_index + 1])
+        keys = self._batched(self.transport.key, x[view_index : view_index + 1])
+        return fft_correlate(keys, self.transport.kernels(query, pick_uv))[0]
+
+    @torch.inference_mode()
     def choose_pick(self, x: torch.Tensor) -> PickChoice:
         """Argmax of the pick values over all pixels of all (V, 4, H, W) views."""
-        logits = self._batched(self.pick_net, x)
+        logits = self.pick_logits(x)
         h, w = logits.shape[-2:]
         flat = int(logits.flatten().argmax())
         view, rest = divmod(flat, h * w)

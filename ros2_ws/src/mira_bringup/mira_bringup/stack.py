@@ -3,6 +3,7 @@
     ros2 run mira_bringup stack sim            # the simulated cell: pybullet UR5 bridge
     ros2 run mira_bringup stack sim-capture    # + the capture node
     ros2 run mira_bringup stack sim-perception # + the NeRF node
+    ros2 run mira_bringup stack sim-full       # + the policy node
 
 The same node lists feed ``launch/sim_cell.launch.py`` on a real ROS 2 install, so the two
 ways of starting the cell cannot drift apart. Ctrl-C (or SIGTERM) stops every process.
@@ -25,13 +26,19 @@ def stack_nodes(stack: str, params_file: Path | None = None) -> list[NodeSpec]:
     bridge = NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params)
     capture = NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=params)
     nerf = NodeSpec("mira_perception", "nerf_node", "nerf_node", parameter_files=params)
-    stacks = {"sim": [bridge], "sim-capture": [bridge, capture], "sim-perception": [bridge, capture, nerf]}
+    policy = NodeSpec("mira_policy", "policy_node", "policy_node", parameter_files=params)
+    stacks = {
+        "sim": [bridge],
+        "sim-capture": [bridge, capture],
+        "sim-perception": [bridge, capture, nerf],
+        "sim-full": [bridge, capture, nerf, policy],
+    }
     if stack not in stacks:
         raise ValueError(f"unknown stack {stack!r}; choose from {sorted(stacks)}")
     return stacks[stack]
 
 
-STACK_NAMES = ("sim", "sim-capture", "sim-perception")
+STACK_NAMES = ("sim", "sim-capture", "sim-perception", "sim-full")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,260 @@
+"""Success rate of the learned policy through the whole graph: capture, NeRF, policy, suction primitive.
+
+    python bench/evaluate.py --task block-insertion --distribution in-distribution --demos 10 \
+        --episodes 50 [--seed-offset 0] [--checkpoint PATH] [--fit-seconds S] [--grid-k K]
+
+Test scenes use odd seeds only (``mira_policy.seeds``; demonstrations use even ones): episode i has
+seed ``evaluation_seed(seed_offset + i)``. Per episode: reset the task, capture, fit, query pick,
+query place, execute the primitive (``mira_executor.primitive_runner``), score with
+``/mira_sim/evaluate``. Each episode's result is appended as one JSON line to ``--results`` when it
+finishes, and seeds already there (for the same checkpoint) are not run again, so an interrupted
+evaluation resumes. Starts the bridge, capture, NeRF and policy nodes itself unless
+``--use-running-graph``. Ends with a table and one JSON line (task, distribution, demos, episodes,
+successes, success_rate, machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+
+from bench_common import machine, private_dds_domain
+
+private_dds_domain()
+
+import numpy as np  # noqa: E402
+import rclpy  # noqa: E402
+from rclpy.executors import MultiThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+
+from mira_bringup.executables import config_file  # noqa: E402
+from mira_bringup.processes import NodeSpec, ProcessGroup  # noqa: E402
+from mira_common.action_call import run_action  # noqa: E402
+from mira_common.arm_client import ArmClient  # noqa: E402
+from mira_common.cell_geometry import DEFAULT_T_FLANGE_TIP  # noqa: E402
+from mira_common.frames import pose_error  # noqa: E402
+from mira_common.ros_conversions import transform_from_msg  # noqa: E402
+from mira_common.service_call import ServiceError, call_service  # noqa: E402
+from mira_common.suction_primitive import SuctionPrimitiveConfig, plan_suction_primitive  # noqa: E402
+from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner  # noqa: E402
+from mira_interfaces.action import Capture, FitScene  # noqa: E402
+from mira_interfaces.srv import EvaluateTask, GetOraclePoses, QueryPick, QueryPlace, ResetTask  # noqa: E402
+from mira_policy.checkpoints import data_root, default_checkpoint  # noqa: E402
+from mira_policy.seeds import evaluation_seed  # noqa: E402
+
+
+class Evaluator(Node):
+    def __init__(self) -> None:
+        super().__init__("bench_evaluate")
+        self.arm = ArmClient(self)
+        self.suction = SuctionClient(self)
+        self.runner = SuctionPrimitiveRunner(self, self.arm, self.suction, DEFAULT_T_FLANGE_TIP)
+        c = self.create_client
+        self.reset = c(ResetTask, "/mira_sim/reset_task")
+        self.oracle = c(GetOraclePoses, "/mira_sim/oracle")
+        self.evaluate = c(EvaluateTask, "/mira_sim/evaluate")
+        self.query_pick = c(QueryPick, "/mira/query_pick")
+        self.query_place = c(QueryPlace, "/mira/query_place")
+
+    def episode(self, task: str, distribution: str, seed: int, fit_seconds: float, grid_k: int) -> dict:
+        record: dict = {"task": task, "distribution": distribution, "seed": seed, "success": False}
+        times = record.setdefault("times_s", {})
+        t = t0 = time.monotonic()
+
+        def lap(name: str) -> None:
+            nonlocal t
+            times[name] = round(time.monotonic() - t, 2)
+            t = time.monotonic()
+
+        reset = call_service(self.reset, ResetTask.Request(task=task, seed=seed, distribution=distribution), 30.0, 15.0)
+        if not reset.success:
+            return {**record, "stage": "reset", "message": reset.message}
+        lap("reset")
+        capture = run_action(self, Capture, "/mira/capture", Capture.Goal(), 300.0).result
+        if capture is None or not capture.success:
+            return {**record, "stage": "capture", "message": getattr(capture, "message", "rejected")}
+        lap("capture")
+        goal = FitScene.Goal(capture_set=capture.capture_set, time_budget_s=fit_seconds)
+        fit = run_action(self, FitScene, "/mira/fit_scene", goal, fit_seconds + 600.0).result
+        if fit is None or not fit.success:
+            return {**record, "stage": "fit", "message": getattr(fit, "message", "rejected")}
+        record["fit_psnr_db"] = round(fit.final_psnr_db, 2)
+        lap("fit")
+        pick = call_service(self.query_pick, QueryPick.Request(scene_id=fit.scene_id, view_grid_size=grid_k), 1200.0)
+        record["pick"] = {
+            "success": pick.success,
+            "message": pick.message,
+            "score": pick.score,
+            "view": pick.view_index,
+        }
+        if not pick.success:
+            return {**record, "stage": "query_pick", "message": pick.message}
+        lap("query_pick")
+        request = QueryPlace.Request(
+            scene_id=fit.scene_id,
+            view_grid_size=grid_k,
+            pick_view_index=pick.view_index,
+            pick_u=pick.u,
+            pick_v=pick.v,
+            pick_pose=pick.pick_pose,
+        )
+        place = call_service(self.query_place, request, 1200.0)
+        record["place"] = {"success": place.success, "message": place.message, "score": place.score}
+        if not place.success:
+            return {**record, "stage": "query_place", "message": place.message}
+        lap("query_place")
+        T_pick, T_place = transform_from_msg(pick.pick_pose), transform_from_msg(place.place_pose)
+        # For the log only: how far the policy's poses are from the oracle's (tip axis; yaw is free at pick).
+        oracle = call_service(self.oracle, GetOraclePoses.Request(), 30.0)
+        if oracle.success:
+            T_opick, T_oplace = transform_from_msg(oracle.pick_pose), transform_from_msg(oracle.place_pose)
+            record["pick_error_mm"] = round(float(np.linalg.norm(T_pick[:3, 3] - T_opick[:3, 3])) * 1e3, 1)
+            record["pick_axis_error_deg"] = round(
+                float(np.degrees(np.arccos(np.clip(T_pick[:3, 2] @ T_opick[:3, 2], -1, 1)))), 1
+            )
+            record["place_error_mm"] = round(pose_error(T_place, T_oplace)[0] * 1e3, 1)
+        result = self.runner.run(plan_suction_primitive(T_pick, T_place, SuctionPrimitiveConfig()))
+        lap("execute")
+        evaluation = call_service(self.evaluate, EvaluateTask.Request(), 10.0)
+        record.update(
+            success=bool(result.success and evaluation.task_succeeded),
+            stage="done" if result.success else "execute",
+            message=result.message if not result.success else evaluation.message,
+            position_error_mm=round(evaluation.position_error_m * 1e3, 2),
+            rotation_error_deg=round(float(np.degrees(evaluation.rotation_error_rad)), 2),
+        )
+        times["total"] = round(time.monotonic() - t0, 2)
+        return record
+
+
+def read_results(path: Path, checkpoint: str) -> dict[int, dict]:
+    if not path.is_file():
+        return {}
+    out = {}
+    for line in path.read_text().splitlines():
+        if line.strip():
+            r = json.loads(line)
+            if r.get("checkpoint") == checkpoint:
+                out[int(r["seed"])] = r
+    return out
+
+
+def append_result(path: Path, record: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a") as f:
+        f.write(json.dumps(record) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="block-insertion")
+    parser.add_argument("--distribution", default="in-distribution", help="in-distribution | out-of-distribution")
+    parser.add_argument("--demos", type=int, default=10, help="demonstrations behind the checkpoint (selects it)")
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--seed-offset", type=int, default=0, help="first test-seed index (seed = 2 (offset + i) + 1)")
+    parser.add_argument(
+        "--checkpoint", type=Path, default=None, help="default: data/checkpoints/<task>-<demos>demos/last.pt"
+    )
+    parser.add_argument("--results", type=Path, default=None, help="JSON lines file (default under data/results/)")
+    parser.add_argument("--fit-seconds", type=float, default=0.0, help="NeRF fit budget (0: the node's default)")
+    parser.add_argument("--grid-k", type=int, default=0, help="view grid k x k (0: the policy node's default, 11)")
+    parser.add_argument("--use-running-graph", action="store_true", help="do not start the nodes")
+    args = parser.parse_args()
+    checkpoint = (args.checkpoint or default_checkpoint(args.task, args.demos)).resolve()
+    if not checkpoint.is_file():
+        print(f"evaluate: no checkpoint at {checkpoint} (train one with `ros2 run mira_policy train`)", file=sys.stderr)
+        return 1
+    results_path = (
+        args.results or data_root() / "results" / f"evaluate-{args.task}-{args.distribution}-{args.demos}demos.jsonl"
+    )
+    seeds = [evaluation_seed(args.seed_offset + i) for i in range(args.episodes)]
+    done = read_results(results_path, str(checkpoint))
+
+    params = [config_file("cell.yaml")]
+    specs = [
+        NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params),
+        NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=params),
+        NodeSpec("mira_perception", "nerf_node", "nerf_node", parameter_files=params),
+        NodeSpec(
+            "mira_policy",
+            "policy_node",
+            "policy_node",
+            parameter_files=params,
+            parameters={"checkpoint": str(checkpoint)},
+        ),
+    ]
+    group = None
+    if not args.use_running_graph and any(s not in done for s in seeds):
+        group = ProcessGroup(specs, echo=False).start()
+        for name, text in (("sim_bridge", "sim cell up"), ("capture_node", "capture node ready"),
+                           ("nerf_node", "nerf node ready"), ("policy_node", "policy node ready")):  # fmt: skip
+            if not group[name].wait_for_output(text, 120.0):
+                print(group[name].output, file=sys.stderr)
+                group.stop()
+                return 1
+    rclpy.init()
+    node = Evaluator()
+    executor = MultiThreadedExecutor(num_threads=4)
+    executor.add_node(node)
+    threading.Thread(target=executor.spin, daemon=True).start()
+    try:
+        for i, seed in enumerate(seeds):
+            if seed in done:
+                continue
+            t0 = time.monotonic()
+            try:
+                record = node.episode(args.task, args.distribution, seed, args.fit_seconds, args.grid_k)
+            except (ServiceError, TimeoutError) as exc:
+                record = {"task": args.task, "distribution": args.distribution, "seed": seed, "success": False,
+                          "stage": "graph", "message": str(exc)}  # fmt: skip
+            record.update(checkpoint=str(checkpoint), demos=args.demos, wall_s=round(time.monotonic() - t0, 1))
+            append_result(results_path, record)
+            done[seed] = record
+            n_done = sum(s in done for s in seeds)
+            wins = sum(done[s]["success"] for s in seeds if s in done)
+            verdict = "SUCCESS" if record["success"] else f"FAILURE at {record.get('stage')}"
+            print(f"[{n_done}/{len(seeds)}] seed {seed}: {verdict} - {record.get('message', '')} "
+                  f"({record['wall_s']:.0f} s; {wins}/{n_done} so far)", flush=True)  # fmt: skip
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+        if group is not None:
+            group.stop()
+    rows = [done[s] for s in seeds if s in done]
+    successes = sum(r["success"] for r in rows)
+    print("\n| seed | success | stage | pick err mm | place err mm | wall s |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['seed']} | {int(r['success'])} | {r.get('stage', '')} | {r.get('pick_error_mm', '')} | "
+              f"{r.get('place_error_mm', '')} | {r.get('wall_s', '')} |")  # fmt: skip
+    print(f"\n{args.task} {args.distribution}, {args.demos} demos: {successes}/{len(rows)} succeeded")
+    summary = {
+        "bench": "evaluate",
+        "task": args.task,
+        "distribution": args.distribution,
+        "demos": args.demos,
+        "episodes": len(rows),
+        "successes": successes,
+        "success_rate": round(successes / len(rows), 4) if rows else None,
+        "seeds": [r["seed"] for r in rows],
+        "checkpoint": str(checkpoint),
+        "fit_seconds": args.fit_seconds,
+        "grid_k": args.grid_k,
+        "mean_wall_s": round(float(np.mean([r.get("wall_s", 0) for r in rows])), 1) if rows else None,
+        "machine": machine(),
+    }
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,80 @@
+"""Where checkpoints live, what is recorded next to them, and loading an agent from one.
+
+A training run writes ``<dir>/last.pt`` (``mira_policy.training``) and ``<dir>/run.json``: the command,
+seed, data, steps, and the ``AgentConfig`` the weights belong to, so a checkpoint can be loaded
+without knowing how it was trained. Default places under the repository's ignored ``data/``:
+``data/demos/<task>-<distribution>/`` and ``data/checkpoints/<task>-<demos>demos/``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from pathlib import Path
+
+import torch
+
+from mira_policy.agent import AgentConfig, MiraAgent
+from mira_policy.inputs import InputConfig
+from mira_policy.models.fcn import FCNConfig
+from mira_policy.models.pick import PickConfig
+from mira_policy.models.transport import TransportConfig
+from mira_policy.training import CHECKPOINT_NAME, load_checkpoint
+
+RUN_INFO_NAME = "run.json"
+
+
+def data_root() -> Path:
+    """``$MIRA_ROOT/data`` (env.sh sets MIRA_ROOT), else ``./data``."""
+    return Path(os.environ.get("MIRA_ROOT", ".")) / "data"
+
+
+def default_demos_dir(task: str, distribution: str = "in-distribution") -> Path:
+    return data_root() / "demos" / f"{task}-{distribution}"
+
+
+def default_checkpoint(task: str, demos: int) -> Path:
+    return data_root() / "checkpoints" / f"{task}-{demos}demos" / CHECKPOINT_NAME
+
+
+def agent_config_to_dict(config: AgentConfig) -> dict:
+    return dataclasses.asdict(config)
+
+
+def agent_config_from_dict(d: dict) -> AgentConfig:
+    pick = PickConfig(FCNConfig(**d["pick"]["fcn"]))
+    t = dict(d["transport"])
+    transport = TransportConfig(fcn=FCNConfig(**t.pop("fcn")), **t)
+    inputs = dict(d["inputs"])
+    inputs["center_base"] = tuple(inputs["center_base"])
+    rest = {k: v for k, v in d.items() if k not in ("pick", "transport", "inputs")}
+    return AgentConfig(pick=pick, transport=transport, inputs=InputConfig(**inputs), **rest)
+
+
+def write_run_info(checkpoint_dir: Path | str, info: dict, config: AgentConfig) -> Path:
+    """Atomically (re)write ``run.json`` next to the checkpoint."""
+    path = Path(checkpoint_dir) / RUN_INFO_NAME
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(json.dumps({**info, "agent_config": agent_config_to_dict(config)}, indent=1))
+    os.replace(tmp, path)
+    return path
+
+
+def read_run_info(checkpoint_path: Path | str) -> dict | None:
+    path = Path(checkpoint_path).parent / RUN_INFO_NAME
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def load_agent(checkpoint_path: Path | str, device: str | torch.device = "cpu") -> tuple[MiraAgent, int]:
+    """(agent in eval mode, training step) from a checkpoint; the config comes from its run.json if any."""
+    path = Path(checkpoint_path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    info = read_run_info(path)
+    config = agent_config_from_dict(info["agent_config"]) if info and "agent_config" in info else AgentConfig()
+    agent = MiraAgent(config).to(device)
+    step = load_checkpoint(path, agent)
+    agent.eval()
+    return agent, step

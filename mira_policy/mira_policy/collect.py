@@ -1,0 +1,210 @@
+"""Collect demonstrations in the running sim cell (bridge + capture node + NeRF node).
+
+    ros2 run mira_policy collect_demos --task block-insertion --distribution in-distribution \
+        --episodes 10 --out data/demos/block-insertion-in-distribution [--fit-seconds 30]
+
+Per episode (training seeds only, see ``mira_policy.seeds``): reset the task, capture, fit the NeRF,
+ask the oracle for the tip poses, render the views aligned with the pick and the place
+(``mira_policy.labels``) and ``--negatives`` random grid views, and write the episode atomically
+(``mira_policy.episodes``). Complete episodes already in ``--out`` are kept and skipped, so an
+interrupted run resumes; seeds whose labels fall outside the views are logged in ``skipped.jsonl``
+and not tried again (delete the file to retry them). Start the graph first: ``ros2 run mira_bringup stack sim-perception``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+
+from mira_common.action_call import run_action
+from mira_common.ros_conversions import capture_set_from_msg, transform_from_msg
+from mira_common.service_call import ServiceError, call_service
+from mira_common.views import view_grid
+from mira_interfaces.action import Capture, FitScene
+from mira_interfaces.srv import GetOraclePoses, RenderViews, ResetTask
+from mira_policy.episodes import (
+    StoredEpisode,
+    ViewLabel,
+    complete_seeds,
+    record_skipped,
+    remove_stale_temporaries,
+    seeds_to_collect,
+    write_episode,
+)
+from mira_policy.labels import demonstration_labels
+from mira_policy.ros_views import render_arrays, render_request
+
+
+class EpisodeError(RuntimeError):
+    """One episode could not be collected (the message says at which stage); a later run retries it."""
+
+
+class UnusableSeed(EpisodeError):
+    """The scene gives no usable demonstration (labels outside the views): recorded, never retried."""
+
+
+def label_depth_errors_mm(depth: np.ndarray, label: ViewLabel) -> float:
+    """Rendered depth at the label pixel minus the tip's depth (NaN: no surface there)."""
+    u, v = label.pixel()
+    return float((depth[label.view_index, v, u] - label.depth_m) * 1e3)
+
+
+class DemoCollector(Node):
+    def __init__(self) -> None:
+        super().__init__("collect_demos")
+        self.reset_client = self.create_client(ResetTask, "/mira_sim/reset_task")
+        self.oracle_client = self.create_client(GetOraclePoses, "/mira_sim/oracle")
+        self.render_client = self.create_client(RenderViews, "/mira/render_views")
+
+    def collect(
+        self, task: str, distribution: str, seed: int, fit_seconds: float, n_negatives: int, grid_k: int
+    ) -> StoredEpisode:
+        times: dict[str, float] = {}
+        t = time.monotonic()
+        reset = call_service(
+            self.reset_client, ResetTask.Request(task=task, seed=seed, distribution=distribution), 30.0, 15.0
+        )
+        if not reset.success:
+            raise EpisodeError(f"reset refused: {reset.message}")
+        times["reset_s"], t = time.monotonic() - t, time.monotonic()
+        capture = run_action(self, Capture, "/mira/capture", Capture.Goal(), 300.0).result
+        if capture is None or not capture.success:
+            raise EpisodeError(f"capture failed: {getattr(capture, 'message', 'rejected')}")
+        times["capture_s"], t = time.monotonic() - t, time.monotonic()
+        goal = FitScene.Goal(capture_set=capture.capture_set, time_budget_s=fit_seconds)
+        fit = run_action(self, FitScene, "/mira/fit_scene", goal, fit_seconds + 300.0).result
+        if fit is None or not fit.success:
+            raise EpisodeError(f"fit failed: {getattr(fit, 'message', 'rejected (another fit running?)')}")
+        times["fit_s"], t = time.monotonic() - t, time.monotonic()
+        oracle = call_service(self.oracle_client, GetOraclePoses.Request(), 10.0)
+        if not oracle.success:
+            raise EpisodeError(f"oracle refused: {oracle.message}")
+        T_pick, T_place = transform_from_msg(oracle.pick_pose), transform_from_msg(oracle.place_pose)
+        labels = demonstration_labels(T_pick, T_place)
+        if not labels.in_view():
+            raise UnusableSeed(f"label pixels outside the aligned views: pick {labels.pick}, place {labels.place}")
+        rng = np.random.default_rng(seed)
+        grid = view_grid(k=grid_k)
+        negatives = [grid[int(i)] for i in rng.choice(len(grid), size=min(n_negatives, len(grid)), replace=False)]
+        views = [labels.pick_view, labels.place_view, *negatives]
+        response = call_service(self.render_client, render_request(fit.scene_id, views), 600.0)
+        if not response.success:
+            raise EpisodeError(f"render refused: {response.message}")
+        rgb, depth = render_arrays(response, len(views))
+        times["render_s"] = time.monotonic() - t
+        pick = ViewLabel(0, labels.pick.u, labels.pick.v, labels.pick.depth_m, 0.0)
+        place = ViewLabel(1, labels.place.u, labels.place.v, labels.place.depth_m, labels.place.angle_rad)
+        info = {
+            "scene_id": fit.scene_id,
+            "fit_message": fit.message,
+            "fit_psnr_db": fit.final_psnr_db,
+            "fit_iterations": fit.iterations,
+            "capture_views": len(capture.capture_set.images),
+            "label_depth_error_mm": {
+                "pick": label_depth_errors_mm(depth, pick),
+                "place": label_depth_errors_mm(depth, place),
+            },
+            "times_s": {k: round(v, 2) for k, v in times.items()},
+        }
+        return StoredEpisode(
+            task=task,
+            distribution=distribution,
+            seed=seed,
+            views=views,
+            roles=["pick", "place"] + ["negative"] * len(negatives),
+            rgb=rgb,
+            depth_m=depth,
+            pick=pick,
+            place=place,
+            oracle={
+                "T_base_tip_pick": T_pick.tolist(),
+                "T_base_tip_place": T_place.tolist(),
+                "object_name": oracle.object_name,
+            },
+            labels_extra={
+                "theta_pick_rad": labels.theta_pick_rad,
+                "T_base_tip_pick": labels.T_base_tip_pick.tolist(),
+                "T_base_tip_place": labels.T_base_tip_place.tolist(),
+            },
+            info=info,
+            capture=capture_set_from_msg(capture.capture_set),
+        )
+
+
+def main(argv: list[str] | None = None) -> int:
+    args_in = remove_ros_args(sys.argv if argv is None else argv)[1:]
+    parser = argparse.ArgumentParser(prog="collect_demos", description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="block-insertion")
+    parser.add_argument("--distribution", default="in-distribution", help="in-distribution | out-of-distribution")
+    parser.add_argument("--episodes", type=int, required=True, help="complete episodes wanted in --out")
+    parser.add_argument("--out", type=Path, required=True, help="dataset directory (one sub-directory per episode)")
+    parser.add_argument("--fit-seconds", type=float, default=0.0, help="NeRF fit budget (0: the node's default)")
+    parser.add_argument("--negatives", type=int, default=8, help="random grid views rendered for negatives")
+    parser.add_argument("--grid-k", type=int, default=11, help="grid the negative views are drawn from")
+    parser.add_argument("--max-tries", type=int, default=0, help="seeds to try at most (0: 2 x episodes + 5)")
+    args = parser.parse_args(args_in)
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in remove_stale_temporaries(out):
+        print(f"removed half-written {stale.name}", flush=True)
+    max_tries = args.max_tries or 2 * args.episodes + 5
+    already = complete_seeds(out)
+    if already:
+        print(f"{len(already)} episodes already complete in {out} (seeds {already}); resuming", flush=True)
+
+    rclpy.init(args=argv)
+    node = DemoCollector()
+    executor = MultiThreadedExecutor(num_threads=3)
+    executor.add_node(node)
+    threading.Thread(target=executor.spin, daemon=True).start()
+    tried = 0
+    t_start = time.monotonic()
+    try:
+        for seed in seeds_to_collect(out, args.episodes):
+            if tried >= max_tries:
+                print(f"collect_demos: stopping after {tried} tries", flush=True)
+                break
+            tried += 1
+            t0 = time.monotonic()
+            try:
+                episode = node.collect(
+                    args.task, args.distribution, seed, args.fit_seconds, args.negatives, args.grid_k
+                )
+            except UnusableSeed as exc:
+                print(f"seed {seed}: unusable, recorded in skipped.jsonl - {exc}", flush=True)
+                record_skipped(out, seed, str(exc))
+                continue
+            except (EpisodeError, ServiceError, TimeoutError) as exc:
+                print(f"seed {seed}: failed (a later run retries it) - {exc}", flush=True)
+                continue
+            write_episode(out, episode)
+            err = episode.info["label_depth_error_mm"]
+            print(
+                f"[{len(complete_seeds(out))}/{args.episodes}] seed {seed}: written in {time.monotonic() - t0:.0f} s "
+                f"({episode.info['times_s']}); NeRF depth at labels - tip depth: pick {err['pick']:.1f} mm, "
+                f"place {err['place']:.1f} mm; total {time.monotonic() - t_start:.0f} s",
+                flush=True,
+            )
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 130
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    done = len(complete_seeds(out))
+    print(f"collect_demos: {done}/{args.episodes} episodes in {out}", flush=True)
+    return 0 if done >= args.episodes else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,151 @@
+"""The agent behind the policy node: pick and pick-conditioned place answers with score and value map.
+
+No ROS here; ``policy_node`` only converts messages. Conventions of the answers:
+- ``T_base_tip`` is the suction tip pose: at the surface point of the chosen pixel (rendered depth),
+  z along the view's rays (into the surface), turned about them by the place rotation.
+  The depth used is the rendered depth minus the training run's median ``surface_offsets_m`` (how far
+  the rendered surface lay beyond the demonstrated tip at the label pixels: the render's depth bias
+  for picks, the goal surface below the released part for places), i.e. the tip is moved back
+  along the ray by that much.
+- Pixels without a rendered surface (NaN depth) cannot be chosen.
+- ``score`` is a probability under the loss's softmax (equation 5): for the pick over every pixel
+  of every view; for the place over every pixel and rotation of the chosen place view (the
+  coarse-to-fine search never computes the full-resolution values of the other views).
+- ``value_map`` is the chosen view's action values (place: the best rotation per pixel).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from mira_common.views import OrthographicView
+from mira_policy.agent import MiraAgent, PickChoice, pixel_to_pose
+from mira_policy.checkpoints import load_agent, read_run_info
+from mira_policy.inputs import view_inputs
+
+
+@dataclass
+class PreparedViews:
+    rgb: np.ndarray  # (V, H, W, 3) uint8
+    depth_m: np.ndarray  # (V, H, W) float32
+    views: Sequence[OrthographicView]
+    x: torch.Tensor  # (V, 4, H, W) network inputs
+
+    @property
+    def valid(self) -> np.ndarray:
+        return np.isfinite(self.depth_m)
+
+
+@dataclass
+class PolicyAnswer:
+    view_index: int
+    u: int
+    v: int
+    T_base_tip: np.ndarray
+    score: float  # probability, see the module doc
+    value: float  # the raw action value (logit) of the choice
+    value_map: np.ndarray  # (H, W) float32, NaN where no surface
+    rotation_bin: int = 0
+    angle_rad: float = 0.0
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+
+def heat_map(values: np.ndarray, mark_uv: tuple[int, int] | None = None) -> np.ndarray:
+    """(H, W) values (NaN: none) -> (H, W, 3) uint8 RGB, blue low to red high, black where NaN, choice circled."""
+    finite = np.isfinite(values)
+    out = np.zeros((*values.shape, 3), dtype=np.uint8)
+    if finite.any():
+        lo, hi = float(values[finite].min()), float(values[finite].max())
+        scaled = np.zeros(values.shape, dtype=np.uint8)
+        scaled[finite] = np.round(255.0 * (values[finite] - lo) / max(hi - lo, 1e-12)).astype(np.uint8)
+        rgb = cv2.cvtColor(cv2.applyColorMap(scaled, cv2.COLORMAP_JET), cv2.COLOR_BGR2RGB)
+        out[finite] = rgb[finite]
+    if mark_uv is not None:
+        cv2.circle(out, (int(mark_uv[0]), int(mark_uv[1])), 4, (255, 255, 255), 1)
+    return out
+
+
+def _masked_softmax_choice(logits: torch.Tensor, valid: torch.Tensor) -> tuple[int, float, float]:
+    """(flat index of the best valid candidate, its probability among the valid ones, its logit)."""
+    masked = torch.where(valid, logits.float(), torch.tensor(-torch.inf))
+    flat = masked.flatten()
+    index = int(flat.argmax())
+    value = float(flat[index])
+    return index, float(torch.exp(flat[index] - torch.logsumexp(flat, 0))), value
+
+
+class Policy:
+    def __init__(
+        self, agent: MiraAgent, step: int = 0, source: str = "", surface_offsets_m: dict[str, float] | None = None
+    ):
+        self.agent = agent.eval()
+        offsets = surface_offsets_m or {}
+        self.pick_offset_m = float(offsets.get("pick", 0.0))
+        self.place_offset_m = float(offsets.get("place", 0.0))
+        if agent.config.channels_last:
+            agent.to(memory_format=torch.channels_last)
+        self.step = step
+        self.source = source
+
+    @classmethod
+    def from_checkpoint(cls, path: Path | str, device: str = "cpu") -> Policy:
+        agent, step = load_agent(path, device)
+        info = read_run_info(path) or {}
+        return cls(agent, step, str(path), info.get("surface_offsets_m"))
+
+    @property
+    def n_rotations(self) -> int:
+        return self.agent.config.transport.n_rotations
+
+    def prepare(self, rgb: np.ndarray, depth_m: np.ndarray, views: Sequence[OrthographicView]) -> PreparedViews:
+        x = view_inputs(rgb.astype(np.float32) / 255.0, depth_m, views, self.agent.config.inputs)
+        return PreparedViews(rgb, depth_m.astype(np.float32), list(views), x)
+
+    @torch.inference_mode()
+    def pick(self, prepared: PreparedViews) -> PolicyAnswer:
+        t0 = time.perf_counter()
+        logits = self.agent.pick_logits(prepared.x).cpu()
+        valid = torch.from_numpy(prepared.valid)
+        if not bool(valid.any()):
+            raise ValueError("no rendered view shows any surface")
+        index, score, value = _masked_softmax_choice(logits, valid)
+        _, h, w = logits.shape
+        view, rest = divmod(index, h * w)
+        v, u = divmod(rest, w)
+        T = pixel_to_pose(prepared.views[view], u, v, float(prepared.depth_m[view, v, u]) - self.pick_offset_m)
+        value_map = np.where(prepared.valid[view], logits[view].numpy(), np.nan).astype(np.float32)
+        return PolicyAnswer(view, u, v, T, score, value, value_map, timings_s={"pick_s": time.perf_counter() - t0})
+
+    @torch.inference_mode()
+    def place(self, prepared: PreparedViews, pick_view_index: int, pick_u: int, pick_v: int) -> PolicyAnswer:
+        n_views, h, w = prepared.depth_m.shape
+        if not (0 <= pick_view_index < n_views and 0 <= pick_u < w and 0 <= pick_v < h):
+            raise ValueError(
+                f"pick view {pick_view_index} pixel ({pick_u}, {pick_v}) outside {n_views} views of {w}x{h}"
+            )
+        t0 = time.perf_counter()
+        pick = PickChoice(pick_view_index, pick_u, pick_v, 0.0)
+        choice, timings = self.agent.choose_place(prepared.x, pick)
+        t1 = time.perf_counter()
+        # The chosen view at full resolution over all rotations: its value map, the score, and the
+        # choice itself when the search's pixel has no surface.
+        logits = self.agent.place_logits_in_view(prepared.x, pick_view_index, (pick_u, pick_v), choice.view_index).cpu()
+        valid = torch.from_numpy(prepared.valid[choice.view_index])
+        if not bool(valid.any()):
+            raise ValueError(f"place view {choice.view_index} shows no surface")
+        index, score, value = _masked_softmax_choice(logits, valid[None].expand_as(logits))
+        rot, rest = divmod(index, h * w)
+        v, u = divmod(rest, w)
+        angle = self.agent.transport.angle(rot)
+        view = prepared.views[choice.view_index]
+        T = pixel_to_pose(view, u, v, float(prepared.depth_m[choice.view_index, v, u]) - self.place_offset_m, angle)
+        value_map = np.where(valid.numpy(), logits.amax(0).numpy(), np.nan).astype(np.float32)
+        timings = {**timings, "place_search_s": t1 - t0, "place_view_map_s": time.perf_counter() - t1}
+        return PolicyAnswer(choice.view_index, u, v, T, score, value, value_map, rot, angle, timings)

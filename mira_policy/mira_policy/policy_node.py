@@ -1,0 +1,206 @@
+"""Policy node: ``/mira/query_pick`` and ``/mira/query_place`` over the rendered view grid of a fitted scene.
+
+A thin adapter over ``mira_policy.inference``: it renders the k x k orthographic grid through
+``/mira/render_views`` (its own callback group, so the call can be made from inside a service
+callback on the MultiThreadedExecutor), runs the agent and converts the answer. The grid rendered
+for a pick is kept per (scene id, k) for the place query. It answers ``success=false`` with the
+reason when no checkpoint is loaded, the request is malformed, the scene is unknown to the NeRF
+node, or the best score is below ``confidence_floor`` (read at every query, so it can be changed
+at run time).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import OrderedDict
+
+import rclpy
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+
+from mira_common.ros_conversions import pose_to_msg, rgb_to_msg
+from mira_common.service_call import ServiceError, call_service
+from mira_common.views import OrthographicView, view_grid
+from mira_interfaces.srv import QueryPick, QueryPlace, RenderViews
+from mira_policy.inference import Policy, PolicyAnswer, PreparedViews, heat_map
+from mira_policy.ros_views import render_arrays, render_request
+
+MAX_GRID_K = 15
+
+
+class QueryRefused(Exception):
+    """A query the node answers with success=false and this message."""
+
+
+class PolicyNode(Node):
+    def __init__(self) -> None:
+        super().__init__("policy_node")
+        p = self.declare_parameter
+        self.checkpoint = p("checkpoint", "").value
+        self.device = p("device", "cpu").value
+        self.grid_k = int(p("grid_k", 11).value)
+        self.view_width = int(p("view_width", 320).value)
+        self.view_height = int(p("view_height", 160).value)
+        self.pixel_size_m = float(p("pixel_size_m", 0.003125).value)
+        self.max_tilt_rad = float(p("max_tilt_rad", math.pi / 4).value)
+        self.render_timeout_s = float(p("render_timeout_s", 600.0).value)
+        self.cache_size = int(p("cache_size", 2).value)
+        p("confidence_floor", 0.0)
+        self.policy: Policy | None = None
+        self.load_error = "no checkpoint configured (parameter 'checkpoint' is empty)"
+        if self.checkpoint:
+            try:
+                self.policy = Policy.from_checkpoint(self.checkpoint, self._torch_device())
+            except (OSError, RuntimeError, KeyError, ValueError) as exc:
+                self.load_error = f"checkpoint {self.checkpoint!r} could not be loaded: {exc}"
+                self.get_logger().error(self.load_error)
+        self.cache: OrderedDict[tuple[str, int], PreparedViews] = OrderedDict()
+        self.cache_lock = threading.Lock()
+        self.render_client = self.create_client(
+            RenderViews, "/mira/render_views", callback_group=ReentrantCallbackGroup()
+        )
+        queries = MutuallyExclusiveCallbackGroup()  # one query at a time: the agent is not thread-safe
+        self.create_service(QueryPick, "/mira/query_pick", self.on_query_pick, callback_group=queries)
+        self.create_service(QueryPlace, "/mira/query_place", self.on_query_place, callback_group=queries)
+        model = f"model step {self.policy.step} from {self.checkpoint}" if self.policy else "NO MODEL"
+        self.get_logger().info(f"policy node ready: {model}, grid {self.grid_k}x{self.grid_k}")
+
+    def _torch_device(self) -> str:
+        import torch
+
+        if self.device == "auto":
+            return "cuda" if torch.cuda.is_available() else "cpu"
+        return self.device
+
+    @property
+    def confidence_floor(self) -> float:
+        return float(self.get_parameter("confidence_floor").value)
+
+    # -- views -------------------------------------------------------------------------------
+    def grid(self, k: int) -> list[OrthographicView]:
+        return view_grid(
+            k=k,
+            max_tilt_rad=self.max_tilt_rad,
+            width=self.view_width,
+            height=self.view_height,
+            pixel_size_m=self.pixel_size_m,
+        )
+
+    def render_grid(self, scene_id: str, k: int) -> PreparedViews:
+        assert self.policy is not None
+        views = self.grid(k)
+        try:
+            response = call_service(self.render_client, render_request(scene_id, views), self.render_timeout_s, 5.0)
+        except ServiceError as exc:
+            raise QueryRefused(f"rendering failed: {exc}") from None
+        if not response.success:
+            raise QueryRefused(f"rendering refused: {response.message}")
+        rgb, depth = render_arrays(response, len(views))
+        prepared = self.policy.prepare(rgb, depth, views)
+        with self.cache_lock:
+            self.cache[(scene_id, k)] = prepared
+            self.cache.move_to_end((scene_id, k))
+            while len(self.cache) > self.cache_size:
+                self.cache.popitem(last=False)
+        return prepared
+
+    def check_request(self, scene_id: str, k_requested: int) -> int:
+        if self.policy is None:
+            raise QueryRefused(f"no model loaded: {self.load_error}")
+        if not scene_id:
+            raise QueryRefused("empty scene id")
+        k = int(k_requested) or self.grid_k
+        if not 1 <= k <= MAX_GRID_K:
+            raise QueryRefused(f"view_grid_size {k} outside 1..{MAX_GRID_K}")
+        return k
+
+    def check_score(self, what: str, answer: PolicyAnswer) -> None:
+        floor = self.confidence_floor
+        if not answer.score >= floor:
+            raise QueryRefused(f"no {what} scores above the confidence floor {floor:g} (best {answer.score:.3g})")
+
+    def fill(self, response, answer: PolicyAnswer, prepared: PreparedViews) -> None:
+        response.score = answer.score
+        response.view_index = answer.view_index
+        response.u, response.v = answer.u, answer.v
+        response.value_map = rgb_to_msg(heat_map(answer.value_map, (answer.u, answer.v)), frame_id="view")
+        response.view_rgb = rgb_to_msg(prepared.rgb[answer.view_index], frame_id="view")
+
+    # -- services ----------------------------------------------------------------------------
+    def on_query_pick(self, request: QueryPick.Request, response: QueryPick.Response) -> QueryPick.Response:
+        t0 = time.perf_counter()
+        try:
+            k = self.check_request(request.scene_id, request.view_grid_size)
+            prepared = self.render_grid(request.scene_id, k)
+            t1 = time.perf_counter()
+            answer = self.policy.pick(prepared)
+            self.check_score("pick", answer)
+        except (QueryRefused, ValueError) as exc:
+            response.success, response.message = False, str(exc)
+            self.get_logger().warning(f"query_pick refused: {exc}")
+            return response
+        self.fill(response, answer, prepared)
+        view = prepared.views[answer.view_index]
+        response.pick_pose = pose_to_msg(answer.T_base_tip)
+        response.view_roll_rad, response.view_pitch_rad = view.roll_rad, view.pitch_rad
+        response.success = True
+        response.message = (
+            f"pick in view {answer.view_index} at ({answer.u}, {answer.v}), p = {answer.score:.3g}; "
+            f"render {t1 - t0:.1f} s, policy {time.perf_counter() - t1:.1f} s"
+        )
+        self.get_logger().info(f"query_pick {request.scene_id}: {response.message}")
+        return response
+
+    def on_query_place(self, request: QueryPlace.Request, response: QueryPlace.Response) -> QueryPlace.Response:
+        t0 = time.perf_counter()
+        try:
+            k = self.check_request(request.scene_id, request.view_grid_size)
+            with self.cache_lock:
+                prepared = self.cache.get((request.scene_id, k))
+            rendered = prepared is None
+            if prepared is None:
+                prepared = self.render_grid(request.scene_id, k)
+            t1 = time.perf_counter()
+            answer = self.policy.place(prepared, int(request.pick_view_index), int(request.pick_u), int(request.pick_v))
+            self.check_score("place", answer)
+        except (QueryRefused, ValueError) as exc:
+            response.success, response.message = False, str(exc)
+            self.get_logger().warning(f"query_place refused: {exc}")
+            return response
+        self.fill(response, answer, prepared)
+        response.place_pose = pose_to_msg(answer.T_base_tip)
+        view = prepared.views[answer.view_index]
+        response.view_roll_rad, response.view_pitch_rad = view.roll_rad, view.pitch_rad
+        response.rotation_rad = answer.angle_rad
+        response.success = True
+        response.message = (
+            f"place in view {answer.view_index} at ({answer.u}, {answer.v}), rotation "
+            f"{math.degrees(answer.angle_rad):.0f} deg, p = {answer.score:.3g}; "
+            f"{'render' if rendered else 'cached views'} {t1 - t0:.1f} s, policy {time.perf_counter() - t1:.1f} s"
+        )
+        self.get_logger().info(f"query_place {request.scene_id}: {response.message}")
+        return response
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PolicyNode()
+        executor = MultiThreadedExecutor(num_threads=3)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,49 @@
+"""ROS side of rendered views: a RenderViews request for orthographic views and its answer as arrays.
+
+Shared by the policy node and the demonstration collector (both are rclpy clients of /mira/render_views).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from mira_common.ros_conversions import image_from_msg, pose_to_msg
+from mira_common.views import OrthographicView
+from mira_interfaces.srv import RenderViews
+
+
+def render_request(scene_id: str, views: Sequence[OrthographicView]) -> RenderViews.Request:
+    """One request for views that share size, pixel size and depth range (those of the first)."""
+    first = views[0]
+    for view in views:
+        if (view.width, view.height, view.pixel_size_m, view.near_m, view.far_m) != (
+            first.width,
+            first.height,
+            first.pixel_size_m,
+            first.near_m,
+            first.far_m,
+        ):
+            raise ValueError("views of one render request must share size, pixel size and depth range")
+    return RenderViews.Request(
+        scene_id=scene_id,
+        view_poses=[pose_to_msg(view.T_base_view) for view in views],
+        projection="orthographic",
+        width=first.width,
+        height=first.height,
+        pixel_size_m=first.pixel_size_m,
+        near_m=first.near_m,
+        far_m=first.far_m,
+    )
+
+
+def render_arrays(response: RenderViews.Response, n_views: int) -> tuple[np.ndarray, np.ndarray]:
+    """(V, H, W, 3) uint8 RGB and (V, H, W) float32 depth of a successful response."""
+    if len(response.rgb) != n_views or len(response.depth) != n_views:
+        raise ValueError(
+            f"render answered {len(response.rgb)} RGB and {len(response.depth)} depth images for {n_views}"
+        )
+    rgb = np.stack([image_from_msg(m) for m in response.rgb]).astype(np.uint8)
+    depth = np.stack([image_from_msg(m) for m in response.depth]).astype(np.float32)
+    return rgb, depth

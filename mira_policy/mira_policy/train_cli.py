@@ -1,0 +1,120 @@
+"""Train the MIRA agent on collected demonstrations.
+
+    ros2 run mira_policy train --data data/demos/block-insertion-in-distribution \
+        --out data/checkpoints/block-insertion-10demos --steps 2000 --seed 0 [--demos 10] [--no-multiview-negatives]
+
+Writes ``<out>/last.pt`` atomically every ``--checkpoint-every`` steps and at the end, and
+``<out>/run.json`` (command, seed, data, the episodes' seeds, steps, the agent config); run the same
+command again to resume from the checkpoint. CPU by default when no GPU, CUDA when present.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mira_policy.agent import AgentConfig, MiraAgent
+from mira_policy.checkpoints import read_run_info, write_run_info
+from mira_policy.dataset import DemoDataset
+from mira_policy.episodes import EpisodeDirectory, load_episode, surface_offset_m
+from mira_policy.training import CHECKPOINT_NAME, TrainConfig, TrainProgress, resolve_device, train
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    parser = argparse.ArgumentParser(prog="train", description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, required=True, help="dataset directory written by collect_demos")
+    parser.add_argument("--out", type=Path, required=True, help="checkpoint directory")
+    parser.add_argument("--steps", type=int, default=2000)
+    parser.add_argument("--seed", type=int, default=0, help="weights initialisation and sampling seed")
+    parser.add_argument("--demos", type=int, default=0, help="use the first N episodes by seed (0: all)")
+    parser.add_argument("--lr", type=float, default=1e-4)
+    parser.add_argument("--negatives", type=int, default=3, help="negative views batched with each positive")
+    parser.add_argument(
+        "--no-multiview-negatives", action="store_true", help="ablation: softmax over the positive view"
+    )
+    parser.add_argument("--checkpoint-every", type=int, default=100)
+    parser.add_argument("--device", default="auto", help="auto (CUDA when present) | cpu | cuda")
+    args = parser.parse_args(argv)
+
+    config = AgentConfig()
+    source = EpisodeDirectory(args.data, config.transport.n_rotations, limit=args.demos or None)
+    if len(source) == 0:
+        print(f"train: no complete episodes in {args.data}", file=sys.stderr)
+        return 1
+    previous = read_run_info(args.out / CHECKPOINT_NAME)
+    if previous is not None and previous.get("episode_seeds") != source.seeds():
+        print(f"train: {args.out} was trained on other episodes {previous.get('episode_seeds')}", file=sys.stderr)
+        return 1
+    offsets = {"pick": [], "place": []}
+    for path in source.paths:
+        episode = load_episode(path)
+        offsets["pick"].append(surface_offset_m(episode.depth_m, episode.pick))
+        offsets["place"].append(surface_offset_m(episode.depth_m, episode.place))
+    info = {
+        "command": "train " + shlex.join(argv),
+        "seed": args.seed,
+        "data": str(args.data),
+        "episodes": len(source),
+        "episode_seeds": source.seeds(),
+        "steps": args.steps,
+        "learning_rate": args.lr,
+        "negatives": args.negatives,
+        "multiview_negatives": not args.no_multiview_negatives,
+        "device": str(resolve_device(args.device)),
+        # Median rendered surface beyond the demonstrated tip at the label pixels: the policy moves its
+        # poses back by these along the rays (render depth bias at picks; goal surface below the
+        # released part at places).
+        "surface_offsets_m": {k: float(np.nanmedian(v)) if np.isfinite(v).any() else 0.0 for k, v in offsets.items()},
+    }
+    write_run_info(args.out, {**info, "status": "training"}, config)
+    torch.manual_seed(args.seed)
+    agent = MiraAgent(config)
+    dataset = DemoDataset(source, n_negatives=args.negatives, input_config=config.inputs)
+    train_config = TrainConfig(
+        steps=args.steps,
+        learning_rate=args.lr,
+        seed=args.seed,
+        multiview_negatives=not args.no_multiview_negatives,
+        checkpoint_dir=str(args.out),
+        checkpoint_every=args.checkpoint_every,
+        device=args.device,
+    )
+    every = max(1, args.steps // 50)
+    window: list[float] = []
+
+    def progress(p: TrainProgress) -> None:
+        window.append(p.loss)
+        if p.step % every == 0 or p.step == p.steps:
+            mean = sum(window) / len(window)
+            window.clear()
+            print(
+                f"step {p.step}/{p.steps}: loss {mean:.3f} (pick {p.pick_loss:.3f}, place {p.place_loss:.3f}), "
+                f"{p.elapsed_s:.0f} s",
+                flush=True,
+            )
+
+    t0 = time.monotonic()
+    print(f"train: {len(source)} episodes (seeds {source.seeds()}) on {info['device']}", flush=True)
+    print(f"train: surface offsets at the labels {info['surface_offsets_m']} m", flush=True)
+    if (args.out / CHECKPOINT_NAME).is_file():
+        print(f"train: resuming from {args.out / CHECKPOINT_NAME}", flush=True)
+    result = train(agent, dataset, train_config, progress)
+    write_run_info(
+        args.out,
+        {**info, "status": "done", "steps_done": result.steps_done, "last_loss": result.last_loss,
+         "wall_s_last_run": round(time.monotonic() - t0, 1)},
+        config,
+    )  # fmt: skip
+    print(f"train: {result.steps_done} steps, last loss {result.last_loss:.3f}; checkpoint {result.checkpoint_path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

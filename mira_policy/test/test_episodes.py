@@ -1,0 +1,131 @@
+"""Episode format: round trip, atomic writes, resume bookkeeping (tiny fake episodes, no ROS)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import mira_policy.episodes as episodes
+from mira_common.camera import CameraIntrinsics
+from mira_common.capture_set import CaptureSet
+from mira_common.views import orthographic_view
+from mira_policy.agent import rotation_bin
+from mira_policy.episodes import (
+    EpisodeDirectory,
+    StoredEpisode,
+    ViewLabel,
+    complete_seeds,
+    episode_name,
+    is_complete,
+    load_episode,
+    record_skipped,
+    remove_stale_temporaries,
+    seeds_to_collect,
+    write_episode,
+)
+
+
+def tiny_capture(rng: np.random.Generator) -> CaptureSet:
+    k = CameraIntrinsics(width=32, height=24, fx=20.0, fy=20.0, cx=16.0, cy=12.0)
+    return CaptureSet(
+        images=[rng.integers(0, 256, (24, 32, 3), dtype=np.uint8) for _ in range(2)],
+        T_base_camera=np.stack([np.eye(4), np.eye(4)]),
+        intrinsics=k,
+        joint_positions=rng.standard_normal((2, 6)),
+        stamps_s=np.array([1.0, 2.0]),
+    )
+
+
+def tiny_episode(seed: int, with_capture: bool = True) -> StoredEpisode:
+    rng = np.random.default_rng(seed)
+    views = [
+        orthographic_view(r, p, width=32, height=16, pixel_size_m=0.03) for r, p in ((0, 0), (0.3, -0.2), (-0.5, 0.4))
+    ]
+    depth = rng.uniform(0.4, 0.6, (3, 16, 32)).astype(np.float32)
+    depth[2, 0, :5] = np.nan
+    return StoredEpisode(
+        task="block-insertion",
+        distribution="in-distribution",
+        seed=seed,
+        views=views,
+        roles=["pick", "place", "negative"],
+        rgb=rng.integers(0, 256, (3, 16, 32, 3), dtype=np.uint8),
+        depth_m=depth,
+        pick=ViewLabel(0, 10.4, 5.6, 0.5),
+        place=ViewLabel(1, 20.0, 3.2, 0.45, 1.3),
+        oracle={"T_base_tip_pick": np.eye(4).tolist(), "T_base_tip_place": np.eye(4).tolist(), "object_name": "block"},
+        labels_extra={"theta_pick_rad": 0.25},
+        info={"fit_psnr_db": 21.5},
+        capture=tiny_capture(rng) if with_capture else None,
+    )
+
+
+def test_round_trip_keeps_views_labels_capture_and_gives_demonstrations(tmp_path):
+    original = tiny_episode(4)
+    path = write_episode(tmp_path, original)
+    assert path.name == episode_name(4) == "seed_000004"
+    loaded = load_episode(path, with_capture=True)
+    assert np.array_equal(loaded.rgb, original.rgb)
+    assert np.array_equal(loaded.depth_m, original.depth_m, equal_nan=True)
+    for a, b in zip(loaded.views, original.views):
+        assert np.allclose(a.T_base_view, b.T_base_view) and (a.width, a.height, a.pixel_size_m) == (32, 16, 0.03)
+        assert (a.roll_rad, a.pitch_rad) == (b.roll_rad, b.pitch_rad)
+    assert loaded.roles == ["pick", "place", "negative"]
+    assert (loaded.pick, loaded.place) == (original.pick, original.place)
+    assert loaded.labels_extra == {"theta_pick_rad": 0.25} and loaded.info == {"fit_psnr_db": 21.5}
+    assert [np.array_equal(a, b) for a, b in zip(loaded.capture.images, original.capture.images)] == [True, True]
+    source = EpisodeDirectory(tmp_path, n_rotations=36)
+    assert len(source) == 1 and source.seeds() == [4]
+    demo = source[0]
+    assert (demo.pick.view_index, demo.pick.u, demo.pick.v) == (0, 10, 6)
+    assert (demo.place.view_index, demo.place.u, demo.place.v) == (1, 20, 3)
+    assert demo.place.rotation_bin == rotation_bin(1.3, 36) == 7
+    assert demo.rgb.dtype == np.float32 and demo.rgb.max() <= 1.0
+
+
+def test_existing_episode_is_not_overwritten(tmp_path):
+    write_episode(tmp_path, tiny_episode(2))
+    with pytest.raises(FileExistsError):
+        write_episode(tmp_path, tiny_episode(2))
+
+
+def test_a_failed_write_leaves_no_episode_and_no_temporary(tmp_path, monkeypatch):
+    calls = []
+
+    def fail_on_second(path, array):
+        calls.append(path)
+        if len(calls) == 2:
+            raise OSError("disk full")
+        np.lib.format.write_array(open(path, "wb"), array)
+
+    monkeypatch.setattr(episodes.np, "save", fail_on_second)
+    with pytest.raises(OSError, match="disk full"):
+        write_episode(tmp_path, tiny_episode(6, with_capture=False))
+    monkeypatch.undo()
+    assert not is_complete(tmp_path, 6)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_killed_writer_leaves_only_a_hidden_temporary_that_is_ignored_and_cleaned(tmp_path):
+    write_episode(tmp_path, tiny_episode(0))
+    stale = tmp_path / ".seed_000002.tmp-abc123"
+    (stale / "views").mkdir(parents=True)
+    (stale / "views" / "view_000.png").write_bytes(b"partial")
+    assert len(EpisodeDirectory(tmp_path, 36)) == 1 and complete_seeds(tmp_path) == [0]
+    assert remove_stale_temporaries(tmp_path) == [stale]
+    assert not stale.exists() and is_complete(tmp_path, 0)
+
+
+def test_seeds_to_collect_resumes_past_complete_and_skipped_seeds(tmp_path):
+    write_episode(tmp_path, tiny_episode(0, with_capture=False))
+    write_episode(tmp_path, tiny_episode(4, with_capture=False))
+    record_skipped(tmp_path, 2, "labels outside the views")
+    wanted = seeds_to_collect(tmp_path, 4)
+    first = next(wanted)
+    assert first == 6  # 0 and 4 are done, 2 is unusable; only even (training) seeds
+    write_episode(tmp_path, tiny_episode(first, with_capture=False))
+    assert next(wanted) == 8
+    write_episode(tmp_path, tiny_episode(8, with_capture=False))
+    assert list(wanted) == []  # four complete: nothing more
+    assert complete_seeds(tmp_path) == [0, 4, 6, 8]
+    assert EpisodeDirectory(tmp_path, 36, limit=2).seeds() == [0, 4]

@@ -1,0 +1,39 @@
+"""The training command on tiny episodes in the on-disk format: checkpoint, run.json, resume."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from test_episodes import tiny_episode
+
+from mira_policy.episodes import surface_offset_m, write_episode
+from mira_policy.inference import Policy
+from mira_policy.train_cli import main
+
+
+def test_surface_offset_is_the_rendered_depth_beyond_the_tip():
+    episode = tiny_episode(0)
+    episode.depth_m[0, 4:8, 9:13] = 0.53  # around the pick label (10.4, 5.6) -> pixel (10, 6)
+    assert surface_offset_m(episode.depth_m, episode.pick) == pytest.approx(0.03, abs=1e-6)
+
+
+def test_train_writes_checkpoint_and_run_info_resumes_and_the_policy_applies_offsets(tmp_path, capsys):
+    data, out = tmp_path / "demos", tmp_path / "ckpt"
+    for seed in (0, 2):
+        episode = tiny_episode(seed, with_capture=False)
+        episode.depth_m[1] = episode.place.depth_m + 0.02  # the goal surface 2 cm beyond the place tip
+        write_episode(data, episode)
+    args = ["--data", str(data), "--out", str(out), "--steps", "2", "--seed", "3", "--checkpoint-every", "1"]
+    assert main(args) == 0
+    info = json.loads((out / "run.json").read_text())
+    assert info["status"] == "done" and info["steps_done"] == 2 and info["seed"] == 3
+    assert info["episode_seeds"] == [0, 2] and info["command"].startswith("train --data")
+    assert info["surface_offsets_m"]["place"] == pytest.approx(0.02, abs=1e-6)
+    assert main([*args[:4], "--steps", "3", *args[6:]]) == 0
+    assert "resuming" in capsys.readouterr().out
+    assert json.loads((out / "run.json").read_text())["steps_done"] == 3
+    policy = Policy.from_checkpoint(out / "last.pt")
+    assert policy.step == 3 and policy.place_offset_m == pytest.approx(0.02, abs=1e-6)
+    assert np.isfinite(policy.pick_offset_m)

@@ -1,0 +1,145 @@
+"""Policy node in the graph: bridge, capture and NeRF node (short fit) and the policy node as processes.
+
+The model is a small randomly initialised checkpoint written here (what it answers is not judged,
+only that the node answers, refuses clearly and keeps serving); views are a 2 x 2 grid of 64 x 32.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from graph_client import call
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+
+from mira_bringup.executables import config_file
+from mira_bringup.processes import NodeSpec, ProcessGroup
+from mira_common.action_call import run_action
+from mira_common.ros_conversions import image_from_msg, transform_from_msg
+from mira_interfaces.action import Capture, FitScene
+from mira_interfaces.srv import QueryPick, QueryPlace, ResetTask
+from mira_policy.agent import AgentConfig, MiraAgent
+from mira_policy.checkpoints import write_run_info
+from mira_policy.models import FCNConfig, PickConfig, TransportConfig
+from mira_policy.training import save_checkpoint
+
+pytestmark = pytest.mark.graph
+PARAMS = [config_file("cell.yaml")]
+VIEWS = {"grid_k": 2, "view_width": 64, "view_height": 32, "pixel_size_m": 0.0156}
+SMALL = AgentConfig(
+    pick=PickConfig(FCNConfig(out_channels=1, base_width=4, levels=2)),
+    transport=TransportConfig(FCNConfig(out_channels=4, base_width=4, levels=2), crop_radius_px=4, n_rotations=8),
+    fine_pairs=4,
+    view_batch=4,
+)
+
+
+def start(specs: list[NodeSpec], ready: dict[str, str]) -> ProcessGroup:
+    group = ProcessGroup(specs, echo=False).start()
+    for name, text in ready.items():
+        if not group[name].wait_for_output(text, 90.0):
+            out = group[name].output
+            group.stop()
+            pytest.fail(f"{name} did not start:\n{out}")
+    return group
+
+
+def policy_spec(**parameters) -> NodeSpec:
+    return NodeSpec("mira_policy", "policy_node", "policy_node", parameter_files=PARAMS, parameters=parameters)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> str:
+    torch.manual_seed(0)
+    agent = MiraAgent(SMALL)
+    out = tmp_path_factory.mktemp("policy")
+    save_checkpoint(out / "last.pt", agent, torch.optim.Adam(agent.parameters()), 0, np.random.default_rng(0))
+    write_run_info(out, {"command": "random init (test)"}, SMALL)
+    return str(out / "last.pt")
+
+
+@pytest.fixture(scope="module")
+def scene_id(client_node) -> str:
+    specs = [
+        NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=PARAMS),
+        NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=PARAMS),
+        NodeSpec("mira_perception", "nerf_node", "nerf_node", parameter_files=PARAMS),
+    ]
+    group = start(
+        specs, {"sim_bridge": "sim cell up", "capture_node": "capture node ready", "nerf_node": "nerf node ready"}
+    )
+    request = ResetTask.Request(task="block-insertion", seed=1, distribution="in-distribution")
+    assert call(client_node, ResetTask, "/mira_sim/reset_task", request, 30.0).success
+    capture = run_action(client_node, Capture, "/mira/capture", Capture.Goal(), 180.0).result
+    assert capture.success, capture.message
+    goal = FitScene.Goal(capture_set=capture.capture_set, time_budget_s=10.0)
+    fit = run_action(client_node, FitScene, "/mira/fit_scene", goal, 120.0).result
+    assert fit.success, fit.message
+    yield fit.scene_id
+    group.stop()
+
+
+def set_floor(client_node, value: float) -> None:
+    value_msg = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+    request = SetParameters.Request(parameters=[Parameter(name="confidence_floor", value=value_msg)])
+    response = call(client_node, SetParameters, "/policy_node/set_parameters", request, 10.0)
+    assert response.results[0].successful
+
+
+def test_without_a_model_queries_are_refused_with_the_reason(client_node, scene_id):
+    group = start([policy_spec(**VIEWS)], {"policy_node": "policy node ready"})
+    try:
+        for _ in range(2):  # and it keeps answering
+            pick = call(client_node, QueryPick, "/mira/query_pick", QueryPick.Request(scene_id=scene_id), 30.0)
+            assert not pick.success and "no model loaded" in pick.message
+        place = call(client_node, QueryPlace, "/mira/query_place", QueryPlace.Request(scene_id=scene_id), 30.0)
+        assert not place.success and "no model loaded" in place.message
+        assert group["policy_node"].running()
+    finally:
+        group.stop()
+
+
+def test_queries_answer_refuse_bad_requests_and_keep_serving(client_node, scene_id, checkpoint):
+    group = start([policy_spec(checkpoint=checkpoint, **VIEWS)], {"policy_node": "policy node ready"})
+    try:
+        refused = {
+            "unknown scene id": QueryPick.Request(scene_id="scene-9999"),
+            "empty scene id": QueryPick.Request(scene_id=""),
+            "view_grid_size 40": QueryPick.Request(scene_id=scene_id, view_grid_size=40),
+        }
+        for reason, request in refused.items():
+            response = call(client_node, QueryPick, "/mira/query_pick", request, 60.0)
+            assert not response.success and reason in response.message, (reason, response.message)
+
+        pick = call(client_node, QueryPick, "/mira/query_pick", QueryPick.Request(scene_id=scene_id), 120.0)
+        assert pick.success, pick.message
+        T_pick = transform_from_msg(pick.pick_pose)
+        assert np.isfinite(T_pick).all() and 0.0 < pick.score <= 1.0 and pick.view_index < 4
+        assert 0.0 < T_pick[2, 3] < 0.3  # on or above the table
+        heat = image_from_msg(pick.value_map)
+        assert heat.shape == (32, 64, 3) and pick.value_map.encoding == "rgb8"
+        assert image_from_msg(pick.view_rgb).shape == (32, 64, 3)
+
+        place_request = QueryPlace.Request(
+            scene_id=scene_id, pick_view_index=pick.view_index, pick_u=pick.u, pick_v=pick.v, pick_pose=pick.pick_pose
+        )
+        place = call(client_node, QueryPlace, "/mira/query_place", place_request, 120.0)
+        assert place.success, place.message
+        assert "cached views" in place.message  # the pick's grid, not a second render
+        assert np.isfinite(transform_from_msg(place.place_pose)).all() and 0.0 < place.score <= 1.0
+
+        bad_pick = QueryPlace.Request(scene_id=scene_id, pick_view_index=9, pick_u=0, pick_v=0)
+        response = call(client_node, QueryPlace, "/mira/query_place", bad_pick, 60.0)
+        assert not response.success and "outside" in response.message
+
+        set_floor(client_node, 1.5)  # no probability reaches it
+        response = call(client_node, QueryPick, "/mira/query_pick", QueryPick.Request(scene_id=scene_id), 120.0)
+        assert not response.success and "confidence floor" in response.message
+        set_floor(client_node, 0.0)
+
+        again = call(client_node, QueryPick, "/mira/query_pick", QueryPick.Request(scene_id=scene_id), 120.0)
+        assert again.success and (again.view_index, again.u, again.v) == (pick.view_index, pick.u, pick.v)
+        assert group["policy_node"].running()
+    finally:
+        group.stop()
