@@ -116,7 +116,7 @@ class ExecutorNode(Node):
             self.arm.clear_cancel()
             result = Kit.Result()
             t_start = time.monotonic()
-            times = {"capture": 0.0, "fit": 0.0, "policy": 0.0, "motion": 0.0}
+            times = {"capture": 0.0, "fit": 0.0, "render": 0.0, "policy": 0.0, "motion": 0.0}
             try:
                 self.cycle(goal_handle, result, times)
                 result.success = True
@@ -126,7 +126,7 @@ class ExecutorNode(Node):
             finally:
                 self.sub_goal = None
             result.capture_s, result.fit_s = times["capture"], times["fit"]
-            result.policy_s, result.motion_s = times["policy"], times["motion"]
+            result.render_s, result.policy_s, result.motion_s = times["render"], times["policy"], times["motion"]
             result.total_s = time.monotonic() - t_start
             stages = ", ".join(f"{k} {v:.1f} s" for k, v in times.items())
             if result.success:
@@ -226,7 +226,9 @@ class ExecutorNode(Node):
         times["fit"] = time.monotonic() - t0
         result.scene_id = fit.scene_id
         t0 = time.monotonic()
-        T_pick, T_place = self.choose_poses(goal_handle, fit.scene_id, request.view_grid_size or self.view_grid_size)
+        T_pick, T_place = self.choose_poses(
+            goal_handle, fit.scene_id, request.view_grid_size or self.view_grid_size, times
+        )
         times["policy"] = time.monotonic() - t0
         result.pick_pose, result.place_pose = pose_to_msg(T_pick), pose_to_msg(T_place)
         self.check_cancel("choosing poses")
@@ -238,7 +240,9 @@ class ExecutorNode(Node):
         times["motion"] = time.monotonic() - t0
         result.message = message
 
-    def choose_poses(self, goal_handle, scene_id: str, grid: int) -> tuple[np.ndarray, np.ndarray]:
+    def choose_poses(
+        self, goal_handle, scene_id: str, grid: int, times: dict[str, float]
+    ) -> tuple[np.ndarray, np.ndarray]:
         try:
             if self.pose_source == "oracle":
                 self.feedback(goal_handle, "picking", 0.0, "oracle")
@@ -266,6 +270,7 @@ class ExecutorNode(Node):
             )
             if not place.success:
                 raise CycleFailed(f"placing: {place.message}")
+            times["render"] = pick.render_s + place.render_s
             return transform_from_msg(pick.pick_pose), transform_from_msg(place.place_pose)
         except ServiceError as exc:
             raise CycleFailed(f"choosing poses: {exc}") from None

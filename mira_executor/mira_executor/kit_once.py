@@ -75,7 +75,8 @@ def main(argv: list[str] | None = None) -> int:
         verdict = "solved" if evaluation.task_succeeded else "NOT solved"
         print(f"  simulator: task {verdict} ({evaluation.message})")
     print(
-        f"  stages: capture {r.capture_s:.1f} s, fit {r.fit_s:.1f} s, policy {r.policy_s:.1f} s, "
+        f"  stages: capture {r.capture_s:.1f} s, fit {r.fit_s:.1f} s, render {r.render_s:.1f} s, "
+        f"policy {r.policy_s - r.render_s:.1f} s, "
         f"motion {r.motion_s:.1f} s, total {r.total_s:.1f} s"
     )
     if args.json:
@@ -86,7 +87,8 @@ def main(argv: list[str] | None = None) -> int:
             "message": r.message,
             "capture_s": r.capture_s,
             "fit_s": r.fit_s,
-            "policy_s": r.policy_s,
+            "render_s": r.render_s,
+            "policy_s": r.policy_s - r.render_s,
             "motion_s": r.motion_s,
             "total_s": r.total_s,
         }

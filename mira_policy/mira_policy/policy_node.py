@@ -147,6 +147,7 @@ class PolicyNode(Node):
         response.pick_pose = pose_to_msg(answer.T_base_tip)
         response.view_roll_rad, response.view_pitch_rad = view.roll_rad, view.pitch_rad
         response.success = True
+        response.render_s, response.inference_s = t1 - t0, time.perf_counter() - t1
         response.message = (
             f"pick in view {answer.view_index} at ({answer.u}, {answer.v}), p = {answer.score:.3g}; "
             f"render {t1 - t0:.1f} s, policy {time.perf_counter() - t1:.1f} s"
@@ -176,6 +177,8 @@ class PolicyNode(Node):
         response.view_roll_rad, response.view_pitch_rad = view.roll_rad, view.pitch_rad
         response.rotation_rad = answer.angle_rad
         response.success = True
+        response.render_s = (t1 - t0) if rendered else 0.0
+        response.inference_s = time.perf_counter() - t1
         response.message = (
             f"place in view {answer.view_index} at ({answer.u}, {answer.v}), rotation "
             f"{math.degrees(answer.angle_rad):.0f} deg, p = {answer.score:.3g}; "
