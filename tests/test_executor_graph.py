@@ -6,6 +6,7 @@ right, so what is tested is the cycle's plumbing, the execution and its safety.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -125,15 +126,17 @@ def test_cancelling_the_cycle_stops_the_arm(client_node, cell):
     assert not moving or max(moving) - cancelled_at[0] < 0.5
 
 
-def test_killing_the_bridge_mid_cycle_ends_kit_once_with_a_clear_error(client_node):
-    # A graph of its own: this test kills its robot.
-    group = start(cell_specs())
+def test_killing_the_bridge_mid_cycle_ends_kit_once_with_a_clear_error():
+    # A graph of its own, on a DDS domain of its own (the module's graph is still up): this test kills its robot.
+    env = {**os.environ, "ROS_DOMAIN_ID": str(int(os.environ["ROS_DOMAIN_ID"]) + 60)}
+    group = start(cell_specs(), env)
     try:
         kit_once = subprocess.Popen(
             [str(resolve_executable("mira_executor", "kit_once"))],
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
+            env=env,
         )
         time.sleep(6.0)  # well into the capture
         assert kit_once.poll() is None, kit_once.communicate()[0]

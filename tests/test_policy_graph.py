@@ -116,7 +116,7 @@ def test_queries_answer_refuse_bad_requests_and_keep_serving(client_node, scene_
         assert pick.success, pick.message
         T_pick = transform_from_msg(pick.pick_pose)
         assert np.isfinite(T_pick).all() and 0.0 < pick.score <= 1.0 and pick.view_index < 4
-        assert 0.0 < T_pick[2, 3] < 0.3  # on or above the table
+        assert -0.03 < T_pick[2, 3] < 0.3  # on a rendered surface: the table or above (NeRF depth noise allowed)
         heat = image_from_msg(pick.value_map)
         assert heat.shape == (32, 64, 3) and pick.value_map.encoding == "rgb8"
         assert image_from_msg(pick.view_rgb).shape == (32, 64, 3)

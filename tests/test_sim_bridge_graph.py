@@ -53,10 +53,12 @@ def reset(node, task: str, seed: int = 0, distribution: str = "in-distribution")
 
 
 def test_joint_states_are_published_at_50_hz_or_more(client_node, arm):
-    rec = TopicRecorder(client_node, JointState, "/joint_states", depth=500)
+    rec = TopicRecorder(client_node, JointState, "/joint_states", depth=1000)
+    assert rec.wait_for(lambda m: len(m) > 0, 10.0), "no /joint_states"
+    first = len(rec.snapshot())
     time.sleep(2.0)
     rec.close()
-    msgs = rec.snapshot()
+    msgs = rec.snapshot()[first - 1 :]
     stamps = np.array([time_from_msg(m.header.stamp) for m in msgs])
     assert tuple(msgs[-1].name) == UR5_JOINT_NAMES
     rate_hz = (len(stamps) - 1) / (stamps[-1] - stamps[0])

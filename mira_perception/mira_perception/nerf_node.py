@@ -68,7 +68,9 @@ class NerfNode(Node):
         return GoalResponse.ACCEPT
 
     def load_capture(self, goal: FitScene.Goal) -> CaptureSet:
-        if len(goal.capture_set.images) == 0 and goal.capture_dir:
+        if len(goal.capture_set.images) == 0:
+            if not goal.capture_dir:
+                raise ValueError("capture set is empty and no capture_dir was given")
             return CaptureSet.load(goal.capture_dir)
         capture = capture_set_from_msg(goal.capture_set)
         capture.validate()
