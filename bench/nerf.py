@@ -122,6 +122,7 @@ def main() -> None:
     render_s = float("nan")
     if not args.no_render_bench:
         grid = view_grid(11)
+        last_scene._baked = None  # time the bake of the dense render grids too
         t0 = time.perf_counter()
         out = last_scene.render_orthographic(grid)
         render_s = time.perf_counter() - t0

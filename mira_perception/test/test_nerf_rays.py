@@ -100,7 +100,9 @@ def test_depth_of_a_plane(estimator):
     rays = orthographic_rays(view_t)
     o_z, d_z = rays.origins[:, 2].double().numpy(), rays.directions[:, 2].double().numpy()
     expected = ((SURFACE_Z_M + 0.001 - o_z) / d_z).reshape(r_t.depth_m.shape)
-    assert r_t.mask.all() and np.abs(r_t.depth_m - expected).max() < 0.0015 / np.cos(tilt)
+    # Renders use the density baked at 2 mm cells (nearest): a slanted ray sees the surface step
+    # by up to half a cell more.
+    assert r_t.mask.all() and np.abs(r_t.depth_m - expected).max() < 0.0015 / np.cos(tilt) + 0.001
     # Perspective camera looking straight down from 0.4 m: z-depth is uniform.
     k = CameraIntrinsics(32, 24, 30.0, 30.0, 15.5, 11.5)
     eye = np.array([0.5, 0.0, 0.4])

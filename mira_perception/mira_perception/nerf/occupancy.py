@@ -20,8 +20,13 @@ class OccupancyGrid:
         self.lo = torch.tensor(box.lo, dtype=torch.float32, device=self.device)
         self.cell = torch.tensor(box.size / torch.tensor(self.shape).numpy(), dtype=torch.float32, device=self.device)
         self.occupied = torch.ones(self.shape, dtype=torch.bool, device=self.device)
+        # Max transmittance of training samples per cell, this update window and the previous one.
+        self._seen = torch.zeros(self.shape, device=self.device)
+        self._seen_before = torch.zeros(self.shape, device=self.device)
         n = self.shape
-        self._strides = torch.tensor([n[1] * n[2], n[2], 1], device=self.device)
+        self._strides_f = torch.tensor([float(n[1] * n[2]), float(n[2]), 1.0], device=self.device)
+        self._inv_cell = 1.0 / self.cell
+        self._upper = torch.tensor(self.shape, dtype=torch.float32, device=self.device)
         self.bounds: Box | None = box
 
     @property
@@ -43,23 +48,66 @@ class OccupancyGrid:
 
     def query(self, points: torch.Tensor) -> torch.Tensor:
         """(..., 3) points -> (...) bool; points outside the box are unoccupied."""
-        ijk = torch.floor((points - self.lo) / self.cell).long()
-        upper = torch.tensor(self.shape, device=points.device)
-        inside = ((ijk >= 0) & (ijk < upper)).all(dim=-1)
-        lin = (ijk.clamp(min=0).minimum(upper - 1) * self._strides).sum(dim=-1)
-        return self.occupied.view(-1)[lin] & inside
+        # Float arithmetic, one matmul for the linear index: ~3x faster on CPU than int64 per axis
+        # (indices stay far below 2^24, so float32 is exact).
+        f = (points - self.lo) * self._inv_cell
+        inside = ((f >= 0) & (f < self._upper)).all(dim=-1)
+        f = torch.minimum(f.clamp_(min=0.0), self._upper - 1.0).floor_()
+        return self.occupied.view(-1)[(f @ self._strides_f).long()] & inside
+
+    def _linear_index(self, points: torch.Tensor) -> torch.Tensor:
+        f = (points - self.lo) * self._inv_cell
+        f = torch.minimum(f.clamp_(min=0.0), self._upper - 1.0).floor_()
+        return (f @ self._strides_f).long()
 
     @torch.no_grad()
-    def update(self, density_fn, step_m: float, opacity_threshold: float, supersample: int = 2) -> None:
+    def record_visibility(self, points: torch.Tensor, transmittance: torch.Tensor) -> None:
+        """Remember, per cell, the largest transmittance a training ray reached it with."""
+        if points.shape[0]:
+            self._seen.view(-1).scatter_reduce_(0, self._linear_index(points), transmittance, reduce="amax")
+
+    @torch.no_grad()
+    def update(
+        self,
+        density_fn,
+        step_m: float,
+        opacity_threshold: float,
+        supersample: int = 2,
+        relative: bool = True,
+        min_visibility: float | None = None,
+    ) -> None:
         """Keep the cells where a ``step_m`` step anywhere inside (max over supersample^3 points) is
-        more opaque than ``opacity_threshold``. ``density_fn(shape)`` gives density at cell centres."""
+        more opaque than ``opacity_threshold``. ``density_fn(shape)`` gives density at cell centres.
+
+        relative: early on nothing is opaque yet, so the threshold is lowered to the mean opacity
+        (as instant-NGP does) and the grid keeps the cells gaining density instead of emptying.
+        min_visibility: also drop cells that no training ray recorded since the previous update
+        (or the one before) reached with at least this transmittance: space under the table and
+        inside solids, which the photometric loss cannot constrain (visibility carving)."""
         s = max(1, int(supersample))
         sigma = density_fn(tuple(n * s for n in self.shape))
         if s > 1:
             sigma = F.max_pool3d(sigma[None, None], kernel_size=s)[0, 0]
         opacity = 1.0 - torch.exp(-sigma * step_m)
-        # Early on nothing is opaque yet: compare with the mean instead (as instant-NGP does), so
-        # the grid keeps the cells that are gaining density instead of emptying itself.
-        threshold = min(opacity_threshold, float(opacity.mean()))
-        self.occupied = opacity > threshold
+        relative_threshold = min(opacity_threshold, float(opacity.mean()))
+        occupied = opacity > (relative_threshold if relative else opacity_threshold)
+        if not bool(occupied.any()):  # a faint, still-forming field (a white table): never prune all
+            occupied = opacity > relative_threshold
+        if min_visibility is not None:
+            carved = occupied & (torch.maximum(self._seen, self._seen_before) >= min_visibility)
+            occupied = carved if bool(carved.any()) else occupied
+        self._seen_before, self._seen = self._seen, torch.zeros_like(self._seen)
+        self.occupied = occupied
         self.bounds = self.occupied_bounds()
+
+    def boundary_centres(self) -> torch.Tensor:
+        """(N, 3) centres of occupied cells with an unoccupied 26-neighbour (or on the grid's edge).
+        A ray coming from empty space meets one of these first, so they bound first hits."""
+        empty = F.pad((~self.occupied).float()[None, None], (1, 1, 1, 1, 1, 1), value=1.0)
+        near_empty = F.max_pool3d(empty, kernel_size=3, stride=1)[0, 0] > 0
+        ijk = torch.nonzero(self.occupied & near_empty).float()
+        return self.lo + (ijk + 0.5) * self.cell
+
+    def centres(self) -> torch.Tensor:
+        """(N, 3) centres of all occupied cells."""
+        return self.lo + (torch.nonzero(self.occupied).float() + 0.5) * self.cell

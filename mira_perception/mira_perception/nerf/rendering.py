@@ -85,10 +85,15 @@ def composite(
 
 
 def render_samples(
-    field: RadianceField, samples: RaySamples, min_transmittance: float = 1e-4, with_depth: bool = True
+    field: RadianceField,
+    samples: RaySamples,
+    min_transmittance: float = 1e-4,
+    with_depth: bool = True,
+    visibility: OccupancyGrid | None = None,
 ) -> RenderOutput:
     """Render with two passes: density everywhere without gradients, then density and colour
     (with gradients if enabled) only where the ray is still transparent enough to matter.
+    ``visibility``: an occupancy grid that records the transmittance each sample was reached with.
     Without gradients, density is evaluated once and colour only where a sample has weight."""
     if not torch.is_grad_enabled():
         sigma = field.density(samples.points)
@@ -104,6 +109,8 @@ def render_samples(
             r, k = samples.s.shape
             od = torch.zeros(r, k, device=sigma0.device).masked_scatter(samples.mask, sigma0 * samples.step_m)
             _, trans = weights_from_density(od)
+            if visibility is not None:
+                visibility.record_visibility(samples.points, trans[samples.mask])
             keep = samples.mask & (trans > min_transmittance)
             points = samples.points[keep[samples.mask]]
         samples = RaySamples(samples.s, keep, points, samples.step_m, samples.unit_directions, samples.direction_norm)

@@ -14,10 +14,11 @@ import torch
 
 from mira_common.camera import CameraIntrinsics
 from mira_common.views import OrthographicView
+from mira_perception.nerf.baked import BakedField
 from mira_perception.nerf.field import RadianceField
+from mira_perception.nerf.march import box_intervals, cat_outputs, march_rays, orthographic_intervals
 from mira_perception.nerf.occupancy import OccupancyGrid
 from mira_perception.nerf.rays import RayBundle, orthographic_rays, perspective_rays
-from mira_perception.nerf.rendering import render_rays
 
 
 @dataclass
@@ -38,6 +39,12 @@ class Scene:
         self.field = field
         self.occupancy = occupancy
         self.step_per_voxel = step_per_voxel
+        self._baked: BakedField | None = None  # built on the first render (a few seconds on CPU)
+
+    def baked(self) -> BakedField:
+        if self._baked is None:
+            self._baked = BakedField(self.field, self.occupancy)
+        return self._baked
 
     @property
     def device(self) -> torch.device:
@@ -48,7 +55,14 @@ class Scene:
         return self.step_per_voxel * self.field.voxel_size_m
 
     def _render(
-        self, bundles: list[RayBundle], height: int, width: int, depth: str, chunk: int, step_m: float | None
+        self,
+        bundles: list[RayBundle],
+        intervals: list[tuple[torch.Tensor, torch.Tensor]] | None,
+        height: int,
+        width: int,
+        depth: str,
+        chunk: int,
+        step_m: float | None,
     ) -> SceneRender:
         if depth not in ("median", "expected"):
             raise ValueError(f"depth must be 'median' or 'expected', got {depth!r}")
@@ -57,7 +71,17 @@ class Scene:
             e = np.zeros((0, height, width), np.float32)
             return SceneRender(np.zeros((0, height, width, 3), np.float32), e, e.astype(bool), e)
         rays = RayBundle.cat(bundles).to(self.device)
-        out = render_rays(self.field, self.occupancy, rays, step_m or self.step_m, chunk=chunk)
+        if intervals is None:
+            t0, t1 = box_intervals(rays, self.occupancy, self.field)
+        else:
+            t0, t1 = torch.cat([a for a, _ in intervals]), torch.cat([b for _, b in intervals])
+        step = step_m or self.step_m
+        baked = self.baked()  # its density is already zero outside occupied cells: no occupancy query
+        outs = [
+            march_rays(baked, None, rays[i : i + chunk], t0[i : i + chunk], t1[i : i + chunk], step)
+            for i in range(0, len(rays), chunk)
+        ]
+        out = cat_outputs(outs, self.device)
         d = out.depth_median if depth == "median" else out.depth_expected
         shape = (v, height, width)
         return SceneRender(
@@ -68,14 +92,16 @@ class Scene:
         )
 
     def render_orthographic(
-        self, views: list[OrthographicView], depth: str = "median", chunk: int = 65536, step_m: float | None = None
+        self, views: list[OrthographicView], depth: str = "median", chunk: int = 262144, step_m: float | None = None
     ) -> SceneRender:
         """Render views of one size together (rays of all views share chunks)."""
         sizes = {(vw.height, vw.width) for vw in views}
         if len(sizes) > 1:
             raise ValueError(f"views must share one image size, got {sorted(sizes)}")
         h, w = sizes.pop() if sizes else (0, 0)
-        return self._render([orthographic_rays(vw) for vw in views], h, w, depth, chunk, step_m)
+        cells = self.occupancy.boundary_centres()
+        intervals = [orthographic_intervals(self.occupancy, vw, cells) for vw in views]
+        return self._render([orthographic_rays(vw) for vw in views], intervals, h, w, depth, chunk, step_m)
 
     def render_perspective(
         self,
@@ -84,10 +110,10 @@ class Scene:
         near_m: float = 0.02,
         far_m: float = 5.0,
         depth: str = "median",
-        chunk: int = 65536,
+        chunk: int = 262144,
         step_m: float | None = None,
     ) -> SceneRender:
         """Render (V, 4, 4) (or one 4x4) camera poses with shared intrinsics; depth is z-depth."""
         T = np.asarray(T_base_camera, dtype=float).reshape(-1, 4, 4)
         bundles = [perspective_rays(t, intrinsics, near_m, far_m) for t in T]
-        return self._render(bundles, intrinsics.height, intrinsics.width, depth, chunk, step_m)
+        return self._render(bundles, None, intrinsics.height, intrinsics.width, depth, chunk, step_m)

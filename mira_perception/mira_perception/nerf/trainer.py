@@ -43,6 +43,15 @@ class FitConfig:
     occupancy_warmup_iters: int = 16
     occupancy_every: int = 16
     occupancy_opacity: float = 1e-2  # prune cells less opaque than this over one step
+    # Until this fraction of the budget the threshold follows the mean opacity (nothing is opaque yet).
+    occupancy_relative_until: float = 1.0
+    # From this fraction on, also carve cells no training ray reaches with this transmittance.
+    carve_from: float = 2.0
+    carve_min_visibility: float = 1e-2
+    # Sparsity prior: mean opacity of one step at random occupied points, times this weight, is
+    # added to the loss. It empties mid-air floaters that the ring of views leaves ambiguous.
+    sparsity_weight: float = 0.0
+    sparsity_points: int = 8192
     min_transmittance: float = 1e-4  # samples behind this get neither evaluation nor gradient
     near_m: float = 0.02
     far_m: float = 5.0
@@ -136,8 +145,16 @@ def fit_scene(
         idx = torch.randint(0, n_rays, (n_batch,), device=device, generator=dev_gen)
         batch = rays[idx]
         samples = sample_rays(batch, field_model.box, occupancy, step_m, jitter=True, generator=dev_gen)
-        out = render_samples(field_model, samples, config.min_transmittance, with_depth=False)
+        out = render_samples(field_model, samples, config.min_transmittance, with_depth=False, visibility=occupancy)
         loss = torch.mean((out.rgb - target[idx]) ** 2)
+        photo = loss.detach()
+        if config.sparsity_weight > 0:
+            lo, hi = field_model.lo, field_model.hi
+            pts = lo + torch.rand(config.sparsity_points, 3, device=device, generator=dev_gen) * (hi - lo)
+            pts = pts[occupancy.query(pts)]
+            if pts.shape[0]:
+                alpha = 1.0 - torch.exp(-field_model.density(pts) * step_m)
+                loss = loss + config.sparsity_weight * alpha.mean()
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -145,8 +162,14 @@ def fit_scene(
         total_samples += out.samples
 
         if it >= config.occupancy_warmup_iters and it % config.occupancy_every == 0:
-            occupancy.update(field_model.density_on_grid, step_m, config.occupancy_opacity)
-        lv = float(loss.detach())
+            occupancy.update(
+                field_model.density_on_grid,
+                step_m,
+                config.occupancy_opacity,
+                relative=frac < config.occupancy_relative_until,
+                min_visibility=config.carve_min_visibility if frac >= config.carve_from else None,
+            )
+        lv = float(photo)
         loss_ema = lv if loss_ema is None else 0.9 * loss_ema + 0.1 * lv
         if it % config.progress_every == 0 or it == 1:
             psnr = -10.0 * math.log10(max(loss_ema, 1e-12))

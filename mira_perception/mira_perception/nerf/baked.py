@@ -1,0 +1,91 @@
+"""A fitted field baked into dense grids for fast rendering without gradients.
+
+On CPU the factorised field evaluates ~7 M points/s (six 2D lookups and products per point);
+a nearest-cell lookup in a dense grid runs at >100 M/s. Density is baked at a fine cell
+(2 mm: finer than the fitted 4 mm voxels, so the median depth, solved inside a step, keeps
+its accuracy) and set to zero outside occupied cells, so the march needs no occupancy query;
+colour at a coarser cell as 8-bit RGB. 0.6 x 1.0 x 0.32 m at 2 mm is 24 M cells (48 MB as float16).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from mira_perception.nerf.field import RadianceField
+from mira_perception.nerf.occupancy import OccupancyGrid
+
+
+class _DenseGrid:
+    def __init__(self, lo: torch.Tensor, hi: torch.Tensor, cell_m: float) -> None:
+        size = (hi - lo).tolist()
+        self.shape = tuple(max(1, round(s / cell_m)) for s in size)
+        self.lo = lo
+        self.cell = (hi - lo) / torch.tensor(self.shape, dtype=torch.float32, device=lo.device)
+        self._inv_cell = 1.0 / self.cell
+        self._upper = torch.tensor(self.shape, dtype=torch.float32, device=lo.device) - 1.0
+        n = self.shape
+        self._strides = torch.tensor([float(n[1] * n[2]), float(n[2]), 1.0], device=lo.device)
+
+    def index(self, points: torch.Tensor) -> torch.Tensor:
+        f = (points - self.lo) * self._inv_cell
+        return (torch.minimum(f.clamp_(min=0.0), self._upper).floor_() @ self._strides).long()
+
+    def centres(self) -> torch.Tensor:
+        axes = [
+            self.lo[i] + (torch.arange(n, device=self.lo.device) + 0.5) * self.cell[i] for i, n in enumerate(self.shape)
+        ]
+        return torch.stack(torch.meshgrid(*axes, indexing="ij"), dim=-1).view(-1, 3)
+
+
+def _resample_mask(occupancy: OccupancyGrid, shape: tuple[int, int, int]) -> torch.Tensor:
+    """The occupancy grid's cells at another resolution (nearest cell), as a bool grid."""
+    occ = occupancy.occupied.float()[None, None]
+    return F.interpolate(occ, size=shape, mode="nearest")[0, 0] > 0.5
+
+
+class BakedField:
+    """Duck-types the parts of RadianceField that rendering uses: box, lo, density, color, background."""
+
+    def __init__(
+        self,
+        field: RadianceField,
+        occupancy: OccupancyGrid | None,
+        density_cell_m: float = 0.002,
+        color_cell_m: float = 0.004,
+    ) -> None:
+        self.box = field.box
+        self.lo, self.hi = field.lo, field.hi
+        self.voxel_size_m = field.voxel_size_m
+        self._field = field
+        with torch.no_grad():
+            self._dg = _DenseGrid(field.lo, field.hi, density_cell_m)
+            sigma = field.density_on_grid(self._dg.shape).view(-1)
+            if occupancy is not None:
+                sigma = sigma * _resample_mask(occupancy, self._dg.shape).view(-1)
+            # float16 halves the memory; clamp first (its max is 65504), any step is opaque long before.
+            sigma = sigma.clamp(max=3e4)
+            self._sigma = sigma.half() if sigma.device.type == "cpu" else sigma
+            self._cg = _DenseGrid(field.lo, field.hi, color_cell_m)
+            centres = self._cg.centres()
+            keep = (
+                _resample_mask(occupancy, self._cg.shape).view(-1)
+                if occupancy is not None
+                else torch.ones(len(centres), dtype=torch.bool, device=centres.device)
+            )
+            rgb = torch.zeros(len(centres), 3, dtype=torch.uint8, device=centres.device)
+            for i in range(0, len(centres), 1 << 20):  # colour of occupied cells only
+                sel = torch.nonzero(keep[i : i + (1 << 20)]).flatten() + i
+                if sel.numel():
+                    rgb[sel] = (field.color(centres[sel]) * 255.0).round().to(torch.uint8)
+            self._rgb = rgb
+
+    def density(self, points: torch.Tensor) -> torch.Tensor:
+        return self._sigma[self._dg.index(points)].float()
+
+    def color(self, points: torch.Tensor) -> torch.Tensor:
+        return self._rgb[self._cg.index(points)].float() * (1.0 / 255.0)
+
+    def background(self, unit_directions: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return self._field.background(unit_directions)
