@@ -44,10 +44,11 @@ def main() -> int:
     ]
     rows = []
     with ProcessGroup(specs, echo=False) as group:
-        for name, text in (("sim_bridge", "sim cell up"), ("capture_node", "capture node ready")):
-            if not group[name].wait_for_output(text, 60.0):
-                print(group[name].output, file=sys.stderr)
-                return 1
+        try:
+            group.wait_ready()
+        except RuntimeError as exc:
+            print(exc, file=sys.stderr)
+            return 1
         node, executor = spin_in_background("bench_capture")
         reset = node.create_client(ResetTask, "/mira_sim/reset_task")
         truth: list[PoseStamped] = []

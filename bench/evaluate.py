@@ -193,12 +193,12 @@ def main() -> int:
     group = None
     if not args.use_running_graph and any(s not in done for s in seeds):
         group = ProcessGroup(specs, echo=False).start()
-        for name, text in (("sim_bridge", "sim cell up"), ("capture_node", "capture node ready"),
-                           ("nerf_node", "nerf node ready"), ("policy_node", "policy node ready")):  # fmt: skip
-            if not group[name].wait_for_output(text, 120.0):
-                print(group[name].output, file=sys.stderr)
-                group.stop()
-                return 1
+        try:
+            group.wait_ready(120.0)
+        except RuntimeError as exc:
+            print(exc, file=sys.stderr)
+            group.stop()
+            return 1
     rclpy.init()
     node = Evaluator()
     executor = MultiThreadedExecutor(num_threads=4)

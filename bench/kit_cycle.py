@@ -58,11 +58,11 @@ def main() -> int:
         ),
     ]
     with ProcessGroup(specs, echo=False) as group:
-        ready = {"sim_bridge": "sim cell up", "capture_node": "ready", "nerf_node": "ready", "executor_node": "ready"}
-        for name, text in ready.items():
-            if not group[name].wait_for_output(text, 120.0):
-                print(group[name].output, file=sys.stderr)
-                return 1
+        try:
+            group.wait_ready(120.0)
+        except RuntimeError as exc:
+            print(exc, file=sys.stderr)
+            return 1
         node, executor = spin_in_background("bench_kit_cycle")
         reset = node.create_client(ResetTask, "/mira_sim/reset_task")
         request = ResetTask.Request(task="block-insertion", seed=args.seed, distribution=args.distribution)

@@ -40,8 +40,10 @@ def main() -> int:
     results: dict[tuple[str, str], list[dict]] = {}
     t_start = time.monotonic()
     with ProcessGroup([bridge], echo=False) as group:
-        if not group["sim_bridge"].wait_for_output("sim cell up", 60.0):
-            print(group["sim_bridge"].output, file=sys.stderr)
+        try:
+            group.wait_ready()
+        except RuntimeError as exc:
+            print(exc, file=sys.stderr)
             return 1
         for task in args.tasks:
             for distribution in DISTRIBUTIONS:

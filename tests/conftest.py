@@ -5,8 +5,7 @@ from __future__ import annotations
 import os
 import random
 import threading
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
 import pytest
 
@@ -17,6 +16,7 @@ os.environ["ROS_DOMAIN_ID"] = os.environ.get("MIRA_TEST_DOMAIN_ID", str(random.S
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import rclpy
+from graph_client import start_graph
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 
@@ -49,19 +49,6 @@ def bridge_spec(**parameters: object) -> NodeSpec:
 def sim_bridge(request) -> Iterator[ProcessGroup]:
     """The pybullet bridge as its own process; parameters from the module's BRIDGE_PARAMETERS."""
     parameters = getattr(request.module, "BRIDGE_PARAMETERS", {})
-    group = ProcessGroup([bridge_spec(**parameters)], echo=False).start()
-    if not group["sim_bridge"].wait_for_output("sim cell up", timeout_s=60.0):
-        output = group["sim_bridge"].output
-        group.stop()
-        pytest.fail(f"sim bridge did not start:\n{output}")
+    group = start_graph([bridge_spec(**parameters)])
     yield group
     group.stop()
-
-
-def wait_until(predicate: Callable[[], bool], timeout_s: float, period_s: float = 0.02) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(period_s)
-    return predicate()

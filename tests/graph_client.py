@@ -6,9 +6,11 @@ import threading
 import time
 from collections.abc import Callable
 
+import pytest
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+from mira_bringup.processes import NodeSpec, ProcessGroup
 from mira_common.service_call import call_service
 
 
@@ -50,3 +52,14 @@ def call(node: Node, srv_type: type, name: str, request=None, timeout_s: float =
         return call_service(client, request if request is not None else srv_type.Request(), timeout_s, 15.0)
     finally:
         node.destroy_client(client)
+
+
+def start_graph(specs: list[NodeSpec], env: dict[str, str] | None = None) -> ProcessGroup:
+    """Start node processes and wait until each serves; a node that does not fails the test."""
+    group = ProcessGroup(specs, env=env, echo=False).start()
+    try:
+        group.wait_ready()
+    except RuntimeError as exc:
+        group.stop()
+        pytest.fail(str(exc))
+    return group

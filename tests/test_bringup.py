@@ -76,7 +76,7 @@ def test_stack_starts_the_nodes_and_stops_them_all_on_sigint():
     try:
         deadline = time.monotonic() + 60
         output = ""
-        while "capture node ready" not in output or "sim cell up" not in output:
+        while "capture node ready" not in output or "sim cell ready" not in output:
             assert time.monotonic() < deadline, output
             output += stack.stdout.readline()
         assert len(processes_in_domain(domain)) >= 3  # the stack and its two nodes

@@ -7,11 +7,11 @@ import time
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
-from graph_client import TopicRecorder, call
+from graph_client import TopicRecorder, call, start_graph
 from sensor_msgs.msg import JointState
 
 from mira_bringup.executables import config_file
-from mira_bringup.processes import NodeSpec, ProcessGroup
+from mira_bringup.processes import NodeSpec
 from mira_common.action_call import run_action
 from mira_common.capture_set import CaptureSet
 from mira_common.frames import pose_error
@@ -42,16 +42,7 @@ def cell(client_node):
             arguments=["--ros-args", "-r", "__node:=capture_silent"],
         ),
     ]
-    group = ProcessGroup(specs, echo=False).start()
-    for name, text in (
-        ("sim_bridge", "sim cell up"),
-        ("capture_node", "capture node ready"),
-        ("capture_silent", "capture node ready"),
-    ):
-        if not group[name].wait_for_output(text, 60.0):
-            out = group[name].output
-            group.stop()
-            pytest.fail(f"{name} did not start:\n{out}")
+    group = start_graph(specs)
     yield group
     group.stop()
 

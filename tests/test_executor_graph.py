@@ -13,11 +13,11 @@ import time
 
 import numpy as np
 import pytest
-from graph_client import TopicRecorder, call
+from graph_client import TopicRecorder, call, start_graph
 from sensor_msgs.msg import JointState
 
 from mira_bringup.executables import config_file, resolve_executable
-from mira_bringup.processes import NodeSpec, ProcessGroup
+from mira_bringup.processes import NodeSpec
 from mira_common.action_call import run_action
 from mira_common.frames import make_transform, rotation_x
 from mira_common.ros_conversions import pose_to_msg
@@ -39,25 +39,9 @@ def cell_specs(**executor_parameters):
     ]
 
 
-def start(specs, env: dict[str, str] | None = None) -> ProcessGroup:
-    group = ProcessGroup(specs, env=env, echo=False).start()
-    ready = {
-        "sim_bridge": "sim cell up",
-        "capture_node": "capture node ready",
-        "nerf_node": "nerf node ready",
-        "executor_node": "executor ready",
-    }
-    for name, text in ready.items():
-        if not group[name].wait_for_output(text, 90.0):
-            out = group[name].output
-            group.stop()
-            pytest.fail(f"{name} did not start:\n{out}")
-    return group
-
-
 @pytest.fixture(scope="module")
 def cell(client_node):
-    group = start(cell_specs())
+    group = start_graph(cell_specs())
     yield group
     group.stop()
 
@@ -129,7 +113,7 @@ def test_cancelling_the_cycle_stops_the_arm(client_node, cell):
 def test_killing_the_bridge_mid_cycle_ends_kit_once_with_a_clear_error():
     # A graph of its own, on a DDS domain of its own (the module's graph is still up): this test kills its robot.
     env = {**os.environ, "ROS_DOMAIN_ID": str(int(os.environ["ROS_DOMAIN_ID"]) + 60)}
-    group = start(cell_specs(), env)
+    group = start_graph(cell_specs(), env)
     try:
         kit_once = subprocess.Popen(
             [str(resolve_executable("mira_executor", "kit_once"))],

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from graph_client import call
+from graph_client import call, start_graph
 
 from mira_bringup.executables import config_file
-from mira_bringup.processes import NodeSpec, ProcessGroup
+from mira_bringup.processes import NodeSpec
 from mira_common.action_call import run_action
 from mira_common.ros_conversions import capture_set_from_msg, capture_set_to_msg, image_from_msg, pose_to_msg
 from mira_common.views import orthographic_view
@@ -28,16 +28,7 @@ def cell(client_node):
         NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=params),
         NodeSpec("mira_perception", "nerf_node", "nerf_node", parameter_files=params, parameters={"max_scenes": 2}),
     ]
-    group = ProcessGroup(specs, echo=False).start()
-    for name, text in (
-        ("sim_bridge", "sim cell up"),
-        ("capture_node", "capture node ready"),
-        ("nerf_node", "nerf node ready"),
-    ):
-        if not group[name].wait_for_output(text, 90.0):
-            out = group[name].output
-            group.stop()
-            pytest.fail(f"{name} did not start:\n{out}")
+    group = start_graph(specs)
     yield group
     group.stop()
 

@@ -9,12 +9,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from graph_client import call
+from graph_client import call, start_graph
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 
 from mira_bringup.executables import config_file
-from mira_bringup.processes import NodeSpec, ProcessGroup
+from mira_bringup.processes import NodeSpec
 from mira_common.action_call import run_action
 from mira_common.ros_conversions import image_from_msg, transform_from_msg
 from mira_interfaces.action import Capture, FitScene
@@ -33,16 +33,6 @@ SMALL = AgentConfig(
     fine_pairs=4,
     view_batch=4,
 )
-
-
-def start(specs: list[NodeSpec], ready: dict[str, str]) -> ProcessGroup:
-    group = ProcessGroup(specs, echo=False).start()
-    for name, text in ready.items():
-        if not group[name].wait_for_output(text, 90.0):
-            out = group[name].output
-            group.stop()
-            pytest.fail(f"{name} did not start:\n{out}")
-    return group
 
 
 def policy_spec(**parameters) -> NodeSpec:
@@ -66,9 +56,7 @@ def scene_id(client_node) -> str:
         NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=PARAMS),
         NodeSpec("mira_perception", "nerf_node", "nerf_node", parameter_files=PARAMS),
     ]
-    group = start(
-        specs, {"sim_bridge": "sim cell up", "capture_node": "capture node ready", "nerf_node": "nerf node ready"}
-    )
+    group = start_graph(specs)
     request = ResetTask.Request(task="block-insertion", seed=1, distribution="in-distribution")
     assert call(client_node, ResetTask, "/mira_sim/reset_task", request, 30.0).success
     capture = run_action(client_node, Capture, "/mira/capture", Capture.Goal(), 180.0).result
@@ -88,7 +76,7 @@ def set_floor(client_node, value: float) -> None:
 
 
 def test_without_a_model_queries_are_refused_with_the_reason(client_node, scene_id):
-    group = start([policy_spec(**VIEWS)], {"policy_node": "policy node ready"})
+    group = start_graph([policy_spec(**VIEWS)])
     try:
         for _ in range(2):  # and it keeps answering
             pick = call(client_node, QueryPick, "/mira/query_pick", QueryPick.Request(scene_id=scene_id), 30.0)
@@ -101,7 +89,7 @@ def test_without_a_model_queries_are_refused_with_the_reason(client_node, scene_
 
 
 def test_queries_answer_refuse_bad_requests_and_keep_serving(client_node, scene_id, checkpoint):
-    group = start([policy_spec(checkpoint=checkpoint, **VIEWS)], {"policy_node": "policy node ready"})
+    group = start_graph([policy_spec(checkpoint=checkpoint, **VIEWS)])
     try:
         refused = {
             "unknown scene id": QueryPick.Request(scene_id="scene-9999"),

@@ -12,15 +12,14 @@ import threading
 import time
 
 import numpy as np
-import rclpy
 from action_msgs.msg import GoalStatus
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 
 from mira_common.action_call import run_action
 from mira_common.arm_client import ArmClient
+from mira_common.node_runner import finish_goal, run_node
 from mira_common.ros_conversions import pose_to_msg, transform_from_msg, transform_from_xyz_rpy
 from mira_common.service_call import ServiceError, call_service
 from mira_common.suction_primitive import SuctionPrimitiveConfig, plan_suction_primitive
@@ -133,12 +132,7 @@ class ExecutorNode(Node):
                 self.get_logger().info(f"kit: {result.message} ({stages}; total {result.total_s:.1f} s)")
             else:
                 self.get_logger().error(f"kit failed: {result.message} ({stages}; total {result.total_s:.1f} s)")
-            if goal_handle.is_cancel_requested:
-                goal_handle.canceled()
-            elif result.success:
-                goal_handle.succeed()
-            else:
-                goal_handle.abort()
+            finish_goal(goal_handle, result.success)
             return result
 
     def execute_given_poses(self, goal_handle) -> ExecutePickPlace.Result:
@@ -161,12 +155,7 @@ class ExecutorNode(Node):
                 result.success, result.message = False, str(exc)
                 self.get_logger().error(f"execute_pick_place: {result.message}")
             result.motion_s = time.monotonic() - t0
-            if goal_handle.is_cancel_requested:
-                goal_handle.canceled()
-            elif result.success:
-                goal_handle.succeed()
-            else:
-                goal_handle.abort()
+            finish_goal(goal_handle, result.success)
             return result
 
     def feedback(self, goal_handle, stage: str, progress: float, detail: str = "") -> None:
@@ -294,20 +283,7 @@ class ExecutorNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ExecutorNode()
-        executor = MultiThreadedExecutor(num_threads=6)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    run_node(ExecutorNode, args, num_threads=6)
 
 
 if __name__ == "__main__":

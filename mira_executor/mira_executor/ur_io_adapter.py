@@ -10,15 +10,14 @@ from __future__ import annotations
 import threading
 import time
 
-import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool
 from ur_msgs.msg import IOStates
 from ur_msgs.srv import SetIO
 
+from mira_common.node_runner import run_node
 from mira_executor.ur_io import SuctionIOConfig, grasped_from_digital_inputs, valve_request
 
 
@@ -73,20 +72,7 @@ class URSuctionAdapter(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = URSuctionAdapter()
-        executor = MultiThreadedExecutor(num_threads=3)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    run_node(URSuctionAdapter, args, num_threads=3)
 
 
 if __name__ == "__main__":

@@ -14,10 +14,8 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import rclpy
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
@@ -25,6 +23,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from mira_common.arm_client import ArmClient
 from mira_common.camera import CameraIntrinsics
 from mira_common.capture_set import CaptureSet
+from mira_common.node_runner import finish_goal, run_node
 from mira_common.ros_conversions import (
     capture_set_to_msg,
     image_from_msg,
@@ -151,12 +150,7 @@ class CaptureNode(Node):
                 self.get_logger().info(summary)
             else:
                 self.get_logger().error(summary)
-            if goal_handle.is_cancel_requested:
-                goal_handle.canceled()
-            elif result.success:
-                goal_handle.succeed()
-            else:
-                goal_handle.abort()
+            finish_goal(goal_handle, result.success)
             return result
 
     # -- the capture itself ----------------------------------------------------------------
@@ -252,20 +246,7 @@ class CaptureNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = CaptureNode()
-        executor = MultiThreadedExecutor(num_threads=4)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    run_node(CaptureNode, args, num_threads=4)
 
 
 if __name__ == "__main__":

@@ -13,14 +13,13 @@ import time
 from collections import OrderedDict
 
 import numpy as np
-import rclpy
 from rclpy.action import ActionServer, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 
 from mira_common.camera import CameraIntrinsics
 from mira_common.capture_set import CaptureSet
+from mira_common.node_runner import run_node
 from mira_common.ros_conversions import capture_set_from_msg, depth_to_msg, rgb_to_msg, transform_from_msg
 from mira_common.views import OrthographicView
 from mira_interfaces.action import FitScene
@@ -192,20 +191,7 @@ class NerfNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = NerfNode()
-        executor = MultiThreadedExecutor(num_threads=3)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    run_node(NerfNode, args, num_threads=3)
 
 
 if __name__ == "__main__":

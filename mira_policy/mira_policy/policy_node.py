@@ -16,11 +16,10 @@ import threading
 import time
 from collections import OrderedDict
 
-import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 
+from mira_common.node_runner import run_node
 from mira_common.ros_conversions import pose_to_msg, rgb_to_msg
 from mira_common.service_call import ServiceError, call_service
 from mira_common.views import OrthographicView, view_grid
@@ -189,20 +188,7 @@ class PolicyNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PolicyNode()
-        executor = MultiThreadedExecutor(num_threads=3)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    run_node(PolicyNode, args, num_threads=3)
 
 
 if __name__ == "__main__":

@@ -17,7 +17,6 @@ import time
 import rclpy
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -27,6 +26,7 @@ from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory
 
 from mira_common.camera import CameraIntrinsics
+from mira_common.node_runner import run_node
 from mira_common.ros_conversions import (
     intrinsics_to_camera_info,
     joint_state_to_msg,
@@ -106,7 +106,7 @@ class SimBridge(Node):
         self.thread = threading.Thread(target=self.physics_loop, name="physics", daemon=True)
         self.thread.start()
         self.get_logger().info(
-            f"sim cell up: physics {self.physics_hz:.0f} Hz x{self.speed:g} real time, joint states "
+            f"sim cell ready: physics {self.physics_hz:.0f} Hz x{self.speed:g} real time, joint states "
             f"{self.joint_state_hz:.0f} Hz, camera {self.intrinsics.width}x{self.intrinsics.height} at {self.camera_hz:g} Hz"
         )
 
@@ -262,7 +262,7 @@ class SimBridge(Node):
         response.joint_state = joint_state_to_msg(q, stamp_s=stamp)
         return response
 
-    def shutdown(self) -> None:
+    def close(self) -> None:
         self.running = False
         self.thread.join(timeout=2.0)
         with self.lock:
@@ -270,21 +270,7 @@ class SimBridge(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimBridge()
-        executor = MultiThreadedExecutor(num_threads=2)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.shutdown()
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    run_node(SimBridge, args, num_threads=2)
 
 
 if __name__ == "__main__":

@@ -24,11 +24,12 @@ def main(argv: list[str] | None = None) -> int:
     params = [config_file("cell.yaml")]
     bridge = NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params)
     with ProcessGroup([bridge], echo=False) as group:
-        if not group["sim_bridge"].wait_for_output("sim cell up", timeout_s=60.0):
-            print(group["sim_bridge"].output, file=sys.stderr)
-            print("demo: the sim bridge did not start", file=sys.stderr)
+        try:
+            group.wait_ready()
+        except RuntimeError as exc:
+            print(f"demo: the sim bridge did not start: {exc}", file=sys.stderr)
             return 1
-        print("demo: sim cell up; running the oracle pick-and-place", flush=True)
+        print("demo: sim cell ready; running the oracle pick-and-place", flush=True)
         episode = NodeProcess(
             NodeSpec(
                 "mira_executor",

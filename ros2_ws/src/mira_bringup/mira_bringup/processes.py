@@ -139,6 +139,15 @@ class ProcessGroup:
     def __getitem__(self, name: str) -> NodeProcess:
         return self.nodes[name]
 
+    def wait_ready(self, timeout_s: float = 90.0, text: str = "ready") -> None:
+        """Wait until every node has logged ``text`` (each MIRA node logs "... ready" once it
+        serves); raises RuntimeError with the laggard's output otherwise."""
+        deadline = time.monotonic() + timeout_s
+        for name, node in self.nodes.items():
+            if not node.wait_for_output(text, max(0.0, deadline - time.monotonic())):
+                state = "exited" if not node.running() else f"not ready after {timeout_s:.0f} s"
+                raise RuntimeError(f"{name} {state}:\n{node.output[-4000:]}")
+
     def failed(self) -> list[str]:
         return [name for name, node in self.nodes.items() if not node.running()]
 

@@ -1,0 +1,44 @@
+"""The lifecycle every MIRA node shares: init, spin in a multi-threaded executor, clean shutdown.
+
+Long work (actions, services that call other services) runs in executor threads while
+subscriptions keep flowing, so every node spins a ``MultiThreadedExecutor``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+
+
+def run_node(make_node: Callable[[], Node], args: list[str] | None = None, num_threads: int = 4) -> None:
+    """Create the node, spin it until Ctrl-C or shutdown, then release it (``close()`` if it has one)."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = make_node()
+        executor = MultiThreadedExecutor(num_threads=num_threads)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if callable(close):
+                close()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+def finish_goal(goal_handle, succeeded: bool) -> None:
+    """Report an action goal's end: canceled if a cancel was asked for, else succeeded or aborted."""
+    if goal_handle.is_cancel_requested:
+        goal_handle.canceled()
+    elif succeeded:
+        goal_handle.succeed()
+    else:
+        goal_handle.abort()
