@@ -25,6 +25,25 @@ from mira_policy.dataset import DemoDataset
 from mira_policy.episodes import EpisodeDirectory, load_episode, surface_offset_m
 from mira_policy.training import CHECKPOINT_NAME, TrainConfig, TrainProgress, resolve_device, train
 
+# A larger median offset means the renders are wrong, not that the parts are thick: never let
+# a broken fit move every answer by decimetres (the largest real one, a part seated in its
+# slot above the slot floor, is ~3 cm).
+MAX_SURFACE_OFFSET_M = 0.05
+
+
+def clamped_offset_m(kind: str, values: list[float]) -> float:
+    finite = [v for v in values if np.isfinite(v)]
+    if not finite:
+        return 0.0
+    median = float(np.median(finite))
+    if abs(median) > MAX_SURFACE_OFFSET_M:
+        print(
+            f"train: {kind} surface offset {median * 1e3:.0f} mm is implausible (renders off?); using 0",
+            file=sys.stderr,
+        )
+        return 0.0
+    return median
+
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
@@ -71,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
         # Median rendered surface beyond the demonstrated tip at the label pixels: the policy moves its
         # poses back by these along the rays (render depth bias at picks; goal surface below the
         # released part at places).
-        "surface_offsets_m": {k: float(np.nanmedian(v)) if np.isfinite(v).any() else 0.0 for k, v in offsets.items()},
+        "surface_offsets_m": {k: clamped_offset_m(k, v) for k, v in offsets.items()},
     }
     write_run_info(args.out, {**info, "status": "training"}, config)
     torch.manual_seed(args.seed)
