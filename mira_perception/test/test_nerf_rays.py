@@ -46,7 +46,7 @@ def test_box_intersection():
         torch.full((3,), 10.0),
     )
     t0, t1 = intersect_box(rays, Box())
-    assert torch.allclose(t0[:2], torch.tensor([0.7, 0.35])) and torch.allclose(t1[:2], torch.tensor([1.02, 0.51]))
+    assert torch.allclose(t0[:2], torch.tensor([0.78, 0.39])) and torch.allclose(t1[:2], torch.tensor([1.02, 0.51]))
     assert t1[2] <= t0[2]  # misses
 
 
@@ -60,8 +60,10 @@ def _slab_field() -> RadianceField:
         for line in [*field.density_lines, *field.color_lines]:
             line.zero_()
         field.density_planes[0][0, 0] = 1.0  # xy plane x z line
-        z = torch.linspace(field.box.lo[2], field.box.hi[2], field.density_lines[0].shape[2])
-        field.density_lines[0][0, 0, :, 0] = torch.where(z <= SURFACE_Z_M + 1e-6, 40.0, -40.0)
+        # By index, not by comparing float32 grid coordinates with SURFACE_Z_M (rounding flips point 35).
+        k = torch.arange(field.density_lines[0].shape[2])
+        k_surface = round((SURFACE_Z_M - field.box.lo[2]) / 0.002)
+        field.density_lines[0][0, 0, :, 0] = torch.where(k <= k_surface, 40.0, -40.0)
         g = torch.Generator().manual_seed(1)
         field.color_planes[0].copy_(torch.randn(field.color_planes[0].shape, generator=g) * 3.0)
         field.color_lines[0].fill_(1.0)

@@ -19,10 +19,10 @@ from mira_common.cell_geometry import DEFAULT_T_FLANGE_CAMERA, DEFAULT_T_FLANGE_
 from mira_common.frames import invert_transform, pos_quat_from_transform, transform_from_pos_quat
 from mira_common.ur5 import HOME_JOINT_POSITIONS, UR5_JOINT_NAMES
 from mira_sim_bridge import rendering
-from mira_sim_bridge.objects import COLOURS, BoxPart, create_compound
 from mira_sim_bridge.pose_distribution import check_distribution
 from mira_sim_bridge.rendering import Renderer
 from mira_sim_bridge.robot_description import write_cell_robot_urdf
+from mira_sim_bridge.table_texture import create_table
 from mira_sim_bridge.tasks import OraclePoses, Task, TaskEvaluation, make_task
 
 if TYPE_CHECKING:
@@ -30,6 +30,9 @@ if TYPE_CHECKING:
     from mira_sim_bridge.scripted_execution import VerifiedOracle, WaypointExecutor
 
 Result = TypeVar("Result")
+
+# Layouts drawn per reset before giving up on finding one the oracle solves.
+MAX_LAYOUT_ATTEMPTS = 6
 
 # Table: a thin slab whose top is z = 0, under the workspace and the robot base.
 TABLE_X_M = (-0.35, 0.95)
@@ -68,10 +71,10 @@ class SimCell:
         p.setTimeStep(1.0 / cfg.physics_hz, physicsClientId=self.client_id)
         self._steps = 0
 
-        table_part = BoxPart.from_bounds(
-            (TABLE_X_M[0], TABLE_Y_M[0], -TABLE_THICKNESS_M), (TABLE_X_M[1], TABLE_Y_M[1], 0.0)
+        # A textured mat, as on a real table: a uniform top gives multi-view depth nothing to match.
+        self.table_id = create_table(
+            self.client_id, (TABLE_X_M[0], TABLE_Y_M[0], -TABLE_THICKNESS_M), (TABLE_X_M[1], TABLE_Y_M[1], 0.0)
         )
-        self.table_id = create_compound(self.client_id, [table_part], np.eye(4), COLOURS["white"])
 
         self.description = write_cell_robot_urdf(cfg.T_flange_tip, cfg.T_flange_camera)
         self.robot_id = p.loadURDF(
@@ -289,9 +292,19 @@ class SimCell:
         self.task, self.task_name = None, None
         self.reset_joints(self.config.initial_joints)
         rng = np.random.default_rng(seed)
-        names = task.build(self.client_id, rng, distribution)
-        self.task, self.task_name = task, name
-        self.step(round(self.config.settle_time_s * self.config.physics_hz))
+        # A layout the ground-truth oracle cannot solve with the cell's suction primitive (the arm
+        # would hit a raised part on the way) is redrawn from the same generator, so a seed still
+        # names one scene and every scene has a solution.
+        for attempt in range(1, MAX_LAYOUT_ATTEMPTS + 1):
+            task = task if attempt == 1 else make_task(name)  # a task keeps per-layout state
+            names = task.build(self.client_id, rng, distribution)
+            self.task, self.task_name = task, name
+            self.step(round(self.config.settle_time_s * self.config.physics_hz))
+            if not task.needs_solvable_layout or attempt == MAX_LAYOUT_ATTEMPTS or self._layout_solvable():
+                break
+            task.remove(self.client_id)
+            self.reset_joints(self.config.initial_joints)
+        self.layout_attempts = attempt
         return names
 
     def _require_task(self) -> Task:
@@ -321,6 +334,13 @@ class SimCell:
 
         self._require_task()
         return verify_oracle(self, executor, primitive, max_candidates, max_trials)
+
+    def _layout_solvable(self) -> bool:
+        """Whether a trial run of the oracle solves the fresh scene. No wall-clock limit here: the
+        answer must depend on the scene only, never on the machine's load."""
+        from mira_sim_bridge.scripted_execution import verify_oracle
+
+        return verify_oracle(self, max_trials=4, max_wall_s=float("inf")).verified
 
     def trial(self, run: Callable[[], Result]) -> Result:
         """Run ``run()`` (which may step, move and grip), then put the cell back exactly as it was:

@@ -82,8 +82,11 @@ def march_rays(
     group: int = 8,
     min_transmittance: float = 1e-3,
     min_color_weight: float = 1e-4,
+    surface_opacity: float = 0.5,
 ) -> RenderOutput:
-    """Composite rays between t_start and t_end (ray parameter t; clipped to near/far and the box)."""
+    """Composite rays between t_start and t_end (ray parameter t; clipped to near/far and the box).
+    Median depth: where the accumulated opacity reaches ``surface_opacity``; NaN where it never does."""
+    level = float(surface_opacity)
     n = len(rays)
     device = rays.origins.device
     norm = rays.directions.norm(dim=1)
@@ -120,16 +123,16 @@ def march_rays(
             rgb.index_add_(0, active, (w[..., None] * col).sum(dim=1))
         acc_before = acc[active]
         cum_w = acc_before[:, None] + torch.cumsum(w, dim=1)
-        crossed = cum_w >= 0.5
-        newly = crossed[:, -1] & (acc_before < 0.5)
+        crossed = cum_w >= level
+        newly = crossed[:, -1] & (acc_before < level)
         if bool(newly.any()):
             rows = torch.nonzero(newly).flatten()
             k = crossed[rows].float().argmax(dim=1, keepdim=True)
             before = (cum_w[rows].gather(1, k) - w[rows].gather(1, k)).squeeze(1)
             tk = t_before[rows].gather(1, k).squeeze(1).clamp(min=1e-12)
             sig = (od[rows].gather(1, k).squeeze(1) / step_m).clamp(min=1e-12)
-            # Inside step k (piecewise-constant density): before + tk (1 - exp(-sig x)) = 0.5.
-            frac = ((0.5 - before) / tk).clamp(0.0, 1.0 - 1e-7)
+            # Inside step k (piecewise-constant density): before + tk (1 - exp(-sig x)) = level.
+            frac = ((level - before) / tk).clamp(0.0, 1.0 - 1e-7)
             x = (-torch.log1p(-frac) / sig).clamp(0.0, step_m)
             median[active[rows]] = s[rows].gather(1, k).squeeze(1) - 0.5 * step_m + x
         acc[active] = cum_w[:, -1]
@@ -140,7 +143,7 @@ def march_rays(
         active = active[keep]
         g += 1
     rgb = rgb + (1.0 - acc)[:, None] * field.background(unit)
-    hit = acc >= 0.5
+    hit = acc >= level
     nan = torch.full_like(acc, math.nan)
     expected = torch.where(hit, depth_sum / acc.clamp(min=1e-12) / norm, nan)
     median = torch.where(hit, median / norm, nan)

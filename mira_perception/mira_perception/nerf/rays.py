@@ -20,10 +20,15 @@ from mira_common.views import OrthographicView
 
 @dataclass(frozen=True)
 class Box:
-    """Axis-aligned box in base_link, metres: the only region the field represents."""
+    """Axis-aligned box in base_link, metres: the only region the field represents.
+
+    The default top is the tallest task part (0.16 m: place-red-in-green's raised cube, out of
+    distribution, over 20 seeds) plus a margin; the height, 0.24 m, is a whole number of 16, 8, 4
+    and 2 mm cells (voxel and occupancy grids stay aligned). A taller box lets the field explain the images
+    with a layer just under the capture ring (0.4 m) instead of the table."""
 
     lo: tuple[float, float, float] = (0.2, -0.5, -0.02)
-    hi: tuple[float, float, float] = (0.8, 0.5, 0.3)
+    hi: tuple[float, float, float] = (0.8, 0.5, 0.22)
 
     def __post_init__(self) -> None:
         if not all(np.isfinite(self.lo + self.hi)) or any(h <= lo for lo, h in zip(self.lo, self.hi)):

@@ -1,8 +1,9 @@
 """A fitted scene: renders orthographic views and perspective cameras, RGB and depth.
 
-Empty pixels: where the field's accumulated opacity stays below 0.5 (the ray leaves the box
-without meeting a surface) ``mask`` is False, ``depth`` is NaN, and ``rgb`` shows the learnt
-background seen past the box.
+Empty pixels: where the field's accumulated opacity stays below ``surface_opacity`` (the ray
+leaves the box without meeting a surface) ``mask`` is False, ``depth`` is NaN, and ``rgb`` shows
+the learnt background seen past the box. The median depth is where the accumulated opacity
+reaches that level.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from mira_perception.nerf.rays import RayBundle, orthographic_rays, perspective_
 class SceneRender:
     rgb: np.ndarray  # (V, H, W, 3) float32 in [0, 1]
     depth_m: np.ndarray  # (V, H, W) float32; orthographic: along d from the view plane; perspective: z-depth
-    mask: np.ndarray  # (V, H, W) bool: a surface was hit (opacity >= 0.5)
+    mask: np.ndarray  # (V, H, W) bool: a surface was hit (opacity >= the scene's surface_opacity)
     opacity: np.ndarray  # (V, H, W) float32
 
     def rgb_uint8(self) -> np.ndarray:
@@ -33,12 +34,17 @@ class SceneRender:
 
 
 class Scene:
-    def __init__(self, field: RadianceField, occupancy: OccupancyGrid, step_per_voxel: float = 1.0) -> None:
+    def __init__(
+        self, field: RadianceField, occupancy: OccupancyGrid, step_per_voxel: float = 1.0, surface_opacity: float = 0.5
+    ) -> None:
         # Rendering marches one voxel per step by default: the median depth is solved inside
         # the crossing step, so a coarser step than training's costs little depth accuracy.
         self.field = field
         self.occupancy = occupancy
         self.step_per_voxel = step_per_voxel
+        if not 0.0 < surface_opacity < 1.0:
+            raise ValueError(f"surface_opacity must be in (0, 1), got {surface_opacity}")
+        self.surface_opacity = surface_opacity
         self._baked: BakedField | None = None  # built on the first render (a few seconds on CPU)
 
     def baked(self) -> BakedField:
@@ -78,7 +84,15 @@ class Scene:
         step = step_m or self.step_m
         baked = self.baked()  # its density is already zero outside occupied cells: no occupancy query
         outs = [
-            march_rays(baked, None, rays[i : i + chunk], t0[i : i + chunk], t1[i : i + chunk], step)
+            march_rays(
+                baked,
+                None,
+                rays[i : i + chunk],
+                t0[i : i + chunk],
+                t1[i : i + chunk],
+                step,
+                surface_opacity=self.surface_opacity,
+            )
             for i in range(0, len(rays), chunk)
         ]
         out = cat_outputs(outs, self.device)
@@ -87,7 +101,7 @@ class Scene:
         return SceneRender(
             rgb=out.rgb.clamp(0, 1).reshape(*shape, 3).cpu().numpy(),
             depth_m=d.reshape(shape).cpu().numpy(),
-            mask=(out.opacity >= 0.5).reshape(shape).cpu().numpy(),
+            mask=(out.opacity >= self.surface_opacity).reshape(shape).cpu().numpy(),
             opacity=out.opacity.reshape(shape).cpu().numpy(),
         )
 

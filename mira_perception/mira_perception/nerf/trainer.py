@@ -14,7 +14,7 @@ import torch
 from mira_common.capture_set import CaptureSet
 from mira_perception.nerf.field import FieldConfig, RadianceField
 from mira_perception.nerf.occupancy import OccupancyGrid
-from mira_perception.nerf.rays import RayBundle, perspective_rays
+from mira_perception.nerf.rays import Box, RayBundle, intersect_box, perspective_rays
 from mira_perception.nerf.rendering import render_samples
 from mira_perception.nerf.sampler import sample_rays
 from mira_perception.nerf.scene import Scene
@@ -52,6 +52,13 @@ class FitConfig:
     # added to the loss. It empties mid-air floaters that the ring of views leaves ambiguous.
     sparsity_weight: float = 0.0
     sparsity_points: int = 8192
+    # The box's floor lies under the table top (cell_geometry: table at z = 0), so nothing can be
+    # seen through it: a training ray that leaves the box through its floor composites no learnt
+    # background (black) from this fraction of the budget on. Otherwise the background, which
+    # knows only directions, supplies the mean table colour, the field leaves patches of the table
+    # half transparent, and those pixels get no depth. Black is wrong for every view at once, so
+    # the photometric loss, not an opacity prior, decides where the missing matter goes.
+    opaque_floor_from: float = 2.0  # off: with 20-60 s fits it pulled density up the rays (measured)
     min_transmittance: float = 1e-4  # samples behind this get neither evaluation nor gradient
     near_m: float = 0.02
     far_m: float = 5.0
@@ -90,6 +97,13 @@ def _training_rays(
     return RayBundle.cat(bundles), torch.cat(colors)
 
 
+def rays_through_floor(rays: RayBundle, box: Box) -> torch.Tensor:
+    """(R,) bool: the ray crosses the box and leaves it through the bottom face."""
+    t_enter, t_exit = intersect_box(rays, box)
+    z_exit = rays.origins[:, 2] + t_exit * rays.directions[:, 2]
+    return (t_exit > t_enter) & (z_exit <= box.lo[2] + 1e-4) & (rays.directions[:, 2] < 0)
+
+
 def resolve_device(device: str | None) -> torch.device:
     if device is None:
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -117,6 +131,7 @@ def fit_scene(
     rays, target = _training_rays(capture_set, config.image_scale, config.near_m, config.far_m)
     rays, target = rays.to(device), target.to(device)
     n_rays = len(rays)
+    floor_rays = rays_through_floor(rays, config.field.box)
 
     field_model = RadianceField(config.field, schedule[0][1], generator=gen).to(device)
     occupancy = OccupancyGrid(config.field.box, config.occupancy_cell_m, device)
@@ -146,7 +161,12 @@ def fit_scene(
         batch = rays[idx]
         samples = sample_rays(batch, field_model.box, occupancy, step_m, jitter=True, generator=dev_gen)
         out = render_samples(field_model, samples, config.min_transmittance, with_depth=False, visibility=occupancy)
-        loss = torch.mean((out.rgb - target[idx]) ** 2)
+        rgb = out.rgb
+        if frac >= config.opaque_floor_from:
+            floor = floor_rays[idx]
+            seen_through = (1.0 - out.opacity[:, None]) * field_model.background(samples.unit_directions)
+            rgb = torch.where(floor[:, None], rgb - seen_through, rgb)
+        loss = torch.mean((rgb - target[idx]) ** 2)
         photo = loss.detach()
         if config.sparsity_weight > 0:
             lo, hi = field_model.lo, field_model.hi

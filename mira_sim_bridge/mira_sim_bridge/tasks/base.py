@@ -89,6 +89,9 @@ def isabstract_oracle(cls: type) -> bool:
 class Task(abc.ABC):
     """One task family. ``build`` creates the bodies; ``evaluate`` and ``oracle`` read the same goal."""
 
+    # Redraw layouts the oracle cannot solve (SimCell.reset_task); off for scenes without a goal.
+    needs_solvable_layout: bool = True
+
     name: str = "task"
 
     def __init__(self) -> None:

@@ -23,6 +23,7 @@ MARKERS_BASE_M: dict[str, tuple[tuple[float, float, float], tuple[float, float, 
 
 class CalibrationMarkers(Task):
     name = "calibration-markers"
+    needs_solvable_layout = False
 
     def build(self, client_id: int, rng: np.random.Generator, distribution: str) -> list[str]:
         del rng, distribution  # the target is fixed by design
