@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -11,7 +12,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from mira_bringup.processes import NodeSpec, ProcessGroup
-from mira_common.service_call import call_service
+from mira_common.service_call import call_service, service_client
 
 
 class TopicRecorder:
@@ -47,16 +48,14 @@ class TopicRecorder:
 
 
 def call(node: Node, srv_type: type, name: str, request=None, timeout_s: float = 10.0):
-    client = node.create_client(srv_type, name)
-    try:
-        return call_service(client, request if request is not None else srv_type.Request(), timeout_s, 15.0)
-    finally:
-        node.destroy_client(client)
+    client = service_client(node, srv_type, name)
+    return call_service(client, request if request is not None else srv_type.Request(), timeout_s, 15.0)
 
 
 def start_graph(specs: list[NodeSpec], env: dict[str, str] | None = None) -> ProcessGroup:
     """Start node processes and wait until each serves; a node that does not fails the test."""
-    group = ProcessGroup(specs, env=env, echo=False).start()
+    # MIRA_TEST_ECHO=1 streams every node's output to the test's stderr (for debugging a graph test).
+    group = ProcessGroup(specs, env=env, echo=os.environ.get("MIRA_TEST_ECHO") == "1").start()
     try:
         group.wait_ready()
     except RuntimeError as exc:

@@ -1,8 +1,16 @@
-"""Send an action goal and wait for its result, from a thread outside the node's executor."""
+"""Send an action goal and wait for its result, from a thread outside the node's executor.
+
+Clients are made once per node and action and kept: a client made just before its first
+goal can be matched by the server's request reader before the server has discovered its
+result reader (Fast DDS), and then the answer is lost. A new client also waits a moment
+after discovery for the same reason.
+"""
 
 from __future__ import annotations
 
+import threading
 import time
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -18,6 +26,27 @@ class ActionOutcome:
     feedback: list = field(default_factory=list)
 
 
+# After the server is discovered, let discovery finish the other way before the first goal.
+DISCOVERY_SETTLE_S = 0.5
+_clients: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_clients_lock = threading.Lock()
+
+
+def action_client(node: Node, action_type: type, name: str, server_timeout_s: float) -> ActionClient:
+    """The node's client for this action, made (and its server awaited) on first use."""
+    with _clients_lock:
+        per_node = _clients.setdefault(node, {})
+        client = per_node.get((action_type, name))
+        fresh = client is None
+        if fresh:
+            client = per_node[(action_type, name)] = ActionClient(node, action_type, name)
+    if not client.wait_for_server(timeout_sec=server_timeout_s):
+        raise TimeoutError(f"action server {name} is not available")
+    if fresh:
+        time.sleep(DISCOVERY_SETTLE_S)
+    return client
+
+
 def run_action(
     node: Node,
     action_type: type,
@@ -28,32 +57,27 @@ def run_action(
     server_timeout_s: float = 15.0,
 ) -> ActionOutcome:
     """``on_feedback(feedback, goal_handle)`` runs for every feedback message (it may cancel)."""
-    client = ActionClient(node, action_type, name)
-    try:
-        if not client.wait_for_server(timeout_sec=server_timeout_s):
-            raise TimeoutError(f"action server {name} is not available")
-        outcome = ActionOutcome(False, 0, None)
-        handle_box: list = []
+    client = action_client(node, action_type, name, server_timeout_s)
+    outcome = ActionOutcome(False, 0, None)
+    handle_box: list = []
 
-        def keep(msg) -> None:
-            outcome.feedback.append(msg.feedback)
-            if on_feedback is not None and handle_box:
-                on_feedback(msg.feedback, handle_box[0])
+    def keep(msg) -> None:
+        outcome.feedback.append(msg.feedback)
+        if on_feedback is not None and handle_box:
+            on_feedback(msg.feedback, handle_box[0])
 
-        send = client.send_goal_async(goal, feedback_callback=keep)
-        _wait(send, server_timeout_s, f"{name} did not answer the goal")
-        handle = send.result()
-        if not handle.accepted:
-            return outcome
-        outcome.accepted = True
-        handle_box.append(handle)
-        result = handle.get_result_async()
-        _wait(result, timeout_s, f"{name} did not finish within {timeout_s:.0f} s")
-        outcome.status = result.result().status
-        outcome.result = result.result().result
+    send = client.send_goal_async(goal, feedback_callback=keep)
+    _wait(send, server_timeout_s, f"{name} did not answer the goal")
+    handle = send.result()
+    if not handle.accepted:
         return outcome
-    finally:
-        client.destroy()
+    outcome.accepted = True
+    handle_box.append(handle)
+    result = handle.get_result_async()
+    _wait(result, timeout_s, f"{name} did not finish within {timeout_s:.0f} s")
+    outcome.status = result.result().status
+    outcome.result = result.result().result
+    return outcome
 
 
 def _wait(future, timeout_s: float, message: str) -> None:

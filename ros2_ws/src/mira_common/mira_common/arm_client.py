@@ -159,7 +159,7 @@ class ArmClient:
         states stop arriving, the target is not reached in time, or ``cancel()`` is called.
         """
         q_goal = np.asarray(q_goal, dtype=float)
-        start = self.wait_for_joint_state(wait_kwargs.get("state_timeout_s", 2.0), newer_than_s=time.monotonic())
+        start = self.wait_for_joint_state(wait_kwargs.get("state_timeout_s", 3.0), newer_than_s=time.monotonic())
         if start is None:
             return MotionResult(False, f"no {JOINT_STATES_TOPIC} received")
         duration = self.move_duration_s(start.positions, q_goal, speed_fraction)
@@ -174,7 +174,7 @@ class ArmClient:
         **wait_kwargs: float,
     ) -> MotionResult:
         """Follow a dense joint path (e.g. IK of a straight tool line) at constant joint speed."""
-        start = self.wait_for_joint_state(wait_kwargs.get("state_timeout_s", 2.0), newer_than_s=time.monotonic())
+        start = self.wait_for_joint_state(wait_kwargs.get("state_timeout_s", 3.0), newer_than_s=time.monotonic())
         if start is None:
             return MotionResult(False, f"no {JOINT_STATES_TOPIC} received")
         knots = np.vstack([start.positions, *q_path])
@@ -195,7 +195,7 @@ class ArmClient:
         position_tolerance_rad: float = 1e-3,
         velocity_tolerance_rad_s: float = 1e-2,
         settle_timeout_s: float = 3.0,
-        state_timeout_s: float = 2.0,
+        state_timeout_s: float = 3.0,
     ) -> MotionResult:
         if not self.model.within_limits(q_goal) or not all(self.model.within_limits(p.positions) for p in msg.points):
             return MotionResult(False, f"path to {np.round(q_goal, 3).tolist()} leaves the joint limits")

@@ -2,9 +2,36 @@
 
 from __future__ import annotations
 
+import threading
 import time
+import weakref
 
 from rclpy.client import Client
+from rclpy.node import Node
+
+# A fresh client can see its server before the server sees the client's response reader
+# (Fast DDS): the first answer is then lost. Clients are kept per node and given a moment.
+DISCOVERY_SETTLE_S = 0.5
+_clients: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_clients_lock = threading.Lock()
+
+
+def service_client(node: Node, srv_type: type, name: str, wait_for_service_s: float = 15.0) -> Client:
+    """The node's client for this service, made (and its server awaited) on first use."""
+    with _clients_lock:
+        per_node = _clients.setdefault(node, {})
+        client = per_node.get((srv_type, name))
+        fresh = client is None
+        if fresh:
+            client = per_node[(srv_type, name)] = node.create_client(srv_type, name)
+    if fresh:
+        if not client.wait_for_service(timeout_sec=wait_for_service_s):
+            with _clients_lock:
+                per_node.pop((srv_type, name), None)
+            node.destroy_client(client)
+            raise ServiceError(f"{name} is not available")
+        time.sleep(DISCOVERY_SETTLE_S)
+    return client
 
 
 class ServiceError(RuntimeError):
@@ -13,8 +40,11 @@ class ServiceError(RuntimeError):
 
 def call_service(client: Client, request: object, timeout_s: float = 5.0, wait_for_service_s: float | None = None):
     """Call and wait for the response; the node must be spun by another thread."""
+    just_discovered = not client.service_is_ready()
     if not client.wait_for_service(timeout_sec=timeout_s if wait_for_service_s is None else wait_for_service_s):
         raise ServiceError(f"{client.srv_name} is not available")
+    if just_discovered:
+        time.sleep(DISCOVERY_SETTLE_S)  # let the server discover our response reader too
     future = client.call_async(request)
     deadline = time.monotonic() + timeout_s
     while not future.done():
