@@ -67,7 +67,7 @@ class SuctionClient:
             time.sleep(0.01)
         return self.grasped == value
 
-    def set(self, on: bool, timeout_s: float = 2.0) -> tuple[bool, str]:
+    def set(self, on: bool, timeout_s: float = 5.0) -> tuple[bool, str]:
         try:
             response = call_service(self._client, SetBool.Request(data=on), timeout_s)
         except ServiceError as exc:

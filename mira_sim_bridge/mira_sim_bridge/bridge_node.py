@@ -139,7 +139,9 @@ class SimBridge(Node):
                     # Rendering costs ~0.1-0.2 s of CPU: only when someone listens.
                     if self.image_pub.get_subscription_count() > 0 or self.true_pose_pub.get_subscription_count() > 0:
                         self.publish_camera()
-            # A slow render leaves the loop behind; catch up without sleeping (bounded by target).
+            # Catching up (after a render, a reset or an oracle trial) runs step after step; yield
+            # between steps so that service callbacks waiting for the lock get it (it is not fair).
+            time.sleep(0)
 
     def publish_state(self) -> None:
         stamp = self.sim_now()
