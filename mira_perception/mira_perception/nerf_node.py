@@ -20,7 +20,7 @@ from rclpy.node import Node
 from mira_common.camera import CameraIntrinsics
 from mira_common.capture_set import CaptureSet
 from mira_common.node_runner import run_node
-from mira_common.ros_conversions import capture_set_from_msg, depth_to_msg, rgb_to_msg, transform_from_msg
+from mira_common.ros_conversions import capture_set_from_msg, depth_to_msg, rgb_to_msg, transforms_from_msgs
 from mira_common.views import OrthographicView
 from mira_interfaces.action import FitScene
 from mira_interfaces.srv import RenderViews
@@ -143,12 +143,7 @@ class NerfNode(Node):
             raise ValueError(f"request of {pixels} pixels exceeds the limit of {self.max_render_pixels}")
         if not (np.isfinite(request.near_m) and np.isfinite(request.far_m) and 0 <= request.near_m < request.far_m):
             raise ValueError(f"need 0 <= near < far, got near {request.near_m} far {request.far_m}")
-        poses = []
-        for i, pose in enumerate(request.view_poses):
-            try:
-                poses.append(transform_from_msg(pose))
-            except ValueError as exc:
-                raise ValueError(f"view pose {i}: {exc}") from None
+        poses = transforms_from_msgs(request.view_poses, "view pose")
         if request.projection == "orthographic":
             if not (np.isfinite(request.pixel_size_m) and request.pixel_size_m > 0):
                 raise ValueError(f"orthographic views need a positive pixel_size_m, got {request.pixel_size_m}")

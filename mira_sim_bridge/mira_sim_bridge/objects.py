@@ -102,16 +102,21 @@ def create_compound(
         physicsClientId=client_id,
     )
     if collide:
-        p.changeDynamics(
-            body,
-            -1,
-            lateralFriction=lateral_friction,
-            spinningFriction=0.001,
-            rollingFriction=0.0001,
-            frictionAnchor=1,
-            physicsClientId=client_id,
-        )
+        set_contact_friction(client_id, body, lateral_friction)
     return body
+
+
+def set_contact_friction(client_id: int, body: int, lateral_friction: float) -> None:
+    """The contact settings every part and fixture uses; frictionAnchor stops slow creep on slopes."""
+    p.changeDynamics(
+        body,
+        -1,
+        lateralFriction=lateral_friction,
+        spinningFriction=0.001,
+        rollingFriction=0.0001,
+        frictionAnchor=1,
+        physicsClientId=client_id,
+    )
 
 
 def body_pose(client_id: int, body: int) -> np.ndarray:

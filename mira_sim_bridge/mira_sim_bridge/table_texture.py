@@ -21,6 +21,8 @@ import cv2
 import numpy as np
 import pybullet as p
 
+from mira_sim_bridge.objects import set_contact_friction
+
 TEXTURE_SIZE_PX = 1024  # ~1.3 mm per texel on the 1.3 m x 1.4 m table
 TEXTURE_SEED = 2024
 # Mean colour (RGB, 0..1) and the spread of the mottling around it; blue is damped a little (warm grey).
@@ -127,15 +129,7 @@ def create_table(
     body = p.createMultiBody(
         baseMass=0.0, baseCollisionShapeIndex=collision, baseVisualShapeIndex=visual, physicsClientId=client_id
     )
-    p.changeDynamics(
-        body,
-        -1,
-        lateralFriction=lateral_friction,
-        spinningFriction=0.001,
-        rollingFriction=0.0001,
-        frictionAnchor=1,
-        physicsClientId=client_id,
-    )
+    set_contact_friction(client_id, body, lateral_friction)
     texture = p.loadTexture(str(table_texture_path()), physicsClientId=client_id)
     if texture < 0:
         raise RuntimeError("pybullet could not load the table texture")

@@ -83,6 +83,17 @@ def transform_from_msg(msg: Pose) -> np.ndarray:
     return transform_from_pos_quat(p, q)
 
 
+def transforms_from_msgs(poses: list[Pose], what: str = "pose") -> list[np.ndarray]:
+    """Pose messages -> 4x4s; the ValueError names the first bad one ("camera pose 3: ...")."""
+    out = []
+    for i, pose in enumerate(poses):
+        try:
+            out.append(transform_from_msg(pose))
+        except ValueError as exc:
+            raise ValueError(f"{what} {i}: {exc}") from None
+    return out
+
+
 def intrinsics_to_camera_info(k: CameraIntrinsics, stamp_s: float = 0.0, frame_id: str = "") -> CameraInfo:
     msg = CameraInfo(width=k.width, height=k.height, distortion_model="plumb_bob")
     msg.header.stamp = time_to_msg(stamp_s)
@@ -144,12 +155,7 @@ def capture_set_from_msg(msg) -> CaptureSet:
     """Raises ValueError (readable) when the message is inconsistent."""
     if len(msg.images) != len(msg.camera_poses):
         raise ValueError(f"{len(msg.images)} images but {len(msg.camera_poses)} camera poses")
-    poses = []
-    for i, pose in enumerate(msg.camera_poses):
-        try:
-            poses.append(transform_from_msg(pose))
-        except ValueError as exc:
-            raise ValueError(f"camera pose {i}: {exc}") from None
+    poses = transforms_from_msgs(msg.camera_poses, "camera pose")
     joints = [ur5_positions_from_msg(js) for js in msg.joint_states] if msg.joint_states else []
     return CaptureSet(
         images=[image_from_msg(m) for m in msg.images],
