@@ -10,14 +10,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import threading
 
 import numpy as np
 import rclpy
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.utilities import remove_ros_args
 
 from mira_common.action_call import run_action
+from mira_common.node_runner import node_in_background
 from mira_common.ros_conversions import transform_from_msg
 from mira_common.service_call import ServiceError, call_service
 from mira_interfaces.action import Kit
@@ -32,11 +31,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--timeout", type=float, default=1800.0, help="seconds to wait for the cycle")
     parser.add_argument("--json", action="store_true", help="also print the result as one JSON line")
     args = parser.parse_args(args_in)
-    rclpy.init(args=argv)
-    node = rclpy.create_node("kit_once")
-    executor = MultiThreadedExecutor(num_threads=3)
-    executor.add_node(node)
-    threading.Thread(target=executor.spin, daemon=True).start()
+    with node_in_background(lambda: rclpy.create_node("kit_once"), argv) as node:
+        return run_cycle(node, args)
+
+
+def run_cycle(node, args: argparse.Namespace) -> int:
+    """Send the goal, show its stages, print the summary; the exit code."""
     last_stage = [""]
 
     def show(fb, handle) -> None:
@@ -96,9 +96,6 @@ def main(argv: list[str] | None = None) -> int:
             record["position_error_m"] = evaluation.position_error_m
             record["rotation_error_rad"] = evaluation.rotation_error_rad
         print(json.dumps(record), flush=True)
-    executor.shutdown()
-    node.destroy_node()
-    rclpy.shutdown()
     return 0 if ok else 1
 
 

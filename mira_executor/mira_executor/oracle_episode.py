@@ -13,17 +13,16 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import threading
 import time
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
 from mira_common.arm_client import ArmClient
 from mira_common.cell_geometry import DEFAULT_T_FLANGE_TIP
+from mira_common.node_runner import node_in_background
 from mira_common.ros_conversions import transform_from_msg
 from mira_common.service_call import ServiceError, call_service
 from mira_common.suction_primitive import SuctionPrimitiveConfig, plan_suction_primitive
@@ -78,31 +77,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="first seed")
     parser.add_argument("--episodes", type=int, default=1, help="number of consecutive seeds to run")
     args = parser.parse_args(args_in)
-    rclpy.init(args=argv)
-    node = OracleEpisodes()
-    executor = MultiThreadedExecutor(num_threads=3)
-    executor.add_node(node)
-    spin = threading.Thread(target=executor.spin, daemon=True)
-    spin.start()
     successes = 0
     try:
-        for seed in range(args.seed, args.seed + args.episodes):
-            try:
-                record = node.run_episode(args.task, seed, args.distribution)
-            except ServiceError as exc:
-                record = {"task": args.task, "seed": seed, "distribution": args.distribution, "success": False}
-                record["message"] = str(exc)
-            successes += record["success"]
-            verdict = "SUCCESS" if record["success"] else "FAILURE"
-            print(f"{args.task} {args.distribution} seed {seed}: {verdict} - {record.get('message', '')}", flush=True)
-            print(json.dumps(record), flush=True)
+        with node_in_background(OracleEpisodes, argv) as node:
+            for seed in range(args.seed, args.seed + args.episodes):
+                try:
+                    record = node.run_episode(args.task, seed, args.distribution)
+                except ServiceError as exc:
+                    record = {"task": args.task, "seed": seed, "distribution": args.distribution, "success": False}
+                    record["message"] = str(exc)
+                successes += record["success"]
+                verdict = "SUCCESS" if record["success"] else "FAILURE"
+                print(
+                    f"{args.task} {args.distribution} seed {seed}: {verdict} - {record.get('message', '')}", flush=True
+                )
+                print(json.dumps(record), flush=True)
     except (KeyboardInterrupt, ExternalShutdownException):
         return 130
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
     print(f"oracle: {successes}/{args.episodes} succeeded", flush=True)
     return 0 if successes == args.episodes else 1
 

@@ -15,17 +15,16 @@ from __future__ import annotations
 
 import argparse
 import sys
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
 from mira_common.action_call import run_action
+from mira_common.node_runner import node_in_background
 from mira_common.ros_conversions import capture_set_from_msg, transform_from_msg
 from mira_common.service_call import ServiceError, call_service
 from mira_common.views import view_grid
@@ -161,46 +160,37 @@ def main(argv: list[str] | None = None) -> int:
     if already:
         print(f"{len(already)} episodes already complete in {out} (seeds {already}); resuming", flush=True)
 
-    rclpy.init(args=argv)
-    node = DemoCollector()
-    executor = MultiThreadedExecutor(num_threads=3)
-    executor.add_node(node)
-    threading.Thread(target=executor.spin, daemon=True).start()
     tried = 0
     t_start = time.monotonic()
     try:
-        for seed in seeds_to_collect(out, args.episodes):
-            if tried >= max_tries:
-                print(f"collect_demos: stopping after {tried} tries", flush=True)
-                break
-            tried += 1
-            t0 = time.monotonic()
-            try:
-                episode = node.collect(
-                    args.task, args.distribution, seed, args.fit_seconds, args.negatives, args.grid_k
+        with node_in_background(DemoCollector, argv) as node:
+            for seed in seeds_to_collect(out, args.episodes):
+                if tried >= max_tries:
+                    print(f"collect_demos: stopping after {tried} tries", flush=True)
+                    break
+                tried += 1
+                t0 = time.monotonic()
+                try:
+                    episode = node.collect(
+                        args.task, args.distribution, seed, args.fit_seconds, args.negatives, args.grid_k
+                    )
+                except UnusableSeed as exc:
+                    print(f"seed {seed}: unusable, recorded in skipped.jsonl - {exc}", flush=True)
+                    record_skipped(out, seed, str(exc))
+                    continue
+                except (EpisodeError, ServiceError, TimeoutError) as exc:
+                    print(f"seed {seed}: failed (a later run retries it) - {exc}", flush=True)
+                    continue
+                write_episode(out, episode)
+                err = episode.info["label_depth_error_mm"]
+                print(
+                    f"[{len(complete_seeds(out))}/{args.episodes}] seed {seed}: written in {time.monotonic() - t0:.0f} s "
+                    f"({episode.info['times_s']}); NeRF depth at labels - tip depth: pick {err['pick']:.1f} mm, "
+                    f"place {err['place']:.1f} mm; total {time.monotonic() - t_start:.0f} s",
+                    flush=True,
                 )
-            except UnusableSeed as exc:
-                print(f"seed {seed}: unusable, recorded in skipped.jsonl - {exc}", flush=True)
-                record_skipped(out, seed, str(exc))
-                continue
-            except (EpisodeError, ServiceError, TimeoutError) as exc:
-                print(f"seed {seed}: failed (a later run retries it) - {exc}", flush=True)
-                continue
-            write_episode(out, episode)
-            err = episode.info["label_depth_error_mm"]
-            print(
-                f"[{len(complete_seeds(out))}/{args.episodes}] seed {seed}: written in {time.monotonic() - t0:.0f} s "
-                f"({episode.info['times_s']}); NeRF depth at labels - tip depth: pick {err['pick']:.1f} mm, "
-                f"place {err['place']:.1f} mm; total {time.monotonic() - t_start:.0f} s",
-                flush=True,
-            )
     except (KeyboardInterrupt, ExternalShutdownException):
         return 130
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
     done = len(complete_seeds(out))
     print(f"collect_demos: {done}/{args.episodes} episodes in {out}", flush=True)
     return 0 if done >= args.episodes else 1

@@ -6,7 +6,9 @@ subscriptions keep flowing, so every node spins a ``MultiThreadedExecutor``.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
@@ -30,6 +32,26 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None, num_t
             if callable(close):
                 close()
             node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+@contextmanager
+def node_in_background(
+    make_node: Callable[[], Node], args: list[str] | None = None, num_threads: int = 3
+) -> Iterator[Node]:
+    """For command-line clients: the node spins in a background executor while the caller makes
+    blocking calls from its own thread; everything is released on leaving the block."""
+    rclpy.init(args=args)
+    node = make_node()
+    executor = MultiThreadedExecutor(num_threads=num_threads)
+    executor.add_node(node)
+    threading.Thread(target=executor.spin, daemon=True).start()
+    try:
+        yield node
+    finally:
+        executor.shutdown()
+        node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
 
