@@ -33,6 +33,12 @@ class FieldConfig:
     color_components: int = 4
     init_opacity: float = 1e-3  # opacity of one voxel-length step at initialisation
     env_map_size: tuple[int, int] = (8, 16)  # (elevation, azimuth) cells of the background
+    # Known support plane (the cell's table top, base_link z in m): the field starts with an
+    # opaque slab below it, so every ray first ends on the table and the fit only has to grow
+    # the parts above it. Without it a 20 s fit sometimes explained the images with a haze under
+    # the box top instead (measured: 16-83 % of top-down pixels hit, 4-158 mm depth error). None: off.
+    support_plane_z_m: float | None = 0.0
+    support_opacity: float = 0.99  # opacity of one coarse voxel inside the slab at initialisation
 
 
 def grid_shape(box: Box, voxel_size_m: float) -> tuple[int, int, int]:
@@ -73,6 +79,28 @@ class RadianceField(nn.Module):
         target = -math.log1p(-config.init_opacity)
         self.density_shift = -math.log(math.expm1(target))
         self.env_map = nn.Parameter(torch.zeros(1, 3, *config.env_map_size))
+        if config.support_plane_z_m is not None:
+            self._init_support_slab(config.support_plane_z_m, config.support_opacity, n)
+
+    @torch.no_grad()
+    def _init_support_slab(self, plane_z_m: float, opacity: float, n: tuple[int, int, int]) -> None:
+        """Density component 0 of the xy-plane x z-line pair becomes a slab: plane 1 everywhere,
+        line ``raw`` at the z grid points under ``plane_z_m`` and 0 above (interpolation puts the
+        half-way point within one coarse voxel of the plane)."""
+        z = torch.linspace(self.box.lo[2], self.box.hi[2], n[2])
+        target = -math.log1p(-opacity)  # optical depth of one voxel
+        raw = self.density_shift + math.log(math.expm1(target))
+        self.density_planes[0][:, 0] = 1.0
+        line = self.density_lines[0]
+        line[:, 0, :, 0] = torch.where(z <= plane_z_m, torch.full_like(z, raw), torch.zeros_like(z))
+
+    def support_mask(self, shape: tuple[int, int, int]) -> torch.Tensor | None:
+        """(nx, ny, nz) bool: cells of a ``shape`` grid over the box lying under the support plane."""
+        plane = self.config.support_plane_z_m
+        if plane is None:
+            return None
+        centres_z = self.box.lo[2] + (torch.arange(shape[2], dtype=torch.float32) + 0.5) / shape[2] * self.box.size[2]
+        return (centres_z <= plane).view(1, 1, -1).expand(shape).to(self.lo.device)
 
     # -- lookups ---------------------------------------------------------------------------
     def normalize(self, points: torch.Tensor) -> torch.Tensor:
@@ -151,6 +179,17 @@ class RadianceField(nn.Module):
                     F.interpolate(llist[i].data, size=(n[k], 1), mode="bilinear", align_corners=True)
                 )
         self.voxel_size_m = float(voxel_size_m)
+
+    def total_variation(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean squared difference of neighbouring plane entries, (density, colour): smooths the
+        planes where few rays constrain them (the box's edges), where the factorisation otherwise
+        smears streaks along whole rows."""
+
+        def tv(planes: nn.ParameterList) -> torch.Tensor:
+            terms = [((p[..., 1:, :] - p[..., :-1, :]) ** 2).mean() + ((p[..., 1:] - p[..., :-1]) ** 2).mean() for p in planes]
+            return torch.stack(terms).sum()
+
+        return tv(self.density_planes), tv(self.color_planes)
 
     def parameter_groups(self, lr_grid: float, lr_basis: float) -> list[dict]:
         grids = [*self.density_planes, *self.density_lines, *self.color_planes, *self.color_lines]

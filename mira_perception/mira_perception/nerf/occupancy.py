@@ -75,6 +75,7 @@ class OccupancyGrid:
         supersample: int = 2,
         relative: bool = True,
         min_visibility: float | None = None,
+        prior_mask: torch.Tensor | None = None,
     ) -> None:
         """Keep the cells where a ``step_m`` step anywhere inside (max over supersample^3 points) is
         more opaque than ``opacity_threshold``. ``density_fn(shape)`` gives density at cell centres.
@@ -83,13 +84,16 @@ class OccupancyGrid:
         (as instant-NGP does) and the grid keeps the cells gaining density instead of emptying.
         min_visibility: also drop cells that no training ray recorded since the previous update
         (or the one before) reached with at least this transmittance: space under the table and
-        inside solids, which the photometric loss cannot constrain (visibility carving)."""
+        inside solids, which the photometric loss cannot constrain (visibility carving).
+        prior_mask: cells that start opaque by construction (the support slab); they are left out
+        of the mean, which would otherwise prune every cell the fit has not grown yet."""
         s = max(1, int(supersample))
         sigma = density_fn(tuple(n * s for n in self.shape))
         if s > 1:
             sigma = F.max_pool3d(sigma[None, None], kernel_size=s)[0, 0]
         opacity = 1.0 - torch.exp(-sigma * step_m)
-        relative_threshold = min(opacity_threshold, float(opacity.mean()))
+        learnt = opacity if prior_mask is None or bool(prior_mask.all()) else opacity[~prior_mask]
+        relative_threshold = min(opacity_threshold, float(learnt.mean()))
         occupied = opacity > (relative_threshold if relative else opacity_threshold)
         if not bool(occupied.any()):  # a faint, still-forming field (a white table): never prune all
             occupied = opacity > relative_threshold

@@ -52,6 +52,8 @@ class FitConfig:
     # added to the loss. It empties mid-air floaters that the ring of views leaves ambiguous.
     sparsity_weight: float = 0.0
     sparsity_points: int = 8192
+    tv_density_weight: float = 0.0
+    tv_color_weight: float = 0.0
     # The box's floor lies under the table top (cell_geometry: table at z = 0), so nothing can be
     # seen through it: a training ray that leaves the box through its floor composites no learnt
     # background (black) from this fraction of the budget on. Otherwise the background, which
@@ -175,6 +177,9 @@ def fit_scene(
             if pts.shape[0]:
                 alpha = 1.0 - torch.exp(-field_model.density(pts) * step_m)
                 loss = loss + config.sparsity_weight * alpha.mean()
+        if config.tv_density_weight > 0 or config.tv_color_weight > 0:
+            tv_density, tv_color = field_model.total_variation()
+            loss = loss + config.tv_density_weight * tv_density + config.tv_color_weight * tv_color
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -188,6 +193,7 @@ def fit_scene(
                 config.occupancy_opacity,
                 relative=frac < config.occupancy_relative_until,
                 min_visibility=config.carve_min_visibility if frac >= config.carve_from else None,
+                prior_mask=field_model.support_mask(occupancy.shape),
             )
         lv = float(photo)
         loss_ema = lv if loss_ema is None else 0.9 * loss_ema + 0.1 * lv
