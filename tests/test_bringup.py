@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from mira_bringup.executables import config_file, resolve_executable
+from mira_bringup.executables import resolve_executable
 from mira_bringup.stack import STACK_NAMES, stack_nodes
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,12 +39,22 @@ def test_ros2_shim_reports_bad_usage_and_unknown_executables():
 
 
 def test_parameter_file_covers_every_node_of_every_stack():
-    params = yaml.safe_load(config_file("cell.yaml").read_text())
     for stack in STACK_NAMES:
         for spec in stack_nodes(stack):
-            assert spec.name in params, f"{spec.name} has no section in cell.yaml"
+            params = {}
+            for path in spec.parameter_files:
+                params.update(yaml.safe_load(Path(path).read_text()))
+            assert spec.name in params, f"{spec.name} has no section in {spec.parameter_files}"
             assert "ros__parameters" in params[spec.name]
             resolve_executable(spec.package, spec.executable)
+    assert [s.name for s in stack_nodes("real")] == [
+        "capture_node",
+        "nerf_node",
+        "policy_node",
+        "executor_node",
+        "ur_io_adapter",
+    ]  # no simulator on the real cell
+    assert stack_nodes("real")[0].parameter_files[-1].name == "real_cell.yaml"
 
 
 def processes_in_domain(domain: str) -> list[int]:

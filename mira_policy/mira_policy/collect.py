@@ -37,6 +37,7 @@ from mira_policy.episodes import (
     record_skipped,
     remove_stale_temporaries,
     seeds_to_collect,
+    surface_offset_m,
     write_episode,
 )
 from mira_policy.labels import demonstration_labels
@@ -49,12 +50,6 @@ class EpisodeError(RuntimeError):
 
 class UnusableSeed(EpisodeError):
     """The scene gives no usable demonstration (labels outside the views): recorded, never retried."""
-
-
-def label_depth_errors_mm(depth: np.ndarray, label: ViewLabel) -> float:
-    """Rendered depth at the label pixel minus the tip's depth (NaN: no surface there)."""
-    u, v = label.pixel()
-    return float((depth[label.view_index, v, u] - label.depth_m) * 1e3)
 
 
 class DemoCollector(Node):
@@ -109,8 +104,8 @@ class DemoCollector(Node):
             "fit_iterations": fit.iterations,
             "capture_views": len(capture.capture_set.images),
             "label_depth_error_mm": {
-                "pick": label_depth_errors_mm(depth, pick),
-                "place": label_depth_errors_mm(depth, place),
+                "pick": 1e3 * surface_offset_m(depth, pick, "pick"),
+                "place": 1e3 * surface_offset_m(depth, place, "place"),
             },
             "times_s": {k: round(v, 2) for k, v in times.items()},
         }

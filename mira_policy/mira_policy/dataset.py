@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from mira_common.views import OrthographicView
+from mira_policy.augment import draw_rotation, rotate_images, rotate_pixel
 from mira_policy.inputs import InputConfig, view_inputs
 
 
@@ -76,8 +77,15 @@ class TrainingExample:
 class DemoDataset:
     """Samples ``TrainingExample``s; inputs of each demonstration are computed once and cached."""
 
-    def __init__(self, source: EpisodeSource, n_negatives: int = 3, input_config: InputConfig | None = None):
+    def __init__(
+        self,
+        source: EpisodeSource,
+        n_negatives: int = 3,
+        input_config: InputConfig | None = None,
+        rotation_augmentation: bool = False,
+    ):
         self.source = source
+        self.rotation_augmentation = rotation_augmentation
         self.n_negatives = n_negatives
         self.input_config = input_config if input_config is not None else InputConfig()
         self._inputs: dict[int, torch.Tensor] = {}
@@ -101,12 +109,24 @@ class DemoDataset:
         x = self.inputs(index)
         pick_views = self._views_with(demo.pick.view_index, x.shape[0], rng)
         place_views = self._views_with(demo.place.view_index, x.shape[0], rng)
+        pick_in, place_in = x[list(pick_views)], x[list(place_views)]
+        pick_view_in = x[demo.pick.view_index : demo.pick.view_index + 1]
+        (pu, pv), (qu, qv) = (demo.pick.u, demo.pick.v), (demo.place.u, demo.place.v)
+        if self.rotation_augmentation:
+            h, w = x.shape[-2:]
+            angle = draw_rotation(rng, [(pu, pv), (qu, qv)], w, h)
+            if angle != 0.0:
+                pick_in, place_in = rotate_images(pick_in, angle), rotate_images(place_in, angle)
+                pick_view_in = pick_in[:1]  # the positive pick view comes first
+                (pu, pv), (qu, qv) = (
+                    tuple(round(c) for c in rotate_pixel(u, v, angle, w, h)) for u, v in ((pu, pv), (qu, qv))
+                )
         return TrainingExample(
-            pick_inputs=x[list(pick_views)],
-            pick_label=PixelLabel(0, demo.pick.u, demo.pick.v),
-            pick_view_input=x[demo.pick.view_index : demo.pick.view_index + 1],
-            pick_uv=(demo.pick.u, demo.pick.v),
-            place_inputs=x[list(place_views)],
-            place_label=PixelLabel(0, demo.place.u, demo.place.v, demo.place.rotation_bin),
+            pick_inputs=pick_in,
+            pick_label=PixelLabel(0, pu, pv),
+            pick_view_input=pick_view_in,
+            pick_uv=(pu, pv),
+            place_inputs=place_in,
+            place_label=PixelLabel(0, qu, qv, demo.place.rotation_bin),
             source_views=(pick_views, place_views),
         )

@@ -39,6 +39,7 @@ from mira_common.views import OrthographicView
 from mira_policy.agent import rotation_bin
 from mira_policy.dataset import Demonstration, PixelLabel
 from mira_policy.seeds import training_seed
+from mira_policy.surface_depth import reference_depth_m
 
 FORMAT_VERSION = 1
 EPISODE_FILE = "episode.json"
@@ -101,18 +102,12 @@ class StoredEpisode:
         )
 
 
-def surface_offset_m(depth_m: np.ndarray, label: ViewLabel, radius_px: int = 1) -> float:
-    """Rendered depth around the label pixel minus the tip's depth (NaN when no surface is rendered there).
-
-    For a pick it is the render's depth error; for a place it is how far the goal surface seen before
-    the place lies beyond the released tip (block-insertion: the slot floor below the block's top face).
-    """
+def surface_offset_m(depth_m: np.ndarray, label: ViewLabel, kind: str) -> float:
+    """Reference depth near the label pixel (``mira_policy.surface_depth``) minus the tip's depth;
+    NaN when no surface is rendered there. For a pick it is the render's depth error; for a place,
+    how far the goal's rim lies behind the released tip (negative when the tip goes below the rim)."""
     u, v = label.pixel()
-    window = depth_m[
-        label.view_index, max(v - radius_px, 0) : v + radius_px + 1, max(u - radius_px, 0) : u + radius_px + 1
-    ]
-    finite = window[np.isfinite(window)]
-    return float(np.median(finite) - label.depth_m) if finite.size else float("nan")
+    return reference_depth_m(depth_m[label.view_index], u, v, kind) - label.depth_m
 
 
 def _view_entry(view: OrthographicView, role: str, index: int) -> dict:

@@ -3,7 +3,7 @@
 No ROS here; ``policy_node`` only converts messages. Conventions of the answers:
 - ``T_base_tip`` is the suction tip pose: at the surface point of the chosen pixel (rendered depth),
   z along the view's rays (into the surface), turned about them by the place rotation.
-  The depth used is the rendered depth minus the training run's median ``surface_offsets_m`` (how far
+  The depth used is the reference depth near the pixel (``mira_policy.surface_depth``) minus the training run's median ``surface_offsets_m`` (how far
   the rendered surface lay beyond the demonstrated tip at the label pixels: the render's depth bias
   for picks, the goal surface below the released part for places), i.e. the tip is moved back
   along the ray by that much.
@@ -29,6 +29,7 @@ from mira_common.views import OrthographicView
 from mira_policy.agent import MiraAgent, PickChoice, pixel_to_pose
 from mira_policy.checkpoints import load_agent, read_run_info
 from mira_policy.inputs import view_inputs
+from mira_policy.surface_depth import reference_depth_m
 
 
 @dataclass
@@ -119,7 +120,8 @@ class Policy:
         _, h, w = logits.shape
         view, rest = divmod(index, h * w)
         v, u = divmod(rest, w)
-        T = pixel_to_pose(prepared.views[view], u, v, float(prepared.depth_m[view, v, u]) - self.pick_offset_m)
+        depth = reference_depth_m(prepared.depth_m[view], u, v, "pick")
+        T = pixel_to_pose(prepared.views[view], u, v, depth - self.pick_offset_m)
         value_map = np.where(prepared.valid[view], logits[view].numpy(), np.nan).astype(np.float32)
         return PolicyAnswer(view, u, v, T, score, value, value_map, timings_s={"pick_s": time.perf_counter() - t0})
 
@@ -145,7 +147,8 @@ class Policy:
         v, u = divmod(rest, w)
         angle = self.agent.transport.angle(rot)
         view = prepared.views[choice.view_index]
-        T = pixel_to_pose(view, u, v, float(prepared.depth_m[choice.view_index, v, u]) - self.place_offset_m, angle)
+        depth = reference_depth_m(prepared.depth_m[choice.view_index], u, v, "place")
+        T = pixel_to_pose(view, u, v, depth - self.place_offset_m, angle)
         value_map = np.where(valid.numpy(), logits.amax(0).numpy(), np.nan).astype(np.float32)
         timings = {**timings, "place_search_s": t1 - t0, "place_view_map_s": time.perf_counter() - t1}
         return PolicyAnswer(choice.view_index, u, v, T, score, value, value_map, rot, angle, timings)

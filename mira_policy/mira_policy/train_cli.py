@@ -58,6 +58,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--no-multiview-negatives", action="store_true", help="ablation: softmax over the positive view"
     )
+    parser.add_argument(
+        "--no-rotation-augmentation", action="store_true", help="train on the rendered views as they are"
+    )
     parser.add_argument("--checkpoint-every", type=int, default=100)
     parser.add_argument("--device", default="auto", help="auto (CUDA when present) | cpu | cuda")
     args = parser.parse_args(argv)
@@ -74,8 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     offsets = {"pick": [], "place": []}
     for path in source.paths:
         episode = load_episode(path)
-        offsets["pick"].append(surface_offset_m(episode.depth_m, episode.pick))
-        offsets["place"].append(surface_offset_m(episode.depth_m, episode.place))
+        offsets["pick"].append(surface_offset_m(episode.depth_m, episode.pick, "pick"))
+        offsets["place"].append(surface_offset_m(episode.depth_m, episode.place, "place"))
     info = {
         "command": "train " + shlex.join(argv),
         "seed": args.seed,
@@ -86,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         "learning_rate": args.lr,
         "negatives": args.negatives,
         "multiview_negatives": not args.no_multiview_negatives,
+        "rotation_augmentation": not args.no_rotation_augmentation,
         "device": str(resolve_device(args.device)),
         # Median rendered surface beyond the demonstrated tip at the label pixels: the policy moves its
         # poses back by these along the rays (render depth bias at picks; goal surface below the
@@ -95,7 +99,12 @@ def main(argv: list[str] | None = None) -> int:
     write_run_info(args.out, {**info, "status": "training"}, config)
     torch.manual_seed(args.seed)
     agent = MiraAgent(config)
-    dataset = DemoDataset(source, n_negatives=args.negatives, input_config=config.inputs)
+    dataset = DemoDataset(
+        source,
+        n_negatives=args.negatives,
+        input_config=config.inputs,
+        rotation_augmentation=not args.no_rotation_augmentation,
+    )
     train_config = TrainConfig(
         steps=args.steps,
         learning_rate=args.lr,

@@ -16,7 +16,17 @@ from mira_policy.train_cli import main
 def test_surface_offset_is_the_rendered_depth_beyond_the_tip():
     episode = tiny_episode(0)
     episode.depth_m[0, 4:8, 9:13] = 0.53  # around the pick label (10.4, 5.6) -> pixel (10, 6)
-    assert surface_offset_m(episode.depth_m, episode.pick) == pytest.approx(0.03, abs=1e-6)
+    assert surface_offset_m(episode.depth_m, episode.pick, "pick") == pytest.approx(0.03, abs=1e-6)
+
+
+def test_place_offset_is_measured_from_the_goals_rim_not_its_cavity():
+    episode = tiny_episode(0)
+    u, v = episode.place.pixel()
+    depth = np.full_like(episode.depth_m[episode.place.view_index], episode.place.depth_m - 0.01)  # rim
+    depth[max(v - 2, 0) : v + 3, max(u - 2, 0) : u + 3] = episode.place.depth_m + 0.09  # a badly rendered slot
+    episode.depth_m[episode.place.view_index] = depth
+    # 1 cm in front of the tip, whatever the render shows in the cavity itself
+    assert surface_offset_m(episode.depth_m, episode.place, "place") == pytest.approx(-0.01, abs=1e-6)
 
 
 def test_train_writes_checkpoint_and_run_info_resumes_and_the_policy_applies_offsets(tmp_path, capsys):

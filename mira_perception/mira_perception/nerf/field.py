@@ -186,7 +186,10 @@ class RadianceField(nn.Module):
         smears streaks along whole rows."""
 
         def tv(planes: nn.ParameterList) -> torch.Tensor:
-            terms = [((p[..., 1:, :] - p[..., :-1, :]) ** 2).mean() + ((p[..., 1:] - p[..., :-1]) ** 2).mean() for p in planes]
+            terms = [
+                ((p[..., 1:, :] - p[..., :-1, :]) ** 2).mean() + ((p[..., 1:] - p[..., :-1]) ** 2).mean()
+                for p in planes
+            ]
             return torch.stack(terms).sum()
 
         return tv(self.density_planes), tv(self.color_planes)

@@ -20,13 +20,12 @@ from mira_bringup.stack import stack_nodes
 
 
 def _mira_nodes(context, *args, **kwargs):
-    real = Path(get_package_share_directory("mira_bringup")) / "config" / "real_cell.yaml"
     return [
         Node(
             package=spec.package,
             executable=spec.executable,
             name=spec.name,
-            parameters=[*(str(f) for f in spec.parameter_files), str(real)],
+            parameters=[str(f) for f in spec.parameter_files],  # cell.yaml, then real_cell.yaml
             output="screen",
         )
         for spec in stack_nodes("real")

@@ -3,7 +3,8 @@
     ros2 run mira_bringup stack sim            # the simulated cell: pybullet UR5 bridge
     ros2 run mira_bringup stack sim-capture    # + the capture node
     ros2 run mira_bringup stack sim-perception # + the NeRF node
-    ros2 run mira_bringup stack sim-full       # + the policy node
+    ros2 run mira_bringup stack sim-full       # + the policy and executor nodes: the whole cell
+    ros2 run mira_bringup stack real           # the MIRA nodes for the real UR5 (start its driver first)
 
 The same node lists feed ``launch/sim_cell.launch.py`` on a real ROS 2 install, so the two
 ways of starting the cell cannot drift apart. Ctrl-C (or SIGTERM) stops every process.
@@ -23,22 +24,27 @@ from mira_bringup.processes import NodeSpec, ProcessGroup
 
 def stack_nodes(stack: str, params_file: Path | None = None) -> list[NodeSpec]:
     params = [params_file or config_file("cell.yaml")]
+    if stack == "real":  # the real cell's overrides (hand-eye calibration, IO pins) on top
+        params.append(config_file("real_cell.yaml"))
     bridge = NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params)
     capture = NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=params)
     nerf = NodeSpec("mira_perception", "nerf_node", "nerf_node", parameter_files=params)
     policy = NodeSpec("mira_policy", "policy_node", "policy_node", parameter_files=params)
+    executor = NodeSpec("mira_executor", "executor_node", "executor_node", parameter_files=params)
+    ur_io = NodeSpec("mira_executor", "ur_io_adapter", "ur_io_adapter", parameter_files=params)
     stacks = {
         "sim": [bridge],
         "sim-capture": [bridge, capture],
         "sim-perception": [bridge, capture, nerf],
-        "sim-full": [bridge, capture, nerf, policy],
+        "sim-full": [bridge, capture, nerf, policy, executor],
+        "real": [capture, nerf, policy, executor, ur_io],
     }
     if stack not in stacks:
         raise ValueError(f"unknown stack {stack!r}; choose from {sorted(stacks)}")
     return stacks[stack]
 
 
-STACK_NAMES = ("sim", "sim-capture", "sim-perception", "sim-full")
+STACK_NAMES = ("sim", "sim-capture", "sim-perception", "sim-full", "real")
 
 
 def main(argv: list[str] | None = None) -> int:

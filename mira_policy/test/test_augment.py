@@ -1,0 +1,59 @@
+"""Rotation augmentation: images and labels turn together, and the place's rotation bin is kept."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from mira_common.views import view_grid
+from mira_policy.augment import draw_rotation, rotate_images, rotate_pixel
+from mira_policy.dataset import DemoDataset, Demonstration, InMemoryEpisodes, PixelLabel
+
+
+def test_a_marked_pixel_lands_where_rotate_pixel_says():
+    h, w = 40, 80
+    for angle in (0.3, -1.2, math.pi / 2, 2.9):
+        x = torch.zeros(1, 1, h, w)
+        x[0, 0, 25, 50] = 1.0
+        out = rotate_images(x, angle)[0, 0]
+        v, u = divmod(int(out.argmax()), w)
+        eu, ev = rotate_pixel(50, 25, angle, w, h)
+        assert abs(u - eu) <= 1 and abs(v - ev) <= 1, (angle, (u, v), (eu, ev))
+
+
+def test_a_quarter_turn_maps_image_axes_as_expected():
+    # +90 deg: a pixel right of the centre moves below it (image v grows downwards)
+    u, v = rotate_pixel(11.0, 5.0, math.pi / 2, 21, 11)
+    assert (round(u, 6), round(v, 6)) == (10.0, 6.0)
+
+
+def test_drawn_angles_keep_labels_inside():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        a = draw_rotation(rng, [(10, 10), (70, 30)], 80, 40)
+        for u, v in ((10, 10), (70, 30)):
+            pu, pv = rotate_pixel(u, v, a, 80, 40)
+            assert 4 <= pu < 76 and 4 <= pv < 36
+
+
+def test_augmented_examples_move_labels_with_the_images():
+    views = view_grid(3, width=32, height=16)
+    rgb = np.full((len(views), 16, 32, 3), 0.5, np.float32)  # reads 0, like the padding
+    depth = np.full((len(views), 16, 32), 0.5, np.float32)
+    rgb[2, 8, 20] = 1.0  # the pick pixel is the only white one in its view
+    rgb[5, 6, 12] = 1.0
+    demo = Demonstration(rgb, depth, views, PixelLabel(2, 20, 8), PixelLabel(5, 12, 6, rotation_bin=7))
+    data = DemoDataset(InMemoryEpisodes([demo]), n_negatives=2, rotation_augmentation=True)
+    rng = np.random.default_rng(3)
+    turned = 0
+    for _ in range(10):
+        ex = data.example(0, rng)
+        assert ex.place_label.rotation_bin == 7
+        pick_rgb = ex.pick_inputs[0, 0]  # red channel, centred on zero
+        v, u = divmod(int(pick_rgb.argmax()), 32)
+        assert abs(u - ex.pick_label.u) <= 1 and abs(v - ex.pick_label.v) <= 1
+        assert torch.equal(ex.pick_view_input[0], ex.pick_inputs[0])
+        turned += (ex.pick_label.u, ex.pick_label.v) != (20, 8)
+    assert turned > 5
