@@ -44,14 +44,14 @@ from mira_common.suction_primitive import SuctionPrimitiveConfig, plan_suction_p
 from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner  # noqa: E402
 from mira_interfaces.action import Capture, FitScene  # noqa: E402
 from mira_interfaces.srv import EvaluateTask, GetOraclePoses, QueryPick, QueryPlace, ResetTask  # noqa: E402
-from mira_policy.checkpoints import data_root, default_checkpoint  # noqa: E402
+from mira_policy.checkpoints import data_root, default_checkpoint, shipped_checkpoint  # noqa: E402
 from mira_policy.seeds import evaluation_seed  # noqa: E402
 
 
 class Evaluator(Node):
     def __init__(self) -> None:
         super().__init__("bench_evaluate")
-        self.arm = ArmClient(self)
+        self.arm = ArmClient(self, listen_on_demand=True)
         self.suction = SuctionClient(self)
         self.runner = SuctionPrimitiveRunner(self, self.arm, self.suction, DEFAULT_T_FLANGE_TIP)
         c = self.create_client
@@ -160,14 +160,19 @@ def main() -> int:
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--seed-offset", type=int, default=0, help="first test-seed index (seed = 2 (offset + i) + 1)")
     parser.add_argument(
-        "--checkpoint", type=Path, default=None, help="default: data/checkpoints/<task>-<demos>demos/last.pt"
+        "--checkpoint",
+        type=Path,
+        default=None,
+        help="default: the shipped checkpoints/<task>-<demos>demos/last.pt, else data/checkpoints/...",
     )
     parser.add_argument("--results", type=Path, default=None, help="JSON lines file (default under data/results/)")
     parser.add_argument("--fit-seconds", type=float, default=0.0, help="NeRF fit budget (0: the node's default)")
     parser.add_argument("--grid-k", type=int, default=0, help="view grid k x k (0: the policy node's default, 11)")
     parser.add_argument("--use-running-graph", action="store_true", help="do not start the nodes")
     args = parser.parse_args()
-    checkpoint = (args.checkpoint or default_checkpoint(args.task, args.demos)).resolve()
+    shipped = shipped_checkpoint(args.task, args.demos)
+    fallback = shipped if shipped.is_file() else default_checkpoint(args.task, args.demos)
+    checkpoint = (args.checkpoint or fallback).resolve()
     if not checkpoint.is_file():
         print(f"evaluate: no checkpoint at {checkpoint} (train one with `ros2 run mira_policy train`)", file=sys.stderr)
         return 1

@@ -76,7 +76,7 @@ def set_floor(client_node, value: float) -> None:
 
 
 def test_without_a_model_queries_are_refused_with_the_reason(client_node, scene_id):
-    group = start_graph([policy_spec(**VIEWS)])
+    group = start_graph([policy_spec(checkpoint="", **VIEWS)])
     try:
         for _ in range(2):  # and it keeps answering
             pick = call(client_node, QueryPick, "/mira/query_pick", QueryPick.Request(scene_id=scene_id), 30.0)

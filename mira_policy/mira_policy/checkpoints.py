@@ -27,11 +27,28 @@ RUN_INFO_NAME = "run.json"
 
 def data_root() -> Path:
     """``$MIRA_ROOT/data`` (env.sh sets MIRA_ROOT), else ``./data``."""
-    return Path(os.environ.get("MIRA_ROOT", ".")) / "data"
+    return repository_root() / "data"
 
 
 def default_demos_dir(task: str, distribution: str = "in-distribution") -> Path:
     return data_root() / "demos" / f"{task}-{distribution}"
+
+
+def repository_root() -> Path:
+    """``$MIRA_ROOT`` (env.sh sets it), else the working directory."""
+    return Path(os.environ.get("MIRA_ROOT", "."))
+
+
+def shipped_checkpoint(task: str, demos: int) -> Path:
+    """The checkpoint kept in the repository (``checkpoints/``), trained by the project's own command."""
+    return repository_root() / "checkpoints" / f"{task}-{demos}demos" / CHECKPOINT_NAME
+
+
+def resolve_checkpoint(path: str) -> str:
+    """A relative checkpoint path is relative to the repository root ("" stays "": no model)."""
+    if not path or Path(path).is_absolute():
+        return path
+    return str(repository_root() / path)
 
 
 def default_checkpoint(task: str, demos: int) -> Path:

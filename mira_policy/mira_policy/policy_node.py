@@ -24,6 +24,7 @@ from mira_common.ros_conversions import pose_to_msg, rgb_to_msg
 from mira_common.service_call import ServiceError, call_service
 from mira_common.views import OrthographicView, view_grid
 from mira_interfaces.srv import QueryPick, QueryPlace, RenderViews
+from mira_policy.checkpoints import resolve_checkpoint
 from mira_policy.inference import Policy, PolicyAnswer, PreparedViews, heat_map
 from mira_policy.ros_views import render_arrays, render_request
 
@@ -38,7 +39,7 @@ class PolicyNode(Node):
     def __init__(self) -> None:
         super().__init__("policy_node")
         p = self.declare_parameter
-        self.checkpoint = p("checkpoint", "").value
+        self.checkpoint = resolve_checkpoint(p("checkpoint", "").value)
         self.device = p("device", "cpu").value
         self.grid_k = int(p("grid_k", 11).value)
         self.view_width = int(p("view_width", 320).value)

@@ -39,7 +39,9 @@ capture_node:
 
 nerf_node:
   ros__parameters:
-    time_budget_s: 60.0          # fitting wall time per scene (default of /mira/fit_scene goals)
+    # Fitting wall time per scene (default of /mira/fit_scene goals). The shipped checkpoint was
+    # trained on 20 s fits; bench/nerf.py shows what longer fits give.
+    time_budget_s: 20.0
     max_iterations: 100000
     max_scenes: 3                # most recent fitted scenes kept for /mira/render_views
     max_render_pixels: 20000000  # refuse bigger render requests (121 views of 160x320 are 6.2 M)
@@ -68,7 +70,9 @@ executor_node:
 
 policy_node:
   ros__parameters:
-    checkpoint: ""               # last.pt written by `ros2 run mira_policy train`; "" = no model (queries refused)
+    # last.pt written by `ros2 run mira_policy train` (relative: to the repository root); "" = no model
+    # (queries refused). The default is the shipped one: 10 block-insertion demonstrations.
+    checkpoint: checkpoints/block-insertion-10demos/last.pt
     device: cpu                  # cpu | cuda | auto (CUDA when present)
     grid_k: 11                   # default k x k roll/pitch grid of orthographic views (121 views)
     max_tilt_rad: 0.7853981634   # grid spans roll and pitch in [-max, max] around top-down

@@ -1,17 +1,31 @@
-"""The main job in simulation: bring up the cell, run one pick-and-place, print the result, stop.
+"""The main job in simulation: bring up the whole cell, run ``kit_once`` on one scene, print the result, stop.
 
-For now the pick-and-place is the scripted oracle (ground-truth poses from the simulator),
-executed through the same topics and services as the real cell.
+Every node runs in its own process (the ``sim-full`` stack: sim bridge, capture, NeRF, policy with
+the shipped checkpoint, executor); the scene is a test seed (odd: never a demonstration). The exit
+code is kit_once's: 0 only when the part went in.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 
-from mira_bringup.executables import config_file
 from mira_bringup.processes import NodeProcess, NodeSpec, ProcessGroup, clean_shared_memory
+from mira_bringup.stack import stack_nodes
+
+
+def demo_nodes(task: str, distribution: str, seed: int, fit_seconds: float) -> list[NodeSpec]:
+    specs = []
+    for spec in stack_nodes("sim-full"):
+        extra: dict[str, object] = {}
+        if spec.name == "sim_bridge":
+            extra = {"task.name": task, "task.seed": seed, "task.distribution": distribution}
+        elif spec.name == "executor_node" and fit_seconds > 0:
+            extra = {"fit_time_budget_s": fit_seconds}
+        specs.append(dataclasses.replace(spec, parameters={**spec.parameters, **extra}))
+    return specs
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -19,30 +33,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--task", default="block-insertion", help="task (default: block-insertion)")
     parser.add_argument("--distribution", default="in-distribution", help="in-distribution | out-of-distribution")
     parser.add_argument("--seed", type=int, default=1, help="scene seed (default: 1)")
+    parser.add_argument("--fit-seconds", type=float, default=0.0, help="NeRF fit budget (0: the executor's default)")
     args = parser.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    params = [config_file("cell.yaml")]
-    bridge = NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params)
-    with ProcessGroup([bridge], echo=False) as group:
+    print(f"demo: starting the simulated cell ({args.task}, {args.distribution}, seed {args.seed})", flush=True)
+    with ProcessGroup(demo_nodes(args.task, args.distribution, args.seed, args.fit_seconds), echo=False) as group:
         try:
             group.wait_ready()
         except RuntimeError as exc:
-            print(f"demo: the sim bridge did not start: {exc}", file=sys.stderr)
+            print(f"demo: the cell did not start: {exc}", file=sys.stderr)
             return 1
-        print("demo: sim cell ready; running the oracle pick-and-place", flush=True)
-        episode = NodeProcess(
-            NodeSpec(
-                "mira_executor",
-                "oracle_episode",
-                arguments=["--task", args.task, "--distribution", args.distribution, "--seed", str(args.seed)],
-            ),
-            echo=False,
-        )
-        code = episode.process.wait()
-        episode.stop()
-        for line in episode.lines:
-            if not line.startswith("{"):
-                print(line)
+        print("demo: cell ready; running kit_once (capture, NeRF fit, pick, place, execute)", flush=True)
+        cycle = NodeProcess(NodeSpec("mira_executor", "kit_once"), echo=True)
+        code = cycle.process.wait()
+        cycle.stop()
     clean_shared_memory()
     return code
 
