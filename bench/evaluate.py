@@ -257,6 +257,11 @@ def main() -> int:
         "mean_wall_s": round(float(np.mean([r.get("wall_s", 0) for r in rows])), 1) if rows else None,
         "machine": machine(),
     }
+    # The score is recorded next to the checkpoint it belongs to (with run.json: command and seed).
+    record_path = checkpoint.parent / f"evaluation-{args.task}-{args.distribution}.json"
+    tmp = record_path.with_name(f".{record_path.name}.tmp{os.getpid()}")
+    tmp.write_text(json.dumps({**summary, "command": "python bench/evaluate.py " + " ".join(sys.argv[1:])}, indent=1))
+    os.replace(tmp, record_path)
     print(json.dumps(summary))
     return 0
 

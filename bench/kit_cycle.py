@@ -22,7 +22,7 @@ from mira_bringup.executables import config_file  # noqa: E402
 from mira_bringup.processes import NodeProcess, NodeSpec, ProcessGroup  # noqa: E402
 from mira_common.service_call import call_service  # noqa: E402
 from mira_interfaces.srv import ResetTask  # noqa: E402
-from mira_policy.checkpoints import default_checkpoint  # noqa: E402
+from mira_policy.checkpoints import shipped_checkpoint  # noqa: E402
 
 PAPER_S = {"capture_s": 60.0, "fit_s": 10.0, "render_s": None, "policy_s": 2.0, "motion_s": None}
 
@@ -33,11 +33,13 @@ def main() -> int:
     parser.add_argument("--distribution", default="in-distribution")
     parser.add_argument("--checkpoint", default="", help="policy checkpoint (default: the shipped 10-demo one)")
     parser.add_argument("--pose-source", choices=("policy", "oracle"), default="policy")
-    parser.add_argument("--fit-seconds", type=float, default=60.0)
+    parser.add_argument(
+        "--fit-seconds", type=float, default=20.0, help="NeRF fit budget (the checkpoint saw 20 s fits)"
+    )
     parser.add_argument("--grid-k", type=int, default=11, help="k x k view grid")
     args = parser.parse_args()
     params = [config_file("cell.yaml")]
-    checkpoint = args.checkpoint or str(default_checkpoint("block-insertion", 10))
+    checkpoint = args.checkpoint or str(shipped_checkpoint("block-insertion", 10))
     specs = [
         NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params),
         NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=params),

@@ -87,9 +87,9 @@ def test_the_node_fits_a_capture_and_serves_renders_to_another_process(client_no
     valid = np.isfinite(depth)
     assert valid.any() and rgb.std() > 5.0  # a rendered scene, not an empty or constant image
     assert np.all((depth[valid] >= 0.0) & (depth[valid] <= 1.0))  # metres from the view plane, within near..far
-    # Quality against pybullet's truth for the same scene and view, for the log: it is not asserted
-    # here because today's field is unreliable on this scene (issue #4: 16-74 % of the pixels opaque,
-    # median depth error 4-158 mm across 20 s fits); bench/nerf.py measures it.
+    # Quality against pybullet's truth for the same scene and view. With the table-plane prior 20 s
+    # fits hit every top-down pixel with a ~1-2 mm median depth error (bench/nerf.py); the bounds
+    # here leave room for a loaded CI machine but fail a fit that explains the table with haze.
     view = orthographic_view(0.0, 0.0)
     with SimCell() as truth:
         truth.reset_task("block-insertion", SEED, "in-distribution")
@@ -97,9 +97,11 @@ def test_the_node_fits_a_capture_and_serves_renders_to_another_process(client_no
             view.T_base_view, view.width, view.height, view.pixel_size_m, 0.0, 1.0
         )
     error_mm = np.abs(depth[valid] - depth_true[valid]) * 1e3
-    print(
-        f"valid {valid.mean():.0%}, median depth error {np.median(error_mm):.1f} mm, PSNR {psnr_db(rgb, rgb_true):.1f} dB"
-    )
+    psnr = psnr_db(rgb, rgb_true)
+    print(f"valid {valid.mean():.0%}, median depth error {np.median(error_mm):.1f} mm, PSNR {psnr:.1f} dB")
+    assert valid.mean() > 0.9
+    assert np.median(error_mm) < 10.0
+    assert psnr > 17.0
 
 
 def test_bad_requests_get_reasons_and_the_node_keeps_serving(client_node, fitted, cell):

@@ -59,6 +59,11 @@ def main(argv: list[str] | None = None) -> int:
         "--no-multiview-negatives", action="store_true", help="ablation: softmax over the positive view"
     )
     parser.add_argument(
+        "--coarse-place-negatives-only",
+        action="store_true",
+        help="negative views in the coarse place loss only (about 2x faster steps on CPU)",
+    )
+    parser.add_argument(
         "--no-rotation-augmentation", action="store_true", help="train on the rendered views as they are"
     )
     parser.add_argument("--checkpoint-every", type=int, default=100)
@@ -90,12 +95,19 @@ def main(argv: list[str] | None = None) -> int:
         "negatives": args.negatives,
         "multiview_negatives": not args.no_multiview_negatives,
         "rotation_augmentation": not args.no_rotation_augmentation,
+        "fine_place_negatives": not args.coarse_place_negatives_only,
         "device": str(resolve_device(args.device)),
         # Median rendered surface beyond the demonstrated tip at the label pixels: the policy moves its
         # poses back by these along the rays (render depth bias at picks; goal surface below the
         # released part at places).
         "surface_offsets_m": {k: clamped_offset_m(k, v) for k, v in offsets.items()},
     }
+    if previous is not None and previous.get("command") and previous["command"] != info["command"]:
+        # A resumed run continued with other settings: keep how the earlier steps were trained.
+        earlier = {k: previous.get(k) for k in ("command", "steps_done", "last_loss")}
+        info["earlier_runs"] = [*previous.get("earlier_runs", []), earlier]
+    elif previous is not None:
+        info["earlier_runs"] = previous.get("earlier_runs", [])
     write_run_info(args.out, {**info, "status": "training"}, config)
     torch.manual_seed(args.seed)
     agent = MiraAgent(config)
@@ -113,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         checkpoint_dir=str(args.out),
         checkpoint_every=args.checkpoint_every,
         device=args.device,
+        fine_place_negatives=not args.coarse_place_negatives_only,
     )
     every = max(1, args.steps // 50)
     window: list[float] = []

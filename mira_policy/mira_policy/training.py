@@ -35,6 +35,11 @@ class TrainConfig:
     seed: int = 0
     multiview_negatives: bool = True  # False: the ablation, softmax over the positive view only
     coarse_place_weight: float = 0.5
+    # Negative views in the full-resolution place loss too. Off: they enter the place loss at the
+    # coarse level only (where inference chooses the place view); the full-resolution term is over
+    # the positive view, which makes a training step about twice as fast on CPU (the 36-rotation
+    # FFT correlation dominates it).
+    fine_place_negatives: bool = True
     checkpoint_dir: str | None = None
     checkpoint_every: int = 100
     device: str = "auto"  # "auto": CUDA when present, else CPU
@@ -105,7 +110,12 @@ def load_checkpoint(
 
 
 def example_losses(
-    agent: MiraAgent, ex: TrainingExample, multiview_negatives: bool, coarse_place_weight: float, device: torch.device
+    agent: MiraAgent,
+    ex: TrainingExample,
+    multiview_negatives: bool,
+    coarse_place_weight: float,
+    device: torch.device,
+    fine_place_negatives: bool = True,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """(pick loss, place loss) of one example; without multi-view negatives only the positive view is run."""
     n = None if multiview_negatives else 1
@@ -115,8 +125,10 @@ def example_losses(
     tr = agent.transport
     query = tr.query(ex.pick_view_input.to(device))
     keys = tr.key(place_in)
-    logits = fft_correlate(keys, tr.kernels(query, ex.pick_uv))
-    l_place = place_loss(logits, ql.view_index, ql.u, ql.v, ql.rotation_bin, multiview_negatives)
+    fine_negatives = multiview_negatives and fine_place_negatives
+    fine_keys = keys if fine_negatives else keys[ql.view_index : ql.view_index + 1]
+    logits = fft_correlate(fine_keys, tr.kernels(query, ex.pick_uv))
+    l_place = place_loss(logits, ql.view_index if fine_negatives else 0, ql.u, ql.v, ql.rotation_bin, fine_negatives)
     if coarse_place_weight > 0.0:
         s = tr.config.coarse_factor
         coarse = fft_correlate(tr.coarse_keys(keys), tr.kernels(query, ex.pick_uv, coarse=True))
@@ -147,7 +159,9 @@ def train(
         pick_total, place_total = 0.0, 0.0
         for index in rng.integers(len(dataset), size=config.batch_demos):
             ex = dataset.example(int(index), rng)
-            l_pick, l_place = example_losses(agent, ex, config.multiview_negatives, config.coarse_place_weight, device)
+            l_pick, l_place = example_losses(
+                agent, ex, config.multiview_negatives, config.coarse_place_weight, device, config.fine_place_negatives
+            )
             ((l_pick + l_place) / config.batch_demos).backward()
             pick_total += l_pick.item() / config.batch_demos
             place_total += l_place.item() / config.batch_demos
