@@ -21,6 +21,8 @@ COPY mira_perception /mira/mira_perception
 COPY mira_policy /mira/mira_policy
 COPY mira_executor /mira/mira_executor
 COPY mira_sim_bridge /mira/mira_sim_bridge
+# The shipped policy checkpoint; cell.yaml names it relative to MIRA_ROOT.
+COPY checkpoints /mira/checkpoints
 
 WORKDIR /mira/ros2_ws
 RUN source /opt/ros/jazzy/setup.bash \
@@ -28,7 +30,8 @@ RUN source /opt/ros/jazzy/setup.bash \
     && rm -rf build log
 
 ENV ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
-    OMP_WAIT_POLICY=PASSIVE
+    OMP_WAIT_POLICY=PASSIVE \
+    MIRA_ROOT=/mira
 COPY docker/entrypoint.sh /entrypoint.sh
 ENTRYPOINT ["/entrypoint.sh"]
 CMD ["ros2", "launch", "mira_bringup", "sim_cell.launch.py"]

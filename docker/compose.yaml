@@ -1,5 +1,6 @@
 # The simulated cell as containers (one process per service, as in the pip environment).
-#   docker compose -f docker/compose.yaml up
+#   docker compose -f docker/compose.yaml up -d
+#   docker compose -f docker/compose.yaml run --rm kit_once
 # Host networking and IPC keep Fast DDS on this machine (shared memory + localhost discovery).
 x-mira: &mira
   build:
@@ -23,3 +24,13 @@ services:
   nerf_node:
     <<: *mira
     command: ["ros2", "run", "mira_perception", "nerf_node", "--ros-args", "--params-file", "/mira/ros2_ws/install/mira_bringup/share/mira_bringup/config/cell.yaml"]
+  policy_node:
+    <<: *mira
+    command: ["ros2", "run", "mira_policy", "policy_node", "--ros-args", "--params-file", "/mira/ros2_ws/install/mira_bringup/share/mira_bringup/config/cell.yaml"]
+  executor_node:
+    <<: *mira
+    command: ["ros2", "run", "mira_executor", "executor_node", "--ros-args", "--params-file", "/mira/ros2_ws/install/mira_bringup/share/mira_bringup/config/cell.yaml"]
+  kit_once:  # one cycle against the services above
+    <<: *mira
+    profiles: [cycle]
+    command: ["ros2", "run", "mira_executor", "kit_once"]

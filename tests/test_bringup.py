@@ -121,6 +121,10 @@ def test_compose_services_run_executables_and_files_that_exist():
             assert local.is_file(), f"{name}: {image_path} is not installed by the workspace"
     dockerfile = (ROOT / "docker/Dockerfile").read_text()
     assert dockerfile.startswith("#") and "FROM ros:jazzy" in dockerfile
+    for line in dockerfile.splitlines():
+        if line.startswith("COPY "):
+            source = line.split()[1]
+            assert (ROOT / source).exists(), f"Dockerfile copies {source}, which is not in the repository"
 
 
 def test_real_cell_compose_launches_an_installed_launch_file():
