@@ -152,6 +152,8 @@ def train(
     ckpt = Path(config.checkpoint_dir) / CHECKPOINT_NAME if config.checkpoint_dir else None
     if ckpt is not None and ckpt.exists():
         step = resumed = load_checkpoint(ckpt, agent, optimizer, rng)
+        for group in optimizer.param_groups:  # the resumed run's learning rate, not the saved one
+            group["lr"] = config.learning_rate
     t0 = time.perf_counter()
     last = float("nan")
     while step < config.steps:
