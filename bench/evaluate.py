@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import threading
 import time
@@ -170,6 +171,7 @@ def main() -> int:
     parser.add_argument("--grid-k", type=int, default=0, help="view grid k x k (0: the policy node's default, 11)")
     parser.add_argument("--use-running-graph", action="store_true", help="do not start the nodes")
     args = parser.parse_args()
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stop the node processes on kill, too
     shipped = shipped_checkpoint(args.task, args.demos)
     fallback = shipped if shipped.is_file() else default_checkpoint(args.task, args.demos)
     checkpoint = (args.checkpoint or fallback).resolve()
@@ -195,14 +197,22 @@ def main() -> int:
             parameters={"checkpoint": str(checkpoint)},
         ),
     ]
-    group = None
-    if not args.use_running_graph and any(s not in done for s in seeds):
-        group = ProcessGroup(specs, echo=False).start()
+    nodes_log = results_path.with_suffix(".nodes.log")
+
+    def start_group() -> ProcessGroup | None:
+        started = ProcessGroup(specs, echo=False).start()
         try:
-            group.wait_ready(120.0)
+            started.wait_ready(120.0)
         except RuntimeError as exc:
             print(exc, file=sys.stderr)
-            group.stop()
+            started.stop()
+            return None
+        return started
+
+    group = None
+    if not args.use_running_graph and any(s not in done for s in seeds):
+        group = start_group()
+        if group is None:
             return 1
     rclpy.init()
     node = Evaluator()
@@ -220,6 +230,21 @@ def main() -> int:
                 record = {"task": args.task, "distribution": args.distribution, "seed": seed, "success": False,
                           "stage": "graph", "message": str(exc)}  # fmt: skip
             record.update(checkpoint=str(checkpoint), demos=args.demos, wall_s=round(time.monotonic() - t0, 1))
+            dead = group.failed() if group is not None else []
+            if dead:
+                # A node died during the episode: keep its output, count the episode as a graph
+                # failure, and bring the graph back for the next one.
+                record.update(
+                    success=False, stage="graph", message=f"{', '.join(dead)} exited: {record.get('message')}"
+                )
+                with open(nodes_log, "a") as f:
+                    for name in dead:
+                        f.write(f"=== seed {seed}: {name} exited\n{group[name].output[-20000:]}\n")
+                group.stop()
+                group = start_group()
+                if group is None:
+                    append_result(results_path, record)
+                    return 1
             append_result(results_path, record)
             done[seed] = record
             n_done = sum(s in done for s in seeds)
