@@ -70,7 +70,7 @@ class CaptureNode(Node):
         action_name = p("action_name", "/mira/capture").value
 
         self.model = UR5Model()
-        self.arm = ArmClient(self, self.model, listen_on_demand=True)
+        self.arm = ArmClient(self, self.model)
         self.group = ReentrantCallbackGroup()
         self.busy = threading.Lock()
         self.frame_cond = threading.Condition()
@@ -110,7 +110,7 @@ class CaptureNode(Node):
         )
 
     def execute(self, goal_handle) -> Capture.Result:
-        with self.busy, self.arm.listening():
+        with self.busy:
             self.arm.clear_cancel()
             result = Capture.Result()
             images, poses, joints, stamps = [], [], [], []

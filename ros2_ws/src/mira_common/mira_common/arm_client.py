@@ -5,10 +5,6 @@ Attach an ``ArmClient`` to a node (composition, as pymoveit2 does): it subscribe
 blocking calls wait on state that the subscription updates, so the node must spin in a
 ``MultiThreadedExecutor`` and the caller must not be in the client's callback group.
 The same client drives the pybullet bridge and the real arm.
-
-``listen_on_demand``: subscribe to ``/joint_states`` only inside ``with arm.listening():``. An idle
-rclpy subscription at 100 Hz costs a quarter to half of one of this machine's two cores, which a
-NeRF fit running meanwhile in another node needs more.
 """
 
 from __future__ import annotations
@@ -16,8 +12,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,7 +77,6 @@ class ArmClient:
         joint_states_topic: str = JOINT_STATES_TOPIC,
         trajectory_topic: str = TRAJECTORY_TOPIC,
         history_length: int = 500,
-        listen_on_demand: bool = False,
     ) -> None:
         self.node = node
         self.model = model or UR5Model()
@@ -91,43 +85,11 @@ class ArmClient:
         self._latest: JointSample | None = None
         self._history: deque[JointSample] = deque(maxlen=history_length)
         self._cancel = threading.Event()
-        self._joint_states_topic = joint_states_topic
-        self._subscription = None
-        self._listeners = 0
-        self._listen_lock = threading.Lock()
-        self._on_demand = listen_on_demand
-        if not listen_on_demand:
-            self._subscribe()
-        self._pub = node.create_publisher(JointTrajectory, trajectory_topic, 10)
-
-    def _subscribe(self) -> None:
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self._subscription = self.node.create_subscription(
-            JointState, self._joint_states_topic, self._on_joint_state, qos, callback_group=self.callback_group
+        node.create_subscription(
+            JointState, joint_states_topic, self._on_joint_state, qos, callback_group=self.callback_group
         )
-
-    @contextmanager
-    def listening(self) -> Iterator[ArmClient]:
-        """Joint states are received inside this block (always, without ``listen_on_demand``).
-        Re-entrant; on entry the state of an earlier block is forgotten, as it is stale."""
-        if not self._on_demand:
-            yield self
-            return
-        with self._listen_lock:
-            self._listeners += 1
-            if self._listeners == 1:
-                with self._cond:
-                    self._latest = None
-                    self._history.clear()
-                self._subscribe()
-        try:
-            yield self
-        finally:
-            with self._listen_lock:
-                self._listeners -= 1
-                if self._listeners == 0 and self._subscription is not None:
-                    self.node.destroy_subscription(self._subscription)
-                    self._subscription = None
+        self._pub = node.create_publisher(JointTrajectory, trajectory_topic, 10)
 
     def _on_joint_state(self, msg: JointState) -> None:
         try:
