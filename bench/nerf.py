@@ -75,9 +75,10 @@ def evaluate(scene, data: dict) -> dict:
         inside = np.all((pts > lo + 1e-3) & (pts < hi - 1e-3), -1) & (gd < view.far_m - 1e-4)
         obj = inside & (pts[..., 2] > OBJECT_HEIGHT_M)
         err = np.abs(r.depth_m[i] - gd) * 1e3
-        errs.append(err[inside & r.mask])
-        obj_errs.append(err[obj & r.mask])
-        hits.append((inside & r.mask).sum() / max(inside.sum(), 1))
+        hit = r.mask[i]
+        errs.append(err[inside & hit])
+        obj_errs.append(err[obj & hit])
+        hits.append((inside & hit).sum() / max(inside.sum(), 1))
     e, eo = np.concatenate(errs), np.concatenate(obj_errs)
     return {
         "heldout_psnr_db": float(np.mean([psnr_db(a, b) for a, b in zip(rendered, truth)])),
@@ -142,7 +143,7 @@ def main() -> None:
     result = {
         "bench": "nerf",
         **{k: round(v, 3) for k, v in longest.items()},
-        "render_121_s": round(render_s, 2),
+        "render_121_s": round(render_s, 2) if np.isfinite(render_s) else None,
         "scenes": args.scenes,
         "curve": {str(b): {k: round(v, 2) for k, v in m.items()} for b, m in means.items()},
         "machine": {**machine(), "torch_threads": torch.get_num_threads(), "device": device},
