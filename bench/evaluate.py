@@ -45,7 +45,12 @@ from mira_common.suction_primitive import SuctionPrimitiveConfig, plan_suction_p
 from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner  # noqa: E402
 from mira_interfaces.action import Capture, FitScene  # noqa: E402
 from mira_interfaces.srv import EvaluateTask, GetOraclePoses, QueryPick, QueryPlace, ResetTask  # noqa: E402
-from mira_policy.checkpoints import data_root, default_checkpoint, shipped_checkpoint  # noqa: E402
+from mira_policy.checkpoints import (  # noqa: E402
+    data_root,
+    default_checkpoint,
+    shipped_checkpoint,
+    write_json_atomic,
+)
 from mira_policy.seeds import evaluation_seed  # noqa: E402
 
 
@@ -283,10 +288,10 @@ def main() -> int:
         "machine": machine(),
     }
     # The score is recorded next to the checkpoint it belongs to (with run.json: command and seed).
-    record_path = checkpoint.parent / f"evaluation-{args.task}-{args.distribution}.json"
-    tmp = record_path.with_name(f".{record_path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps({**summary, "command": "python bench/evaluate.py " + " ".join(sys.argv[1:])}, indent=1))
-    os.replace(tmp, record_path)
+    write_json_atomic(
+        checkpoint.parent / f"evaluation-{args.task}-{args.distribution}.json",
+        {**summary, "command": "python bench/evaluate.py " + " ".join(sys.argv[1:])},
+    )
     print(json.dumps(summary))
     return 0
 

@@ -69,14 +69,21 @@ def agent_config_from_dict(d: dict) -> AgentConfig:
     return AgentConfig(pick=pick, transport=transport, inputs=InputConfig(**inputs), **rest)
 
 
-def write_run_info(checkpoint_dir: Path | str, info: dict, config: AgentConfig) -> Path:
-    """Atomically (re)write ``run.json`` next to the checkpoint."""
-    path = Path(checkpoint_dir) / RUN_INFO_NAME
+def write_json_atomic(path: Path | str, record: dict) -> Path:
+    """Write ``record`` as JSON so that a reader sees the old file or the new one, never part of one."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps({**info, "agent_config": agent_config_to_dict(config)}, indent=1))
+    tmp.write_text(json.dumps(record, indent=1))
     os.replace(tmp, path)
     return path
+
+
+def write_run_info(checkpoint_dir: Path | str, info: dict, config: AgentConfig) -> Path:
+    """Atomically (re)write ``run.json`` next to the checkpoint."""
+    return write_json_atomic(
+        Path(checkpoint_dir) / RUN_INFO_NAME, {**info, "agent_config": agent_config_to_dict(config)}
+    )
 
 
 def read_run_info(checkpoint_path: Path | str) -> dict | None:

@@ -110,21 +110,19 @@ class DemoDataset:
         pick_views = self._views_with(demo.pick.view_index, x.shape[0], rng)
         place_views = self._views_with(demo.place.view_index, x.shape[0], rng)
         pick_in, place_in = x[list(pick_views)], x[list(place_views)]
-        pick_view_in = x[demo.pick.view_index : demo.pick.view_index + 1]
         (pu, pv), (qu, qv) = (demo.pick.u, demo.pick.v), (demo.place.u, demo.place.v)
         if self.rotation_augmentation:
             h, w = x.shape[-2:]
             angle = draw_rotation(rng, [(pu, pv), (qu, qv)], w, h)
             if angle != 0.0:
                 pick_in, place_in = rotate_images(pick_in, angle), rotate_images(place_in, angle)
-                pick_view_in = pick_in[:1]  # the positive pick view comes first
                 (pu, pv), (qu, qv) = (
                     tuple(round(c) for c in rotate_pixel(u, v, angle, w, h)) for u, v in ((pu, pv), (qu, qv))
                 )
         return TrainingExample(
             pick_inputs=pick_in,
             pick_label=PixelLabel(0, pu, pv),
-            pick_view_input=pick_view_in,
+            pick_view_input=pick_in[:1],  # the positive pick view comes first (_views_with)
             pick_uv=(pu, pv),
             place_inputs=place_in,
             place_label=PixelLabel(0, qu, qv, demo.place.rotation_bin),
