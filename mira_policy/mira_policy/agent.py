@@ -33,6 +33,11 @@ class AgentConfig:
     view_batch: int = 11
     channels_last: bool = True  # about 3x faster convolutions on CPU
 
+    def __post_init__(self) -> None:
+        widths = {self.pick.fcn.in_channels, self.transport.fcn.in_channels}
+        if widths != {self.inputs.channels}:
+            raise ValueError(f"networks take {sorted(widths)} input channels, the inputs have {self.inputs.channels}")
+
 
 @dataclass(frozen=True)
 class PickChoice:

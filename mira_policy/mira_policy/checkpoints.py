@@ -65,6 +65,7 @@ def agent_config_from_dict(d: dict) -> AgentConfig:
     transport = TransportConfig(fcn=FCNConfig(**t.pop("fcn")), **t)
     inputs = dict(d["inputs"])
     inputs["center_base"] = tuple(inputs["center_base"])
+    inputs.setdefault("slope_channel", False)  # checkpoints from before the slope channel
     rest = {k: v for k, v in d.items() if k not in ("pick", "transport", "inputs")}
     return AgentConfig(pick=pick, transport=transport, inputs=InputConfig(**inputs), **rest)
 

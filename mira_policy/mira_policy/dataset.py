@@ -83,12 +83,22 @@ class DemoDataset:
         n_negatives: int = 3,
         input_config: InputConfig | None = None,
         rotation_augmentation: bool = False,
+        n_hard_negatives: int = 0,
+        near_positive_rad: float = 0.0,
     ):
         self.source = source
         self.rotation_augmentation = rotation_augmentation
         self.n_negatives = n_negatives
+        # Of the negatives, up to this many come from the views set by ``set_hard_views`` (those the
+        # current model scores highest); the rest are drawn uniformly.
+        self.n_hard_negatives = n_hard_negatives
+        # Views looking within this angle of the positive's direction are never negatives: one
+        # grid step away they show the same surfaces nearly the same way, and a pick from them
+        # is within the task's tolerance.
+        self.near_positive_rad = near_positive_rad
         self.input_config = input_config if input_config is not None else InputConfig()
         self._inputs: dict[int, torch.Tensor] = {}
+        self.hard_views: dict[int, tuple[tuple[int, ...], tuple[int, ...]]] = {}  # index -> (pick, place)
 
     def __len__(self) -> int:
         return len(self.source)
@@ -99,16 +109,37 @@ class DemoDataset:
             self._inputs[index] = view_inputs(demo.rgb, demo.depth_m, demo.views, self.input_config)
         return self._inputs[index]
 
-    def _views_with(self, positive: int, n_views: int, rng: np.random.Generator) -> tuple[int, ...]:
-        others = np.array([i for i in range(n_views) if i != positive], dtype=int)
-        k = min(self.n_negatives, len(others))
-        return (positive, *(int(i) for i in rng.choice(others, size=k, replace=False)))
+    def negative_candidates(self, index: int, kind: str) -> list[int]:
+        """Views of demonstration ``index`` that may be negatives for its ``kind`` ("pick"/"place") label."""
+        demo = self.source[index]
+        positive = (demo.pick if kind == "pick" else demo.place).view_index
+        axis = demo.views[positive].direction
+        cos_near = np.cos(self.near_positive_rad)
+        return [
+            i
+            for i, view in enumerate(demo.views)
+            if i != positive and (self.near_positive_rad <= 0.0 or float(view.direction @ axis) < cos_near)
+        ]
+
+    def set_hard_views(self, index: int, pick: Sequence[int], place: Sequence[int]) -> None:
+        self.hard_views[index] = (tuple(int(i) for i in pick), tuple(int(i) for i in place))
+
+    def _views_with(self, index: int, kind: str, rng: np.random.Generator) -> tuple[int, ...]:
+        demo = self.source[index]
+        positive = (demo.pick if kind == "pick" else demo.place).view_index
+        candidates = self.negative_candidates(index, kind)
+        hard_pool = [i for i in self.hard_views.get(index, ((), ()))[kind == "place"] if i in candidates]
+        n_hard = min(self.n_hard_negatives, self.n_negatives, len(hard_pool))
+        hard = [int(i) for i in rng.choice(hard_pool, size=n_hard, replace=False)] if n_hard else []
+        rest = np.array([i for i in candidates if i not in hard], dtype=int)
+        k = min(self.n_negatives - n_hard, len(rest))
+        return (positive, *hard, *(int(i) for i in rng.choice(rest, size=k, replace=False)))
 
     def example(self, index: int, rng: np.random.Generator) -> TrainingExample:
-        demo = self.source[index]
         x = self.inputs(index)
-        pick_views = self._views_with(demo.pick.view_index, x.shape[0], rng)
-        place_views = self._views_with(demo.place.view_index, x.shape[0], rng)
+        demo = self.source[index]
+        pick_views = self._views_with(index, "pick", rng)
+        place_views = self._views_with(index, "place", rng)
         pick_in, place_in = x[list(pick_views)], x[list(place_views)]
         (pu, pv), (qu, qv) = (demo.pick.u, demo.pick.v), (demo.place.u, demo.place.v)
         if self.rotation_augmentation:

@@ -1,4 +1,13 @@
-"""Network inputs of a rendered view: RGB centred on zero and depth relative to the workspace centre."""
+"""Network inputs of a rendered view: RGB centred on zero, depth relative to the workspace centre,
+and the surface slope seen in the view.
+
+The slope channel is |grad depth| in metres per metre (the tangent of the angle between the view
+axis and the surface normal), from a 5 x 5 box-smoothed depth. It is what tells views apart: the
+view aligned with a part's face sees that face flat (slope ~0), while the normalised depth changes
+by only ~0.03 across a 2 cm face tilted by 9 degrees (one view-grid step), below the NeRF's noise
+for a network to difference out by itself. Being a magnitude it does not change when the view is
+turned about its axis, so rotation augmentation stays exact.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from mira_common.cell_geometry import DEFAULT_WORKSPACE
 from mira_common.views import OrthographicView
@@ -19,16 +29,33 @@ class InputConfig:
     center_base: tuple[float, float, float] = field(default_factory=lambda: DEFAULT_WORKSPACE.center)
     depth_scale_m: float = 0.1
     depth_clip: float = 5.0  # in units of depth_scale_m: background and far-away rays saturate
+    slope_channel: bool = True
+    slope_clip: float = 1.5  # tan 56 deg: part edges and background jumps saturate
+
+    @property
+    def channels(self) -> int:
+        return 5 if self.slope_channel else 4
 
 
 def center_depth_m(view: OrthographicView, center_base: Sequence[float]) -> float:
     return float(view.point_to_pixel(np.asarray(center_base, dtype=float))[2])
 
 
+def depth_slope(depth_m: torch.Tensor, pixel_size_m: torch.Tensor, smooth_px: int = 5) -> torch.Tensor:
+    """(V, H, W) finite depth in metres, (V,) pixel sizes -> (V, H, W) |grad depth| (m/m)."""
+    half = smooth_px // 2
+    d = F.avg_pool2d(F.pad(depth_m[:, None], (half,) * 4, mode="replicate"), smooth_px, stride=1)
+    d = F.pad(d, (1, 1, 1, 1), mode="replicate")[:, 0]
+    step = 2.0 * pixel_size_m[:, None, None]  # central differences
+    du = (d[:, 1:-1, 2:] - d[:, 1:-1, :-2]) / step
+    dv = (d[:, 2:, 1:-1] - d[:, :-2, 1:-1]) / step
+    return torch.sqrt(du * du + dv * dv)
+
+
 def view_inputs(
     rgb: np.ndarray, depth_m: np.ndarray, views: Sequence[OrthographicView], config: InputConfig = InputConfig()
 ) -> torch.Tensor:
-    """(V, H, W, 3) RGB in [0, 1] and (V, H, W) depth in metres -> (V, 4, H, W) float32 inputs."""
+    """(V, H, W, 3) RGB in [0, 1] and (V, H, W) depth in metres -> (V, C, H, W) float32 inputs."""
     rgb = np.asarray(rgb, dtype=np.float32)
     depth_m = np.asarray(depth_m, dtype=np.float32)
     if rgb.ndim != 4 or rgb.shape[-1] != 3 or depth_m.shape != rgb.shape[:3] or len(views) != rgb.shape[0]:
@@ -39,5 +66,10 @@ def view_inputs(
     d = (depth_m - offsets[:, None, None]) / config.depth_scale_m
     d = np.clip(np.nan_to_num(d, nan=config.depth_clip, posinf=config.depth_clip, neginf=-config.depth_clip),
                 -config.depth_clip, config.depth_clip)  # fmt: skip
-    x = np.concatenate([rgb.transpose(0, 3, 1, 2) - 0.5, d[:, None]], axis=1)
-    return torch.from_numpy(np.ascontiguousarray(x))
+    channels = [torch.from_numpy(np.ascontiguousarray(rgb.transpose(0, 3, 1, 2) - 0.5)), torch.from_numpy(d[:, None])]
+    if config.slope_channel:
+        pixel_size = torch.tensor([view.pixel_size_m for view in views], dtype=torch.float32)
+        depth = torch.from_numpy(d) * config.depth_scale_m  # finite, saturated where nothing was hit
+        slope = depth_slope(depth, pixel_size).clamp(max=config.slope_clip)
+        channels.append(slope[:, None])
+    return torch.cat(channels, dim=1).contiguous()

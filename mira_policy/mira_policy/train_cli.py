@@ -66,6 +66,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--no-rotation-augmentation", action="store_true", help="train on the rendered views as they are"
     )
+    parser.add_argument(
+        "--fine-place-rotations",
+        type=int,
+        default=0,
+        help="rotations besides the demonstrated one in the full-resolution place softmax (0: all)",
+    )
+    parser.add_argument(
+        "--hard-negatives", type=int, default=0, help="negatives per example drawn from the mined hard views"
+    )
+    parser.add_argument("--hard-mining-every", type=int, default=200, help="steps between hard-view mining passes")
+    parser.add_argument(
+        "--near-positive-deg",
+        type=float,
+        default=0.0,
+        help="views within this angle of the positive view are never negatives",
+    )
     parser.add_argument("--checkpoint-every", type=int, default=100)
     parser.add_argument("--device", default="auto", help="auto (CUDA when present) | cpu | cuda")
     args = parser.parse_args(argv)
@@ -96,6 +112,10 @@ def main(argv: list[str] | None = None) -> int:
         "multiview_negatives": not args.no_multiview_negatives,
         "rotation_augmentation": not args.no_rotation_augmentation,
         "fine_place_negatives": not args.coarse_place_negatives_only,
+        "fine_place_rotations": args.fine_place_rotations,
+        "hard_negatives": args.hard_negatives,
+        "hard_mining_every": args.hard_mining_every if args.hard_negatives else 0,
+        "near_positive_deg": args.near_positive_deg,
         "device": str(resolve_device(args.device)),
         # Median rendered surface beyond the demonstrated tip at the label pixels: the policy moves its
         # poses back by these along the rays (render depth bias at picks; goal surface below the
@@ -116,6 +136,8 @@ def main(argv: list[str] | None = None) -> int:
         n_negatives=args.negatives,
         input_config=config.inputs,
         rotation_augmentation=not args.no_rotation_augmentation,
+        n_hard_negatives=args.hard_negatives,
+        near_positive_rad=float(np.radians(args.near_positive_deg)),
     )
     train_config = TrainConfig(
         steps=args.steps,
@@ -126,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
         checkpoint_every=args.checkpoint_every,
         device=args.device,
         fine_place_negatives=not args.coarse_place_negatives_only,
+        fine_place_rotations=args.fine_place_rotations,
+        hard_mining_every=args.hard_mining_every if args.hard_negatives else 0,
     )
     every = max(1, args.steps // 50)
     window: list[float] = []

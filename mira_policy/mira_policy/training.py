@@ -40,6 +40,18 @@ class TrainConfig:
     # the positive view, which makes a training step about twice as fast on CPU (the 36-rotation
     # FFT correlation dominates it).
     fine_place_negatives: bool = True
+    # Rotations in the full-resolution place softmax: the demonstrated one and this many others,
+    # drawn per step (0: all). The coarse term keeps every rotation; sampling cuts the step's FFT
+    # correlation cost by n_rotations / (1 + this).
+    fine_place_rotations: int = 0
+    # Hard negatives: every ``hard_mining_every`` steps the model scores ``hard_mining_views``
+    # random candidate views of each demonstration (plus its current hard ones) and keeps the
+    # ``hard_pool`` highest as that demonstration's hard views (the dataset draws up to its
+    # ``n_hard_negatives`` from them). At test time the argmax runs over every view, so the views
+    # the model mistakes for the positive are the ones it must learn against. 0: off.
+    hard_mining_every: int = 0
+    hard_mining_views: int = 40
+    hard_pool: int = 6
     checkpoint_dir: str | None = None
     checkpoint_every: int = 100
     device: str = "auto"  # "auto": CUDA when present, else CPU
@@ -70,7 +82,12 @@ def resolve_device(name: str) -> torch.device:
 
 
 def save_checkpoint(
-    path: str | Path, agent: MiraAgent, optimizer: torch.optim.Optimizer, step: int, rng: np.random.Generator
+    path: str | Path,
+    agent: MiraAgent,
+    optimizer: torch.optim.Optimizer,
+    step: int,
+    rng: np.random.Generator,
+    hard_views: dict | None = None,
 ) -> None:
     """Atomic: a reader sees the previous checkpoint or this one, never part of one."""
     path = Path(path)
@@ -80,6 +97,7 @@ def save_checkpoint(
         "agent": agent.state_dict(),
         "optimizer": optimizer.state_dict(),
         "numpy_rng": rng.bit_generator.state,  # training draws only from this Generator
+        "hard_views": {int(k): [list(p), list(q)] for k, (p, q) in (hard_views or {}).items()},
     }
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
@@ -98,6 +116,7 @@ def load_checkpoint(
     agent: MiraAgent,
     optimizer: torch.optim.Optimizer | None = None,
     rng: np.random.Generator | None = None,
+    dataset: DemoDataset | None = None,
 ) -> int:
     """Restores what ``save_checkpoint`` wrote (into the given objects); returns the step."""
     state = torch.load(path, map_location=next(agent.parameters()).device, weights_only=True)
@@ -106,7 +125,58 @@ def load_checkpoint(
         optimizer.load_state_dict(state["optimizer"])
     if rng is not None:
         rng.bit_generator.state = state["numpy_rng"]
+    if dataset is not None:
+        for index, (pick, place) in state.get("hard_views", {}).items():
+            dataset.set_hard_views(int(index), pick, place)
     return int(state["step"])
+
+
+def _memory_format(agent: MiraAgent, device: torch.device) -> torch.memory_format:
+    # channels-last convolutions are ~2x faster forward and backward on CPU
+    return torch.channels_last if agent.config.channels_last and device.type == "cpu" else torch.contiguous_format
+
+
+@torch.no_grad()
+def mine_hard_views(
+    agent: MiraAgent, dataset: DemoDataset, index: int, rng: np.random.Generator, config: TrainConfig
+) -> tuple[list[int], list[int]]:
+    """The candidate views of demonstration ``index`` the current model scores highest, for pick and place.
+
+    A view's score is its best pick value, and for place its best coarse Transport value for the
+    demonstrated pick (the coarse pass is what chooses the place view at inference).
+    """
+    device = next(agent.parameters()).device
+    fmt = _memory_format(agent, device)
+    x = dataset.inputs(index)
+    demo = dataset.source[index]
+    old_pick, old_place = dataset.hard_views.get(index, ((), ()))
+
+    def scanned(kind: str, old: tuple[int, ...]) -> list[int]:
+        candidates = dataset.negative_candidates(index, kind)
+        k = min(config.hard_mining_views, len(candidates))
+        drawn = {int(i) for i in rng.choice(candidates, size=k, replace=False)}
+        return sorted(drawn | {i for i in old if i in candidates})
+
+    def top(views: list[int], scores: torch.Tensor) -> list[int]:
+        order = torch.argsort(scores, descending=True)[: config.hard_pool]
+        return [views[int(i)] for i in order]
+
+    def batches(net: torch.nn.Module, views: list[int]) -> torch.Tensor:
+        b = agent.config.view_batch
+        return torch.cat(
+            [net(x[views[i : i + b]].to(device).contiguous(memory_format=fmt)) for i in range(0, len(views), b)]
+        )
+
+    pick_views = scanned("pick", old_pick)
+    pick_scores = batches(agent.pick_net, pick_views).flatten(1).amax(1)
+    place_views = scanned("place", old_place)
+    tr = agent.transport
+    p = demo.pick.view_index
+    query = tr.query(x[p : p + 1].to(device).contiguous(memory_format=fmt))
+    kernels = tr.kernels(query, (demo.pick.u, demo.pick.v), coarse=True)
+    coarse = fft_correlate(tr.coarse_keys(batches(tr.key, place_views)), kernels)
+    place_scores = coarse.flatten(1).amax(1)
+    return top(pick_views, pick_scores), top(place_views, place_scores)
 
 
 def example_losses(
@@ -116,19 +186,34 @@ def example_losses(
     coarse_place_weight: float,
     device: torch.device,
     fine_place_negatives: bool = True,
+    fine_place_rotations: int = 0,
+    rng: np.random.Generator | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """(pick loss, place loss) of one example; without multi-view negatives only the positive view is run."""
+    """(pick loss, place loss) of one example; without multi-view negatives only the positive view is run.
+
+    ``fine_place_rotations > 0`` (needs ``rng``) keeps the demonstrated rotation and that many others
+    drawn at random in the full-resolution place softmax.
+    """
     n = None if multiview_negatives else 1
-    pick_in, place_in = ex.pick_inputs[:n].to(device), ex.place_inputs[:n].to(device)
+    fmt = _memory_format(agent, device)
+    pick_in = ex.pick_inputs[:n].to(device).contiguous(memory_format=fmt)
+    place_in = ex.place_inputs[:n].to(device).contiguous(memory_format=fmt)
     pl, ql = ex.pick_label, ex.place_label
     l_pick = pick_loss(agent.pick_net(pick_in), pl.view_index, pl.u, pl.v, multiview_negatives)
     tr = agent.transport
-    query = tr.query(ex.pick_view_input.to(device))
+    query = tr.query(ex.pick_view_input.to(device).contiguous(memory_format=fmt))
     keys = tr.key(place_in)
     fine_negatives = multiview_negatives and fine_place_negatives
     fine_keys = keys if fine_negatives else keys[ql.view_index : ql.view_index + 1]
-    logits = fft_correlate(fine_keys, tr.kernels(query, ex.pick_uv))
-    l_place = place_loss(logits, ql.view_index if fine_negatives else 0, ql.u, ql.v, ql.rotation_bin, fine_negatives)
+    kernels, label_bin = tr.kernels(query, ex.pick_uv), ql.rotation_bin
+    n_rot = kernels.shape[0]
+    if 0 < fine_place_rotations < n_rot - 1:
+        if rng is None:
+            raise ValueError("fine_place_rotations needs an rng")
+        others = rng.choice([r for r in range(n_rot) if r != label_bin], size=fine_place_rotations, replace=False)
+        kernels, label_bin = kernels[[label_bin, *(int(r) for r in others)]], 0
+    logits = fft_correlate(fine_keys, kernels)
+    l_place = place_loss(logits, ql.view_index if fine_negatives else 0, ql.u, ql.v, label_bin, fine_negatives)
     if coarse_place_weight > 0.0:
         s = tr.config.coarse_factor
         coarse = fft_correlate(tr.coarse_keys(keys), tr.kernels(query, ex.pick_uv, coarse=True))
@@ -144,25 +229,35 @@ def train(
     progress: Callable[[TrainProgress], None] | None = None,
 ) -> TrainResult:
     device = resolve_device(config.device)
-    agent.to(device=device, memory_format=torch.contiguous_format)
+    agent.to(device=device, memory_format=_memory_format(agent, device))
     agent.train()
     optimizer = torch.optim.Adam(agent.parameters(), lr=config.learning_rate)
     rng = np.random.default_rng(config.seed)
     step, resumed = 0, None
     ckpt = Path(config.checkpoint_dir) / CHECKPOINT_NAME if config.checkpoint_dir else None
     if ckpt is not None and ckpt.exists():
-        step = resumed = load_checkpoint(ckpt, agent, optimizer, rng)
+        step = resumed = load_checkpoint(ckpt, agent, optimizer, rng, dataset)
         for group in optimizer.param_groups:  # the resumed run's learning rate, not the saved one
             group["lr"] = config.learning_rate
     t0 = time.perf_counter()
     last = float("nan")
     while step < config.steps:
+        if config.hard_mining_every > 0 and step > 0 and step % config.hard_mining_every == 0:
+            for index in range(len(dataset)):
+                dataset.set_hard_views(index, *mine_hard_views(agent, dataset, index, rng, config))
         optimizer.zero_grad(set_to_none=True)
         pick_total, place_total = 0.0, 0.0
         for index in rng.integers(len(dataset), size=config.batch_demos):
             ex = dataset.example(int(index), rng)
             l_pick, l_place = example_losses(
-                agent, ex, config.multiview_negatives, config.coarse_place_weight, device, config.fine_place_negatives
+                agent,
+                ex,
+                config.multiview_negatives,
+                config.coarse_place_weight,
+                device,
+                config.fine_place_negatives,
+                config.fine_place_rotations,
+                rng,
             )
             ((l_pick + l_place) / config.batch_demos).backward()
             pick_total += l_pick.item() / config.batch_demos
@@ -173,5 +268,5 @@ def train(
         if progress is not None:
             progress(TrainProgress(step, config.steps, last, pick_total, place_total, time.perf_counter() - t0))
         if ckpt is not None and (step % config.checkpoint_every == 0 or step == config.steps):
-            save_checkpoint(ckpt, agent, optimizer, step, rng)
+            save_checkpoint(ckpt, agent, optimizer, step, rng, dataset.hard_views)
     return TrainResult(step, resumed, last, str(ckpt) if ckpt is not None else None)

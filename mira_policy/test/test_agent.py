@@ -43,11 +43,26 @@ def test_inputs_put_the_table_centre_at_zero_depth():
     depth = np.stack([np.full((8, 16), view.point_to_pixel(centre)[2]) for view in views])
     rgb = np.ones((9, 8, 16, 3))
     x = view_inputs(rgb, depth, views)
-    assert x.shape == (9, 4, 8, 16)
+    assert x.shape == (9, 5, 8, 16)
     assert np.allclose(x[:, :3].numpy(), 0.5)
     assert np.allclose(x[:, 3].numpy(), 0.0, atol=1e-6)
+    assert np.allclose(x[:, 4].numpy(), 0.0, atol=1e-6)  # a surface facing the view is flat
     depth[0, 0, 0] = np.nan  # a ray that hit nothing saturates instead of poisoning the batch
     assert np.isfinite(view_inputs(rgb, depth, views)[0, 3].numpy()).all()
+
+
+def test_slope_channel_is_the_tangent_of_the_surface_tilt_whichever_way_it_leans():
+    views = view_grid(k=1, width=40, height=30, pixel_size_m=0.003125)
+    u, v = np.meshgrid(np.arange(40), np.arange(30))
+    rgb = np.zeros((1, 30, 40, 3))
+    for tilt_deg, direction in ((20.0, (1.0, 0.0)), (35.0, (0.6, -0.8))):
+        run = (direction[0] * u + direction[1] * v) * 0.003125
+        depth = (0.5 + np.tan(np.radians(tilt_deg)) * run)[None]
+        slope = view_inputs(rgb, depth, views)[0, 4].numpy()
+        assert np.allclose(slope[4:-4, 4:-4], np.tan(np.radians(tilt_deg)), rtol=1e-3)
+    step = np.full((1, 30, 40), 0.5)
+    step[0, :, 20:] = 0.3  # a part's edge: saturates instead of dominating the inputs
+    assert view_inputs(rgb, step, views)[0, 4].max() == pytest.approx(1.5)
 
 
 def test_act_returns_poses_of_its_pixel_choices():

@@ -38,3 +38,19 @@ def test_demonstration_rejects_labels_outside_the_views():
     demo = synthetic_demonstration(np.random.default_rng(0))
     with pytest.raises(ValueError):
         Demonstration(demo.rgb, demo.depth_m, demo.views, PixelLabel(0, 64, 0), demo.place)
+
+
+def test_negatives_skip_near_positive_views_and_draw_from_the_hard_ones():
+    cfg = SyntheticConfig(grid_k=3)  # 3 x 3 views over +-45 deg: 45 deg apart
+    demo = synthetic_demonstration(np.random.default_rng(0), cfg, pick_view=4, place_view=0, rotation_bin=3)
+    ds = DemoDataset(InMemoryEpisodes([demo]), n_negatives=3, near_positive_rad=np.radians(50), n_hard_negatives=2)
+    # the centre view's four edge neighbours are 45 deg away, its corners ~63 deg
+    assert ds.negative_candidates(0, "pick") == [0, 2, 6, 8]
+    assert 1 not in ds.negative_candidates(0, "place") and 3 not in ds.negative_candidates(0, "place")
+    ds.set_hard_views(0, pick=[8, 4, 6], place=[8])  # the positive (4) is never a negative
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        pick_views, place_views = ds.example(0, rng).source_views
+        assert pick_views[0] == 4 and set(pick_views[1:3]) == {6, 8}
+        assert len(set(pick_views)) == 4 and set(pick_views[1:]) <= {0, 2, 6, 8}
+        assert place_views[0] == 0 and place_views[1] == 8 and len(set(place_views)) == 4

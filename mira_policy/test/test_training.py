@@ -114,3 +114,67 @@ def test_checkpoint_write_is_atomic(tmp_path: Path, monkeypatch):
     other_rng = np.random.default_rng(0)
     assert load_checkpoint(path, small_agent(1), torch.optim.Adam(small_agent(1).parameters()), other_rng) == 7
     assert other_rng.integers(1 << 30) == np.random.default_rng(5).integers(1 << 30)
+
+
+def test_mined_hard_views_are_the_candidates_the_model_scores_highest():
+    agent = small_agent(0)
+    ds = DemoDataset(InMemoryEpisodes(demos(1)), n_negatives=2, n_hard_negatives=1)
+    cfg = TrainConfig(hard_mining_views=100, hard_pool=2)  # every candidate is scanned
+    pick, place = training.mine_hard_views(agent, ds, 0, np.random.default_rng(0), cfg)
+    demo, x = ds.source[0], ds.inputs(0)
+    with torch.no_grad():
+        pick_best = agent.pick_net(x).flatten(1).amax(1)
+        tr = agent.transport
+        query = tr.query(x[demo.pick.view_index : demo.pick.view_index + 1])
+        place_best = (
+            training.fft_correlate(
+                tr.coarse_keys(tr.key(x)), tr.kernels(query, (demo.pick.u, demo.pick.v), coarse=True)
+            )
+            .flatten(1)
+            .amax(1)
+        )
+    for mined, best, positive in ((pick, pick_best, demo.pick.view_index), (place, place_best, demo.place.view_index)):
+        best[positive] = -float("inf")
+        assert mined == [int(i) for i in torch.argsort(best, descending=True)[:2]]
+
+
+def test_sampled_fine_rotations_keep_the_label_in_the_softmax():
+    agent = small_agent(0)
+    ds = DemoDataset(InMemoryEpisodes(demos(1)), n_negatives=2)
+    ex = ds.example(0, np.random.default_rng(0))
+    dev = torch.device("cpu")
+    with torch.no_grad():
+        full = training.example_losses(agent, ex, True, 0.0, dev, fine_place_negatives=False)[1]
+        sampled = training.example_losses(
+            agent, ex, True, 0.0, dev, fine_place_negatives=False, fine_place_rotations=3, rng=np.random.default_rng(1)
+        )[1]
+        # the same rotations by hand: the label's bin first, then the three drawn
+        q = ex.place_label
+        others = np.random.default_rng(1).choice([r for r in range(8) if r != q.rotation_bin], size=3, replace=False)
+        tr = agent.transport
+        logits = training.fft_correlate(
+            tr.key(ex.place_inputs[:1]), tr.kernels(tr.query(ex.pick_view_input), ex.pick_uv)
+        )[:, [q.rotation_bin, *others]]
+        expected = training.place_loss(logits, 0, q.u, q.v, 0, False)
+    assert torch.allclose(sampled, expected, atol=1e-5)
+    assert sampled < full  # fewer candidates share the softmax
+
+
+def test_resume_with_hard_mining_reaches_the_uninterrupted_state(tmp_path: Path):
+    def run(agent: MiraAgent, steps: int, name: str) -> DemoDataset:
+        ds = DemoDataset(InMemoryEpisodes(demos(2)), n_negatives=2, n_hard_negatives=1)
+        cfg = TrainConfig(
+            steps=steps, learning_rate=1e-3, checkpoint_dir=str(tmp_path / name), checkpoint_every=2,
+            hard_mining_every=2, hard_mining_views=2, hard_pool=1, fine_place_rotations=3,
+        )  # fmt: skip
+        train(agent, ds, cfg)
+        return ds
+
+    full_agent = small_agent(0)
+    full = run(full_agent, 5, "a")
+    run(small_agent(0), 3, "b")
+    resumed_agent = small_agent(99)
+    resumed = run(resumed_agent, 5, "b")
+    assert full.hard_views and resumed.hard_views == full.hard_views
+    a, b = _state(full_agent), _state(resumed_agent)
+    assert all(torch.allclose(a[k], b[k], rtol=0, atol=1e-6) for k in a)

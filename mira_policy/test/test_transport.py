@@ -33,8 +33,8 @@ def test_rotated_crop_turns_from_u_toward_v():
 def test_output_depends_on_pick_location():
     torch.manual_seed(0)
     net = small_transport()
-    pick_view = torch.randn(1, 4, 24, 40)
-    place_views = torch.randn(3, 4, 24, 40)
+    pick_view = torch.randn(1, 5, 24, 40)
+    place_views = torch.randn(3, 5, 24, 40)
     with torch.no_grad():
         a = net(pick_view, (10, 8), place_views)
         b = net(pick_view, (30, 15), place_views)
@@ -45,8 +45,8 @@ def test_output_depends_on_pick_location():
 def test_exhaustive_search_matches_argmax_and_coarse_pass_matches_pooled_logits():
     torch.manual_seed(1)
     net = small_transport(coarse_factor=2).eval()
-    pick_view = torch.randn(1, 4, 24, 40)
-    place_views = torch.randn(5, 4, 24, 40)
+    pick_view = torch.randn(1, 5, 24, 40)
+    place_views = torch.randn(5, 5, 24, 40)
     with torch.no_grad():
         logits = net(pick_view, (12, 9), place_views)
         q = net.query(pick_view)
@@ -73,4 +73,4 @@ def test_exhaustive_search_matches_argmax_and_coarse_pass_matches_pooled_logits(
 
 def test_fcn_keeps_any_input_size():
     net = FCN(FCNConfig(out_channels=3, base_width=4, levels=3))
-    assert net(torch.randn(2, 4, 23, 37)).shape == (2, 3, 23, 37)
+    assert net(torch.randn(2, 5, 23, 37)).shape == (2, 3, 23, 37)

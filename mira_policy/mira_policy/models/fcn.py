@@ -16,7 +16,7 @@ from torch import nn
 
 @dataclass(frozen=True)
 class FCNConfig:
-    in_channels: int = 4  # RGB + normalised depth
+    in_channels: int = 5  # RGB, normalised depth, slope (mira_policy.inputs)
     out_channels: int = 1
     base_width: int = 8  # channels at full resolution; doubled per level
     levels: int = 3  # resolution levels (levels - 1 poolings)
