@@ -16,6 +16,7 @@ successes, success_rate, machine).
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import signal
@@ -138,14 +139,20 @@ class Evaluator(Node):
         return record
 
 
-def read_results(path: Path, checkpoint: str) -> dict[int, dict]:
+def file_digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
+def read_results(path: Path, checkpoint: str, digest: str) -> dict[int, dict]:
+    """Episodes already recorded for this checkpoint file (same path and same contents: a retrained
+    checkpoint written over the old one starts a new evaluation)."""
     if not path.is_file():
         return {}
     out = {}
     for line in path.read_text().splitlines():
         if line.strip():
             r = json.loads(line)
-            if r.get("checkpoint") == checkpoint:
+            if r.get("checkpoint") == checkpoint and r.get("checkpoint_sha256") == digest:
                 out[int(r["seed"])] = r
     return out
 
@@ -183,11 +190,13 @@ def main() -> int:
     if not checkpoint.is_file():
         print(f"evaluate: no checkpoint at {checkpoint} (train one with `ros2 run mira_policy train`)", file=sys.stderr)
         return 1
+    digest = file_digest(checkpoint)
+    # one results file per checkpoint directory, so ablations do not mix with the shipped model
     results_path = (
-        args.results or data_root() / "results" / f"evaluate-{args.task}-{args.distribution}-{args.demos}demos.jsonl"
+        args.results or data_root() / "results" / f"evaluate-{args.distribution}-{checkpoint.parent.name}.jsonl"
     )
     seeds = [evaluation_seed(args.seed_offset + i) for i in range(args.episodes)]
-    done = read_results(results_path, str(checkpoint))
+    done = read_results(results_path, str(checkpoint), digest)
 
     params = [config_file("cell.yaml")]
     specs = [
@@ -234,7 +243,12 @@ def main() -> int:
             except (ServiceError, TimeoutError) as exc:
                 record = {"task": args.task, "distribution": args.distribution, "seed": seed, "success": False,
                           "stage": "graph", "message": str(exc)}  # fmt: skip
-            record.update(checkpoint=str(checkpoint), demos=args.demos, wall_s=round(time.monotonic() - t0, 1))
+            record.update(
+                checkpoint=str(checkpoint),
+                checkpoint_sha256=digest,
+                demos=args.demos,
+                wall_s=round(time.monotonic() - t0, 1),
+            )
             dead = group.failed() if group is not None else []
             if dead:
                 # A node died during the episode: keep its output, count the episode as a graph
@@ -282,6 +296,7 @@ def main() -> int:
         "success_rate": round(successes / len(rows), 4) if rows else None,
         "seeds": [r["seed"] for r in rows],
         "checkpoint": str(checkpoint),
+        "checkpoint_sha256": digest,
         "fit_seconds": args.fit_seconds,
         "grid_k": args.grid_k,
         "mean_wall_s": round(float(np.mean([r.get("wall_s", 0) for r in rows])), 1) if rows else None,

@@ -98,6 +98,8 @@ class DemoDataset:
         self.near_positive_rad = near_positive_rad
         self.input_config = input_config if input_config is not None else InputConfig()
         self._inputs: dict[int, torch.Tensor] = {}
+        # labels and views of each demonstration, kept so a step does not reload its images
+        self._meta: dict[int, tuple[Sequence[OrthographicView], PixelLabel, PixelLabel]] = {}
         self.hard_views: dict[int, tuple[tuple[int, ...], tuple[int, ...]]] = {}  # index -> (pick, place)
 
     def __len__(self) -> int:
@@ -107,17 +109,27 @@ class DemoDataset:
         if index not in self._inputs:
             demo = self.source[index]
             self._inputs[index] = view_inputs(demo.rgb, demo.depth_m, demo.views, self.input_config)
+            self._meta[index] = (list(demo.views), demo.pick, demo.place)
         return self._inputs[index]
+
+    def views(self, index: int) -> Sequence[OrthographicView]:
+        self.inputs(index)
+        return self._meta[index][0]
+
+    def label(self, index: int, kind: str) -> PixelLabel:
+        """The demonstration's own ``kind`` ("pick"/"place") label (view index into its views)."""
+        self.inputs(index)
+        return self._meta[index][1 if kind == "pick" else 2]
 
     def negative_candidates(self, index: int, kind: str) -> list[int]:
         """Views of demonstration ``index`` that may be negatives for its ``kind`` ("pick"/"place") label."""
-        demo = self.source[index]
-        positive = (demo.pick if kind == "pick" else demo.place).view_index
-        axis = demo.views[positive].direction
+        positive = self.label(index, kind).view_index
+        views = self.views(index)
+        axis = views[positive].direction
         cos_near = np.cos(self.near_positive_rad)
         return [
             i
-            for i, view in enumerate(demo.views)
+            for i, view in enumerate(views)
             if i != positive and (self.near_positive_rad <= 0.0 or float(view.direction @ axis) < cos_near)
         ]
 
@@ -125,8 +137,7 @@ class DemoDataset:
         self.hard_views[index] = (tuple(int(i) for i in pick), tuple(int(i) for i in place))
 
     def _views_with(self, index: int, kind: str, rng: np.random.Generator) -> tuple[int, ...]:
-        demo = self.source[index]
-        positive = (demo.pick if kind == "pick" else demo.place).view_index
+        positive = self.label(index, kind).view_index
         candidates = self.negative_candidates(index, kind)
         hard_pool = [i for i in self.hard_views.get(index, ((), ()))[kind == "place"] if i in candidates]
         n_hard = min(self.n_hard_negatives, self.n_negatives, len(hard_pool))
@@ -137,11 +148,11 @@ class DemoDataset:
 
     def example(self, index: int, rng: np.random.Generator) -> TrainingExample:
         x = self.inputs(index)
-        demo = self.source[index]
+        pick, place = self.label(index, "pick"), self.label(index, "place")
         pick_views = self._views_with(index, "pick", rng)
         place_views = self._views_with(index, "place", rng)
         pick_in, place_in = x[list(pick_views)], x[list(place_views)]
-        (pu, pv), (qu, qv) = (demo.pick.u, demo.pick.v), (demo.place.u, demo.place.v)
+        (pu, pv), (qu, qv) = (pick.u, pick.v), (place.u, place.v)
         if self.rotation_augmentation:
             h, w = x.shape[-2:]
             angle = draw_rotation(rng, [(pu, pv), (qu, qv)], w, h)
@@ -156,6 +167,6 @@ class DemoDataset:
             pick_view_input=pick_in[:1],  # the positive pick view comes first (_views_with)
             pick_uv=(pu, pv),
             place_inputs=place_in,
-            place_label=PixelLabel(0, qu, qv, demo.place.rotation_bin),
+            place_label=PixelLabel(0, qu, qv, place.rotation_bin),
             source_views=(pick_views, place_views),
         )

@@ -54,6 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="weights initialisation and sampling seed")
     parser.add_argument("--demos", type=int, default=0, help="use the first N episodes by seed (0: all)")
     parser.add_argument("--lr", type=float, default=1e-4)
+    parser.add_argument("--final-lr", type=float, default=None, help="decay the rate linearly to this at --steps")
     parser.add_argument("--negatives", type=int, default=3, help="negative views batched with each positive")
     parser.add_argument(
         "--no-multiview-negatives", action="store_true", help="ablation: softmax over the positive view"
@@ -108,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         "episode_seeds": source.seeds(),
         "steps": args.steps,
         "learning_rate": args.lr,
+        "final_learning_rate": args.final_lr,
         "negatives": args.negatives,
         "multiview_negatives": not args.no_multiview_negatives,
         "rotation_augmentation": not args.no_rotation_augmentation,
@@ -142,6 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     train_config = TrainConfig(
         steps=args.steps,
         learning_rate=args.lr,
+        final_learning_rate=args.final_lr,
         seed=args.seed,
         multiview_negatives=not args.no_multiview_negatives,
         checkpoint_dir=str(args.out),

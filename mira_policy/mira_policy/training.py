@@ -31,6 +31,7 @@ CHECKPOINT_NAME = "last.pt"
 class TrainConfig:
     steps: int = 1000
     learning_rate: float = 1e-4
+    final_learning_rate: float | None = None  # set: linear decay from learning_rate to this at ``steps``
     batch_demos: int = 1  # demonstrations per optimiser step (each with its own softmax)
     seed: int = 0
     multiview_negatives: bool = True  # False: the ablation, softmax over the positive view only
@@ -65,6 +66,7 @@ class TrainProgress:
     pick_loss: float
     place_loss: float
     elapsed_s: float
+    learning_rate: float
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,14 @@ class TrainResult:
     resumed_from_step: int | None
     last_loss: float
     checkpoint_path: str | None
+
+
+def learning_rate_at(config: TrainConfig, step: int) -> float:
+    """The rate of the step after ``step`` steps (a resumed run uses its own config, not the saved rate)."""
+    if config.final_learning_rate is None or config.steps <= 1:
+        return config.learning_rate
+    frac = min(1.0, step / (config.steps - 1))
+    return config.learning_rate + frac * (config.final_learning_rate - config.learning_rate)
 
 
 def resolve_device(name: str) -> torch.device:
@@ -148,7 +158,7 @@ def mine_hard_views(
     device = next(agent.parameters()).device
     fmt = _memory_format(agent, device)
     x = dataset.inputs(index)
-    demo = dataset.source[index]
+    pick_label = dataset.label(index, "pick")
     old_pick, old_place = dataset.hard_views.get(index, ((), ()))
 
     def scanned(kind: str, old: tuple[int, ...]) -> list[int]:
@@ -171,9 +181,9 @@ def mine_hard_views(
     pick_scores = batches(agent.pick_net, pick_views).flatten(1).amax(1)
     place_views = scanned("place", old_place)
     tr = agent.transport
-    p = demo.pick.view_index
+    p = pick_label.view_index
     query = tr.query(x[p : p + 1].to(device).contiguous(memory_format=fmt))
-    kernels = tr.kernels(query, (demo.pick.u, demo.pick.v), coarse=True)
+    kernels = tr.kernels(query, (pick_label.u, pick_label.v), coarse=True)
     coarse = fft_correlate(tr.coarse_keys(batches(tr.key, place_views)), kernels)
     place_scores = coarse.flatten(1).amax(1)
     return top(pick_views, pick_scores), top(place_views, place_scores)
@@ -237,14 +247,15 @@ def train(
     ckpt = Path(config.checkpoint_dir) / CHECKPOINT_NAME if config.checkpoint_dir else None
     if ckpt is not None and ckpt.exists():
         step = resumed = load_checkpoint(ckpt, agent, optimizer, rng, dataset)
-        for group in optimizer.param_groups:  # the resumed run's learning rate, not the saved one
-            group["lr"] = config.learning_rate
     t0 = time.perf_counter()
     last = float("nan")
     while step < config.steps:
         if config.hard_mining_every > 0 and step > 0 and step % config.hard_mining_every == 0:
             for index in range(len(dataset)):
                 dataset.set_hard_views(index, *mine_hard_views(agent, dataset, index, rng, config))
+        lr = learning_rate_at(config, step)
+        for group in optimizer.param_groups:
+            group["lr"] = lr
         optimizer.zero_grad(set_to_none=True)
         pick_total, place_total = 0.0, 0.0
         for index in rng.integers(len(dataset), size=config.batch_demos):
@@ -266,7 +277,7 @@ def train(
         step += 1
         last = pick_total + place_total
         if progress is not None:
-            progress(TrainProgress(step, config.steps, last, pick_total, place_total, time.perf_counter() - t0))
+            progress(TrainProgress(step, config.steps, last, pick_total, place_total, time.perf_counter() - t0, lr))
         if ckpt is not None and (step % config.checkpoint_every == 0 or step == config.steps):
             save_checkpoint(ckpt, agent, optimizer, step, rng, dataset.hard_views)
     return TrainResult(step, resumed, last, str(ckpt) if ckpt is not None else None)

@@ -178,3 +178,12 @@ def test_resume_with_hard_mining_reaches_the_uninterrupted_state(tmp_path: Path)
     assert full.hard_views and resumed.hard_views == full.hard_views
     a, b = _state(full_agent), _state(resumed_agent)
     assert all(torch.allclose(a[k], b[k], rtol=0, atol=1e-6) for k in a)
+
+
+def test_learning_rate_decays_linearly_to_the_final_rate():
+    rates = []
+    ds = DemoDataset(InMemoryEpisodes(demos(1)), n_negatives=1)
+    cfg = TrainConfig(steps=5, learning_rate=1e-3, final_learning_rate=2e-4)
+    train(small_agent(0), ds, cfg, progress=lambda p: rates.append(p.learning_rate))
+    assert np.allclose(rates, [1e-3, 8e-4, 6e-4, 4e-4, 2e-4])
+    assert training.learning_rate_at(TrainConfig(steps=5, learning_rate=1e-3), 3) == 1e-3
