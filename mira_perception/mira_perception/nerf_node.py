@@ -20,6 +20,7 @@ from rclpy.node import Node
 from mira_common.camera import CameraIntrinsics
 from mira_common.capture_set import CaptureSet
 from mira_common.node_runner import run_node
+from mira_common.request_errors import unexpected_failure
 from mira_common.ros_conversions import capture_set_from_msg, depth_to_msg, rgb_to_msg, transforms_from_msgs
 from mira_common.views import OrthographicView
 from mira_interfaces.action import FitScene
@@ -104,6 +105,10 @@ class NerfNode(Node):
                 self.get_logger().error(result.message)
                 goal_handle.abort()
                 return result
+            except Exception as exc:  # abort the goal instead of leaving the client waiting
+                result.success, result.message = False, unexpected_failure(self.get_logger(), "fit", exc)
+                goal_handle.abort()
+                return result
             scene_id = f"scene-{next(self.ids):04d}"
             with self.scenes_lock:
                 self.scenes[scene_id] = scene
@@ -167,12 +172,16 @@ class NerfNode(Node):
             response.success, response.message = False, str(exc)
             self.get_logger().warning(f"render refused: {exc}")
             return response
-        if projection == "orthographic":
-            out = scene.render_orthographic(cameras, depth=self.depth_estimator)
-        else:
-            out = scene.render_perspective(
-                np.array(cameras), intrinsics, request.near_m, request.far_m, depth=self.depth_estimator
-            )
+        try:
+            if projection == "orthographic":
+                out = scene.render_orthographic(cameras, depth=self.depth_estimator)
+            else:
+                out = scene.render_perspective(
+                    np.array(cameras), intrinsics, request.near_m, request.far_m, depth=self.depth_estimator
+                )
+        except Exception as exc:  # answer instead of leaving the caller waiting
+            response.success, response.message = False, unexpected_failure(self.get_logger(), "render", exc)
+            return response
         rgb = out.rgb_uint8()
         response.rgb = [rgb_to_msg(image, frame_id=request.scene_id) for image in rgb]
         response.depth = [depth_to_msg(depth, frame_id=request.scene_id) for depth in out.depth_m]

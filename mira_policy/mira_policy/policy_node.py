@@ -20,6 +20,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.node import Node
 
 from mira_common.node_runner import run_node
+from mira_common.request_errors import unexpected_failure
 from mira_common.ros_conversions import pose_to_msg, rgb_to_msg
 from mira_common.service_call import ServiceError, call_service
 from mira_common.views import OrthographicView, view_grid
@@ -142,6 +143,9 @@ class PolicyNode(Node):
             response.success, response.message = False, str(exc)
             self.get_logger().warning(f"query_pick refused: {exc}")
             return response
+        except Exception as exc:  # answer instead of leaving the caller waiting
+            response.success, response.message = False, unexpected_failure(self.get_logger(), "query_pick", exc)
+            return response
         self.fill(response, answer, prepared)
         view = prepared.views[answer.view_index]
         response.pick_pose = pose_to_msg(answer.T_base_tip)
@@ -170,6 +174,9 @@ class PolicyNode(Node):
         except (QueryRefused, ValueError) as exc:
             response.success, response.message = False, str(exc)
             self.get_logger().warning(f"query_place refused: {exc}")
+            return response
+        except Exception as exc:  # answer instead of leaving the caller waiting
+            response.success, response.message = False, unexpected_failure(self.get_logger(), "query_place", exc)
             return response
         self.fill(response, answer, prepared)
         response.place_pose = pose_to_msg(answer.T_base_tip)

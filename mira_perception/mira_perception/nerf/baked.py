@@ -25,11 +25,14 @@ class _DenseGrid:
         self._inv_cell = 1.0 / self.cell
         self._upper = torch.tensor(self.shape, dtype=torch.float32, device=lo.device) - 1.0
         n = self.shape
-        self._strides = torch.tensor([float(n[1] * n[2]), float(n[2]), 1.0], device=lo.device)
+        # Integer strides: a float32 flat index is exact only below 2^24 (16.8 M cells), and the
+        # density grid has more; rounding there indexed one past the end.
+        self._strides = torch.tensor([n[1] * n[2], n[2], 1], dtype=torch.long, device=lo.device)
 
     def index(self, points: torch.Tensor) -> torch.Tensor:
         f = (points - self.lo) * self._inv_cell
-        return (torch.minimum(f.clamp_(min=0.0), self._upper).floor_() @ self._strides).long()
+        cells = torch.minimum(f.clamp_(min=0.0), self._upper).long()  # floor: non-negative here
+        return (cells * self._strides).sum(dim=-1)
 
     def centres(self) -> torch.Tensor:
         axes = [
