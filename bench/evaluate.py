@@ -34,8 +34,8 @@ import rclpy  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
-from mira_bringup.executables import config_file  # noqa: E402
-from mira_bringup.processes import NodeSpec, ProcessGroup  # noqa: E402
+from mira_bringup.processes import ProcessGroup  # noqa: E402
+from mira_bringup.stack import stack_with  # noqa: E402
 from mira_common.action_call import run_action  # noqa: E402
 from mira_common.arm_client import ArmClient  # noqa: E402
 from mira_common.cell_geometry import DEFAULT_T_FLANGE_TIP  # noqa: E402
@@ -198,19 +198,8 @@ def main() -> int:
     seeds = [evaluation_seed(args.seed_offset + i) for i in range(args.episodes)]
     done = read_results(results_path, str(checkpoint), digest)
 
-    params = [config_file("cell.yaml")]
-    specs = [
-        NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params),
-        NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=params),
-        NodeSpec("mira_perception", "nerf_node", "nerf_node", parameter_files=params),
-        NodeSpec(
-            "mira_policy",
-            "policy_node",
-            "policy_node",
-            parameter_files=params,
-            parameters={"checkpoint": str(checkpoint)},
-        ),
-    ]
+    # the executor node is not needed: this script runs the suction primitive itself
+    specs = stack_with("sim-full", {"policy_node": {"checkpoint": str(checkpoint)}}, without=("executor_node",))
     nodes_log = results_path.with_suffix(".nodes.log")
 
     def start_group() -> ProcessGroup | None:

@@ -18,8 +18,8 @@ from bench_common import machine, private_dds_domain, spin_in_background
 
 private_dds_domain()
 
-from mira_bringup.executables import config_file  # noqa: E402
 from mira_bringup.processes import NodeProcess, NodeSpec, ProcessGroup  # noqa: E402
+from mira_bringup.stack import stack_with  # noqa: E402
 from mira_common.service_call import call_service  # noqa: E402
 from mira_interfaces.srv import ResetTask  # noqa: E402
 from mira_policy.checkpoints import shipped_checkpoint  # noqa: E402
@@ -38,27 +38,9 @@ def main() -> int:
     )
     parser.add_argument("--grid-k", type=int, default=11, help="k x k view grid")
     args = parser.parse_args()
-    params = [config_file("cell.yaml")]
     checkpoint = args.checkpoint or str(shipped_checkpoint("block-insertion", 10))
-    specs = [
-        NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params),
-        NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=params),
-        NodeSpec("mira_perception", "nerf_node", "nerf_node", parameter_files=params),
-        NodeSpec(
-            "mira_policy", "policy_node", "policy_node", parameter_files=params, parameters={"checkpoint": checkpoint}
-        ),
-        NodeSpec(
-            "mira_executor",
-            "executor_node",
-            "executor_node",
-            parameter_files=params,
-            parameters={
-                "pose_source": args.pose_source,
-                "fit_time_budget_s": args.fit_seconds,
-                "view_grid_size": args.grid_k,
-            },
-        ),
-    ]
+    executor = {"pose_source": args.pose_source, "fit_time_budget_s": args.fit_seconds, "view_grid_size": args.grid_k}
+    specs = stack_with("sim-full", {"policy_node": {"checkpoint": checkpoint}, "executor_node": executor})
     with ProcessGroup(specs, echo=False) as group:
         try:
             group.wait_ready(120.0)

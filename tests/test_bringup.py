@@ -15,7 +15,7 @@ import pytest
 import yaml
 
 from mira_bringup.executables import resolve_executable
-from mira_bringup.stack import STACK_NAMES, stack_nodes
+from mira_bringup.stack import STACK_NAMES, stack_nodes, stack_with
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -144,3 +144,13 @@ def test_launch_file_uses_the_same_node_lists():
     imported = {alias.name for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) for alias in node.names}
     assert {"stack_nodes", "Node", "generate_launch_description"} & imported >= {"stack_nodes", "Node"}
     assert any(isinstance(n, ast.FunctionDef) and n.name == "generate_launch_description" for n in ast.walk(tree))
+
+
+def test_stack_with_sets_parameters_on_named_nodes_only():
+    specs = stack_with("sim-full", {"policy_node": {"checkpoint": "x.pt"}}, without=("executor_node",))
+    assert [s.name for s in specs] == ["sim_bridge", "capture_node", "nerf_node", "policy_node"]
+    by_name = {s.name: s for s in specs}
+    assert by_name["policy_node"].parameters == {"checkpoint": "x.pt"}
+    assert by_name["nerf_node"].parameters == stack_nodes("sim-full")[2].parameters
+    with pytest.raises(ValueError, match="nerf"):
+        stack_with("sim", {"nerf_node": {"time_budget_s": 1.0}})

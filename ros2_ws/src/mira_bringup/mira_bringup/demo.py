@@ -8,24 +8,20 @@ code is kit_once's: 0 only when the part went in.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import sys
 
 from mira_bringup.processes import NodeProcess, NodeSpec, ProcessGroup, clean_shared_memory
-from mira_bringup.stack import stack_nodes
+from mira_bringup.stack import stack_with
 
 
 def demo_nodes(task: str, distribution: str, seed: int, fit_seconds: float) -> list[NodeSpec]:
-    specs = []
-    for spec in stack_nodes("sim-full"):
-        extra: dict[str, object] = {}
-        if spec.name == "sim_bridge":
-            extra = {"task.name": task, "task.seed": seed, "task.distribution": distribution}
-        elif spec.name == "executor_node" and fit_seconds > 0:
-            extra = {"fit_time_budget_s": fit_seconds}
-        specs.append(dataclasses.replace(spec, parameters={**spec.parameters, **extra}))
-    return specs
+    overrides: dict[str, dict[str, object]] = {
+        "sim_bridge": {"task.name": task, "task.seed": seed, "task.distribution": distribution}
+    }
+    if fit_seconds > 0:
+        overrides["executor_node"] = {"fit_time_budget_s": fit_seconds}
+    return stack_with("sim-full", overrides)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -13,6 +13,7 @@ ways of starting the cell cannot drift apart. Ctrl-C (or SIGTERM) stops every pr
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import signal
 import sys
 import threading
@@ -42,6 +43,20 @@ def stack_nodes(stack: str, params_file: Path | None = None) -> list[NodeSpec]:
     if stack not in stacks:
         raise ValueError(f"unknown stack {stack!r}; choose from {sorted(stacks)}")
     return stacks[stack]
+
+
+def stack_with(stack: str, overrides: dict[str, dict[str, object]], without: tuple[str, ...] = ()) -> list[NodeSpec]:
+    """``stack_nodes(stack)`` with per-node parameters set on top of the YAML (node name -> {name: value}),
+    leaving out the nodes named in ``without``."""
+    names = {spec.name for spec in stack_nodes(stack)}
+    unknown = (set(overrides) | set(without)) - names
+    if unknown:
+        raise ValueError(f"{sorted(unknown)} not in stack {stack!r} ({sorted(names)})")
+    return [
+        dataclasses.replace(spec, parameters={**spec.parameters, **overrides.get(spec.name, {})})
+        for spec in stack_nodes(stack)
+        if spec.name not in without
+    ]
 
 
 STACK_NAMES = ("sim", "sim-capture", "sim-perception", "sim-full", "real")
