@@ -129,7 +129,7 @@ class MiraAgent(nn.Module):
 
     @torch.inference_mode()
     def pick_logits(self, x: torch.Tensor) -> torch.Tensor:
-        """(V, 4, H, W) view inputs -> (V, H, W) pick action values."""
+        """(V, C, H, W) view inputs -> (V, H, W) pick action values."""
         return self._batched(self.pick_net, x)
 
     @torch.inference_mode()
@@ -141,7 +141,7 @@ class MiraAgent(nn.Module):
 
     @torch.inference_mode()
     def choose_pick(self, x: torch.Tensor) -> PickChoice:
-        """Argmax of the pick values over all pixels of all (V, 4, H, W) views."""
+        """Argmax of the pick values over all pixels of all (V, C, H, W) views."""
         logits = self.pick_logits(x)
         h, w = logits.shape[-2:]
         flat = int(logits.flatten().argmax())

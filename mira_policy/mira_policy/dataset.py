@@ -65,11 +65,11 @@ class InMemoryEpisodes:
 
 @dataclass
 class TrainingExample:
-    pick_inputs: torch.Tensor  # (1 + n_neg, 4, H, W): positive pick view first
+    pick_inputs: torch.Tensor  # (1 + n_neg, C, H, W): positive pick view first
     pick_label: PixelLabel  # view_index indexes pick_inputs
-    pick_view_input: torch.Tensor  # (1, 4, H, W): the demonstrated pick view, for the Transport query
+    pick_view_input: torch.Tensor  # (1, C, H, W): the demonstrated pick view, for the Transport query
     pick_uv: tuple[int, int]
-    place_inputs: torch.Tensor  # (1 + n_neg, 4, H, W)
+    place_inputs: torch.Tensor  # (1 + n_neg, C, H, W)
     place_label: PixelLabel  # view_index indexes place_inputs
     source_views: tuple[tuple[int, ...], tuple[int, ...]]  # view indices of the demo used, pick and place
 

@@ -37,7 +37,7 @@ class PreparedViews:
     rgb: np.ndarray  # (V, H, W, 3) uint8
     depth_m: np.ndarray  # (V, H, W) float32
     views: Sequence[OrthographicView]
-    x: torch.Tensor  # (V, 4, H, W) network inputs
+    x: torch.Tensor  # (V, C, H, W) network inputs (mira_policy.inputs)
 
     @property
     def valid(self) -> np.ndarray:

@@ -16,7 +16,7 @@ class PickConfig:
 
 
 class PickNet(nn.Module):
-    """(V, 4, H, W) view inputs -> (V, H, W) logits; one network shared by all views."""
+    """(V, C, H, W) view inputs -> (V, H, W) logits; one network shared by all views."""
 
     def __init__(self, config: PickConfig = PickConfig()):
         super().__init__()

@@ -147,7 +147,7 @@ class TransportNet(nn.Module):
     def forward(
         self, pick_view: torch.Tensor, pick_uv: tuple[int, int], place_views: torch.Tensor, coarse: bool = False
     ) -> torch.Tensor:
-        """Training/exhaustive path: (1, 4, H, W), (u, v), (B, 4, H, W) -> (B, R, H, W) logits (coarse: H/s, W/s)."""
+        """Training/exhaustive path: (1, C, H, W), (u, v), (B, C, H, W) -> (B, R, H, W) logits (coarse: H/s, W/s)."""
         kernels = self.kernels(self.query(pick_view), pick_uv, coarse)
         keys = self.key(place_views)
         if coarse:

@@ -1,0 +1,85 @@
+"""How well a checkpoint fits its own demonstrations, searched the way a test episode is.
+
+Run: ``. ./env.sh && python bench/policy_fit.py [--checkpoint PATH] [--data DIR]``. For each stored
+episode the agent searches only the episode's grid views (role ``negative``: at test time there is
+no view aligned with the demonstration), and the answer is compared with the demonstrated labels:
+the angle between the chosen view's axis and the demonstrated tool axis, the distance of the
+chosen 3D point from the demonstrated one, and (place) the in-plane rotation error. The view grid
+spacing (9 deg for 11 x 11 over +-45) bounds how small the axis errors can be. No ROS, no rendering.
+Ends with one JSON line of the medians (and the machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+from bench_common import machine
+
+from mira_policy.checkpoints import load_agent, read_run_info, shipped_checkpoint
+from mira_policy.episodes import EpisodeDirectory, load_episode
+
+
+def axis_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip(a @ b, -1.0, 1.0))))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", type=Path, default=shipped_checkpoint("block-insertion", 10))
+    parser.add_argument("--data", type=Path, default=None, help="episodes (default: the checkpoint's run.json data)")
+    args = parser.parse_args()
+    torch.set_num_threads(min(2, torch.get_num_threads()))
+    agent, step = load_agent(args.checkpoint)
+    info = read_run_info(args.checkpoint) or {}
+    data = args.data or Path(info.get("data", ""))
+    source = EpisodeDirectory(data, agent.config.transport.n_rotations)
+    if len(source) == 0:
+        print(f"policy_fit: no episodes in {data}", file=sys.stderr)
+        return 1
+    rows = []
+    print("| seed | grid views | pick axis deg | pick mm | place axis deg | place mm | place yaw deg |")
+    print("|---|---|---|---|---|---|---|")
+    for path in source.paths:
+        ep = load_episode(path)
+        grid = [i for i, role in enumerate(ep.roles) if role == "negative"]
+        views = [ep.views[i] for i in grid]
+        action = agent.act(ep.rgb[grid].astype(np.float32) / 255.0, ep.depth_m[grid], views)
+        pick_view, place_view = ep.views[ep.pick.view_index], ep.views[ep.place.view_index]
+        pick_point = pick_view.pixel_to_point(ep.pick.u, ep.pick.v, ep.pick.depth_m)
+        place_point = place_view.pixel_to_point(ep.place.u, ep.place.v, ep.place.depth_m)
+        yaw = (action.place.angle_rad - ep.place.angle_rad + math.pi) % (2 * math.pi) - math.pi
+        row = {
+            "seed": ep.seed,
+            "pick_axis_deg": axis_angle_deg(views[action.pick.view_index].direction, pick_view.direction),
+            "pick_mm": float(np.linalg.norm(action.T_base_pick[:3, 3] - pick_point) * 1e3),
+            "place_axis_deg": axis_angle_deg(views[action.place.view_index].direction, place_view.direction),
+            "place_mm": float(np.linalg.norm(action.T_base_place[:3, 3] - place_point) * 1e3),
+            "place_yaw_deg": abs(math.degrees(yaw)),
+        }
+        rows.append(row)
+        print(f"| {row['seed']} | {len(grid)} | {row['pick_axis_deg']:.1f} | {row['pick_mm']:.1f} | "
+              f"{row['place_axis_deg']:.1f} | {row['place_mm']:.1f} | {row['place_yaw_deg']:.0f} |", flush=True)  # fmt: skip
+    keys = ("pick_axis_deg", "pick_mm", "place_axis_deg", "place_mm", "place_yaw_deg")
+    summary = {
+        "bench": "policy_fit",
+        "checkpoint": str(args.checkpoint),
+        "step": step,
+        "episodes": len(rows),
+        **{f"median_{k}": round(float(np.median([r[k] for r in rows])), 2) for k in keys},
+        # within the task's tolerances (15 deg, 10 mm) for the pick axis and place position
+        "pick_axis_within_15deg": sum(r["pick_axis_deg"] <= 15.0 for r in rows),
+        "place_within_10mm": sum(r["place_mm"] <= 10.0 for r in rows),
+        "machine": machine(),
+    }
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
