@@ -25,14 +25,15 @@ class _DenseGrid:
         self._inv_cell = 1.0 / self.cell
         self._upper = torch.tensor(self.shape, dtype=torch.float32, device=lo.device) - 1.0
         n = self.shape
-        # Integer strides: a float32 flat index is exact only below 2^24 (16.8 M cells), and the
-        # density grid has more; rounding there indexed one past the end.
-        self._strides = torch.tensor([n[1] * n[2], n[2], 1], dtype=torch.long, device=lo.device)
+        # float64: a float32 flat index is exact only below 2^24 (16.8 M cells), and the density
+        # grid has more; rounding there indexed one past the end. (A float64 product is also
+        # faster on CPU than integer multiply-and-sum over the three columns.)
+        self._strides = torch.tensor([n[1] * n[2], n[2], 1], dtype=torch.float64, device=lo.device)
 
     def index(self, points: torch.Tensor) -> torch.Tensor:
         f = (points - self.lo) * self._inv_cell
-        cells = torch.minimum(f.clamp_(min=0.0), self._upper).long()  # floor: non-negative here
-        return (cells * self._strides).sum(dim=-1)
+        cells = torch.minimum(f.clamp_(min=0.0), self._upper).floor_()
+        return (cells.double() @ self._strides).long()
 
     def centres(self) -> torch.Tensor:
         axes = [
