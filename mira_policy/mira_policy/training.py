@@ -155,8 +155,6 @@ def mine_hard_views(
     A view's score is its best pick value, and for place its best coarse Transport value for the
     demonstrated pick (the coarse pass is what chooses the place view at inference).
     """
-    device = next(agent.parameters()).device
-    fmt = _memory_format(agent, device)
     x = dataset.inputs(index)
     pick_label = dataset.label(index, "pick")
     old_pick, old_place = dataset.hard_views.get(index, ((), ()))
@@ -171,21 +169,14 @@ def mine_hard_views(
         order = torch.argsort(scores, descending=True)[: config.hard_pool]
         return [views[int(i)] for i in order]
 
-    def batches(net: torch.nn.Module, views: list[int]) -> torch.Tensor:
-        b = agent.config.view_batch
-        return torch.cat(
-            [net(x[views[i : i + b]].to(device).contiguous(memory_format=fmt)) for i in range(0, len(views), b)]
-        )
-
+    # the agent's own view-batched passes and coarse Transport scores: what inference ranks views by
     pick_views = scanned("pick", old_pick)
-    pick_scores = batches(agent.pick_net, pick_views).flatten(1).amax(1)
+    pick_scores = agent._batched(agent.pick_net, x[pick_views]).flatten(1).amax(1)
     place_views = scanned("place", old_place)
-    tr = agent.transport
-    p = pick_label.view_index
-    query = tr.query(x[p : p + 1].to(device).contiguous(memory_format=fmt))
-    kernels = tr.kernels(query, (pick_label.u, pick_label.v), coarse=True)
-    coarse = fft_correlate(tr.coarse_keys(batches(tr.key, place_views)), kernels)
-    place_scores = coarse.flatten(1).amax(1)
+    tr, p = agent.transport, pick_label.view_index
+    kernels = tr.kernels(agent._batched(tr.query, x[p : p + 1]), (pick_label.u, pick_label.v), coarse=True)
+    keys = agent._batched(tr.key, x[place_views])
+    place_scores = tr.coarse_scores(kernels, keys, agent.config.view_batch).amax(1)
     return top(pick_views, pick_scores), top(place_views, place_scores)
 
 

@@ -154,6 +154,15 @@ class TransportNet(nn.Module):
             keys = self.coarse_keys(keys)
         return fft_correlate(keys, kernels)
 
+    @torch.no_grad()
+    def coarse_scores(self, kernels_coarse: torch.Tensor, key_features: torch.Tensor, view_batch: int) -> torch.Tensor:
+        """(V, R) best coarse value of each (place view, rotation) pair, on the CPU."""
+        best = torch.empty(key_features.shape[0], kernels_coarse.shape[0])
+        for i in range(0, key_features.shape[0], view_batch):
+            coarse = fft_correlate(self.coarse_keys(key_features[i : i + view_batch]), kernels_coarse)
+            best[i : i + view_batch] = coarse.flatten(-2).amax(-1).cpu()
+        return best
+
     @torch.inference_mode()
     def search(
         self,
@@ -172,10 +181,7 @@ class TransportNet(nn.Module):
         n_views, _, h, w = key_features.shape
         n_rot = kernels_fine.shape[0]
         if fine_pairs < n_views * n_rot:
-            best = torch.empty(n_views, n_rot)
-            for i in range(0, n_views, view_batch):
-                coarse = fft_correlate(self.coarse_keys(key_features[i : i + view_batch]), kernels_coarse)
-                best[i : i + view_batch] = coarse.flatten(-2).amax(-1).cpu()
+            best = self.coarse_scores(kernels_coarse, key_features, view_batch)
             pairs = torch.topk(best.flatten(), fine_pairs).indices
         else:
             pairs = torch.arange(n_views * n_rot)
