@@ -39,9 +39,11 @@ def spin_in_background(node_name: str):
     import rclpy
     from rclpy.executors import MultiThreadedExecutor
 
+    from mira_common.node_runner import spin_until_shutdown
+
     rclpy.init()
     node = rclpy.create_node(node_name)
     executor = MultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
-    threading.Thread(target=executor.spin, daemon=True).start()
+    threading.Thread(target=spin_until_shutdown, args=(executor,), daemon=True).start()
     return node, executor

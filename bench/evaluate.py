@@ -40,6 +40,7 @@ from mira_common.action_call import run_action  # noqa: E402
 from mira_common.arm_client import ArmClient  # noqa: E402
 from mira_common.cell_geometry import DEFAULT_T_FLANGE_TIP  # noqa: E402
 from mira_common.frames import pose_error  # noqa: E402
+from mira_common.node_runner import spin_until_shutdown  # noqa: E402
 from mira_common.ros_conversions import transform_from_msg  # noqa: E402
 from mira_common.service_call import ServiceError, call_service  # noqa: E402
 from mira_common.suction_primitive import SuctionPrimitiveConfig, plan_suction_primitive  # noqa: E402
@@ -221,7 +222,7 @@ def main() -> int:
     node = Evaluator()
     executor = MultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
-    threading.Thread(target=executor.spin, daemon=True).start()
+    threading.Thread(target=spin_until_shutdown, args=(executor,), daemon=True).start()
     try:
         for i, seed in enumerate(seeds):
             if seed in done:

@@ -22,6 +22,7 @@ from rclpy.node import Node
 
 from mira_bringup.executables import config_file
 from mira_bringup.processes import NodeSpec, ProcessGroup
+from mira_common.node_runner import spin_until_shutdown
 
 
 @pytest.fixture(scope="session")
@@ -31,7 +32,7 @@ def client_node() -> Iterator[Node]:
     node = rclpy.create_node("mira_test_client")
     executor = MultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread = threading.Thread(target=spin_until_shutdown, args=(executor,), daemon=True)
     thread.start()
     yield node
     executor.shutdown()

@@ -11,8 +11,26 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.exceptions import InvalidHandle
+from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
+
+
+def spin_until_shutdown(executor: Executor) -> None:
+    """``executor.spin()`` that survives entities destroyed while it waits.
+
+    rclpy's executor can pick up a subscription (or its QoS event) that another thread is
+    destroying at that instant and raise ``InvalidHandle`` out of ``spin()`` (ros2/rclpy#1142,
+    #1206); the node would then stop answering anything. The wait is simply redone: the
+    destroyed entity is gone from the next wait set.
+    """
+    while True:
+        try:
+            executor.spin()  # returns on shutdown
+            return
+        except InvalidHandle:
+            if not executor.context.ok():
+                return
 
 
 def run_node(make_node: Callable[[], Node], args: list[str] | None = None, num_threads: int = 4) -> None:
@@ -23,7 +41,7 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None, num_t
         node = make_node()
         executor = MultiThreadedExecutor(num_threads=num_threads)
         executor.add_node(node)
-        executor.spin()
+        spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -46,7 +64,7 @@ def node_in_background(
     node = make_node()
     executor = MultiThreadedExecutor(num_threads=num_threads)
     executor.add_node(node)
-    threading.Thread(target=executor.spin, daemon=True).start()
+    threading.Thread(target=spin_until_shutdown, args=(executor,), daemon=True).start()
     try:
         yield node
     finally:
