@@ -1,9 +1,15 @@
-"""In-plane rotation of a training example's views, the data augmentation of Transporter Networks.
+"""Data augmentation of training examples.
 
-Turning an orthographic view's image about its centre is what a view turned about its own axis
+Rotation (as in Transporter Networks): turning an orthographic view's image about its centre is what a view turned about its own axis
 would see, so a handful of demonstrations teach the networks parts at every yaw. The pick view,
 its negatives and the place views of one example turn by the same angle: the crop taken around
 the turned pick pixel then turns with the place, and the place's rotation bin stays right.
+
+Pick offset: the Transport is asked with a pick pixel ``delta`` away from the demonstrated one, and
+the place label moves to where the tool would have to go to put the part in the same place when
+held there. The part is rigid in the cup, so the tool's offset turns with the part:
+``place' = place + R(theta) delta`` (``theta`` the place rotation, image u toward v). A pick that
+lands on another spot of the part (the other end of an L block) is then still placed right.
 """
 
 from __future__ import annotations
@@ -47,3 +53,19 @@ def draw_rotation(
         ):
             return angle
     return 0.0
+
+
+def offset_place_pixel(
+    place_uv: tuple[float, float], pick_offset_uv: tuple[float, float], angle_rad: float
+) -> tuple[float, float]:
+    """The place pixel for a pick moved by ``pick_offset_uv`` on a part that turns by ``angle_rad``."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    du, dv = pick_offset_uv
+    return place_uv[0] + c * du - s * dv, place_uv[1] + s * du + c * dv
+
+
+def draw_pick_offset(rng: np.random.Generator, radius_px: float) -> tuple[float, float]:
+    """A pick offset drawn uniformly from the disc of ``radius_px``."""
+    r = radius_px * math.sqrt(float(rng.uniform()))
+    a = float(rng.uniform(-math.pi, math.pi))
+    return r * math.cos(a), r * math.sin(a)

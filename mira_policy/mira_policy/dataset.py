@@ -9,6 +9,7 @@ their pixels are the negatives of equation 5.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -17,7 +18,7 @@ import numpy as np
 import torch
 
 from mira_common.views import OrthographicView
-from mira_policy.augment import draw_rotation, rotate_images, rotate_pixel
+from mira_policy.augment import draw_pick_offset, draw_rotation, offset_place_pixel, rotate_images, rotate_pixel
 from mira_policy.inputs import InputConfig, view_inputs
 
 
@@ -68,7 +69,7 @@ class TrainingExample:
     pick_inputs: torch.Tensor  # (1 + n_neg, C, H, W): positive pick view first
     pick_label: PixelLabel  # view_index indexes pick_inputs
     pick_view_input: torch.Tensor  # (1, C, H, W): the demonstrated pick view, for the Transport query
-    pick_uv: tuple[int, int]
+    pick_uv: tuple[int, int]  # the Transport's query pixel (the label's, or offset from it)
     place_inputs: torch.Tensor  # (1 + n_neg, C, H, W)
     place_label: PixelLabel  # view_index indexes place_inputs
     source_views: tuple[tuple[int, ...], tuple[int, ...]]  # view indices of the demo used, pick and place
@@ -85,6 +86,8 @@ class DemoDataset:
         rotation_augmentation: bool = False,
         n_hard_negatives: int = 0,
         near_positive_rad: float = 0.0,
+        pick_offset_px: float = 0.0,
+        n_rotations: int = 36,
     ):
         self.source = source
         self.rotation_augmentation = rotation_augmentation
@@ -96,6 +99,10 @@ class DemoDataset:
         # grid step away they show the same surfaces nearly the same way, and a pick from them
         # is within the task's tolerance.
         self.near_positive_rad = near_positive_rad
+        # Half of the examples ask the Transport with a pick up to this far from the demonstrated
+        # one (see augment.py); the pick network's own label never moves.
+        self.pick_offset_px = pick_offset_px
+        self.n_rotations = n_rotations
         self.input_config = input_config if input_config is not None else InputConfig()
         self._inputs: dict[int, torch.Tensor] = {}
         # labels and views of each demonstration, kept so a step does not reload its images
@@ -153,19 +160,26 @@ class DemoDataset:
         place_views = self._views_with(index, "place", rng)
         pick_in, place_in = x[list(pick_views)], x[list(place_views)]
         (pu, pv), (qu, qv) = (pick.u, pick.v), (place.u, place.v)
+        (tu, tv) = (pu, pv)  # the pick the Transport is asked with
+        h, w = x.shape[-2:]
+        if self.pick_offset_px > 0.0 and rng.uniform() < 0.5:
+            du, dv = (round(c) for c in draw_pick_offset(rng, self.pick_offset_px))
+            angle = 2.0 * math.pi * place.rotation_bin / self.n_rotations
+            su, sv = (round(c) for c in offset_place_pixel((qu, qv), (du, dv), angle))
+            if 0 <= pu + du < w and 0 <= pv + dv < h and 0 <= su < w and 0 <= sv < h:
+                (tu, tv), (qu, qv) = (pu + du, pv + dv), (su, sv)
         if self.rotation_augmentation:
-            h, w = x.shape[-2:]
-            angle = draw_rotation(rng, [(pu, pv), (qu, qv)], w, h)
+            angle = draw_rotation(rng, [(pu, pv), (tu, tv), (qu, qv)], w, h)
             if angle != 0.0:
                 pick_in, place_in = rotate_images(pick_in, angle), rotate_images(place_in, angle)
-                (pu, pv), (qu, qv) = (
-                    tuple(round(c) for c in rotate_pixel(u, v, angle, w, h)) for u, v in ((pu, pv), (qu, qv))
+                (pu, pv), (tu, tv), (qu, qv) = (
+                    tuple(round(c) for c in rotate_pixel(u, v, angle, w, h)) for u, v in ((pu, pv), (tu, tv), (qu, qv))
                 )
         return TrainingExample(
             pick_inputs=pick_in,
             pick_label=PixelLabel(0, pu, pv),
             pick_view_input=pick_in[:1],  # the positive pick view comes first (_views_with)
-            pick_uv=(pu, pv),
+            pick_uv=(tu, tv),
             place_inputs=place_in,
             place_label=PixelLabel(0, qu, qv, place.rotation_bin),
             source_views=(pick_views, place_views),

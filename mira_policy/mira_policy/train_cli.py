@@ -83,6 +83,12 @@ def main(argv: list[str] | None = None) -> int:
         default=0.0,
         help="views within this angle of the positive view are never negatives",
     )
+    parser.add_argument(
+        "--pick-offset-px",
+        type=float,
+        default=0.0,
+        help="half the Transport examples use a pick up to this far off the label, the place moved to match",
+    )
     parser.add_argument("--checkpoint-every", type=int, default=100)
     parser.add_argument("--device", default="auto", help="auto (CUDA when present) | cpu | cuda")
     args = parser.parse_args(argv)
@@ -118,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
         "hard_negatives": args.hard_negatives,
         "hard_mining_every": args.hard_mining_every if args.hard_negatives else 0,
         "near_positive_deg": args.near_positive_deg,
+        "pick_offset_px": args.pick_offset_px,
         "device": str(resolve_device(args.device)),
         # Median rendered surface beyond the demonstrated tip at the label pixels: the policy moves its
         # poses back by these along the rays (render depth bias at picks; goal surface below the
@@ -140,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
         rotation_augmentation=not args.no_rotation_augmentation,
         n_hard_negatives=args.hard_negatives,
         near_positive_rad=float(np.radians(args.near_positive_deg)),
+        pick_offset_px=args.pick_offset_px,
+        n_rotations=config.transport.n_rotations,
     )
     train_config = TrainConfig(
         steps=args.steps,

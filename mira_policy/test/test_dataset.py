@@ -54,3 +54,27 @@ def test_negatives_skip_near_positive_views_and_draw_from_the_hard_ones():
         assert pick_views[0] == 4 and set(pick_views[1:3]) == {6, 8}
         assert len(set(pick_views)) == 4 and set(pick_views[1:]) <= {0, 2, 6, 8}
         assert place_views[0] == 0 and place_views[1] == 8 and len(set(place_views)) == 4
+
+
+def test_offset_picks_ask_the_transport_for_the_same_spot_of_the_goal():
+    # A query on another spot of the drawn part must be answered by the matching spot of the
+    # (turned) goal outline: the part's yellow tip by the goal's white tip. The body alone is
+    # symmetric; the tips are not, so a turn of the wrong sign sends these queries off the tip.
+    cfg = SyntheticConfig(grid_k=1, height=64, width=64, half_length_px=10.0, half_width_px=2.5, margin_px=16)
+    demo = synthetic_demonstration(np.random.default_rng(3), cfg, rotation_bin=2)  # a quarter turn
+    ds = DemoDataset(InMemoryEpisodes([demo]), n_negatives=0, pick_offset_px=12.0, n_rotations=cfg.n_rotations)
+    rng = np.random.default_rng(4)
+    r, g, b = (demo.rgb[0, ..., i] for i in range(3))
+    part_tip = (r > 0.9) & (g > 0.9) & (b < 0.2)
+    goal_tip = demo.rgb[0].min(-1) > 0.95
+    on_tip, hits, moved, n = 0, 0, 0, 800
+    for _ in range(n):
+        ex = ds.example(0, rng)
+        assert ex.pick_label == PixelLabel(0, demo.pick.u, demo.pick.v)  # the pick net's label never moves
+        (tu, tv), q = ex.pick_uv, ex.place_label
+        moved += (tu, tv) != (demo.pick.u, demo.pick.v)
+        if part_tip[tv, tu]:
+            on_tip += 1
+            hits += bool(goal_tip[q.v, q.u])
+    assert 0.4 * n < moved < 0.6 * n  # about half the examples
+    assert on_tip >= 10 and hits / on_tip > 0.8, (on_tip, hits)

@@ -10,6 +10,7 @@ import pytest
 from mira_common.frames import make_transform, rotation_from_rpy, rotation_z
 from mira_common.views import R_BASE_TOPDOWN, tilted_view_rotation
 from mira_policy.agent import pixel_to_pose, pose_to_pixel
+from mira_policy.augment import offset_place_pixel
 from mira_policy.labels import aligned_view, demonstration_labels, roll_pitch_of_direction
 from mira_policy.seeds import check_seed, evaluation_seed, seed_split, training_seed
 
@@ -70,3 +71,20 @@ def test_training_and_evaluation_seeds_never_overlap():
     check_seed(4, "train")
     with pytest.raises(ValueError, match="test seed"):
         check_seed(3, "train")
+
+
+@pytest.mark.parametrize("du,dv", [(9.0, 0.0), (0.0, -7.0), (6.0, 5.0)])
+def test_pick_offset_moves_the_place_as_the_part_held_off_centre_would(du, dv):
+    # The part is rigid in the cup: the agent's tip moved by (du, dv) pixels in the pick view is
+    # the same tip offset at the place, wherever the part's tilt and turn take it.
+    T_pick = tip_pose(0.3, -0.1, 0.9, (0.5, 0.1, 0.05))
+    T_place = tip_pose(-0.2, 0.25, -1.4, (0.45, -0.2, 0.07))
+    labels = demonstration_labels(T_pick, T_place)
+    px = labels.pick_view.pixel_size_m
+    shift = make_transform(np.eye(3), np.array([du * px, dv * px, 0.0]))  # in the tip's own frame
+    moved_pick = labels.pick_view.point_to_pixel((labels.T_base_tip_pick @ shift)[:3, 3])
+    assert moved_pick[:2] == pytest.approx((labels.pick.u + du, labels.pick.v + dv), abs=1e-9)
+    moved_place = labels.place_view.point_to_pixel((labels.T_base_tip_place @ shift)[:3, 3])
+    expected = offset_place_pixel((labels.place.u, labels.place.v), (du, dv), labels.place.angle_rad)
+    assert moved_place[:2] == pytest.approx(expected, abs=1e-9)
+    assert abs(labels.place.angle_rad) > 0.3  # a turn the sign of which matters
