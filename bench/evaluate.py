@@ -59,7 +59,7 @@ from mira_policy.seeds import evaluation_seed  # noqa: E402
 class Evaluator(Node):
     def __init__(self) -> None:
         super().__init__("bench_evaluate")
-        self.arm = ArmClient(self)
+        self.arm = ArmClient(self, on_demand=True)
         self.suction = SuctionClient(self)
         self.runner = SuctionPrimitiveRunner(self, self.arm, self.suction, DEFAULT_T_FLANGE_TIP)
         c = self.create_client

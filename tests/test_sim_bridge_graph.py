@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
 import pytest
+import rclpy
 from geometry_msgs.msg import PoseStamped
 from graph_client import TopicRecorder, call
+from rclpy.executors import MultiThreadedExecutor
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Bool, String
 from std_srvs.srv import SetBool
@@ -16,6 +19,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from mira_common.arm_client import ArmClient
 from mira_common.cell_geometry import DEFAULT_T_FLANGE_CAMERA, DEFAULT_T_FLANGE_TIP
 from mira_common.frames import look_at_rotation, make_transform, translation
+from mira_common.node_runner import spin_until_shutdown
 from mira_common.ros_conversions import (
     duration_to_msg,
     image_from_msg,
@@ -64,6 +68,45 @@ def test_joint_states_are_published_at_50_hz_or_more(client_node, arm):
     rate_hz = (len(stamps) - 1) / (stamps[-1] - stamps[0])
     assert rate_hz >= 50.0, f"{rate_hz:.1f} Hz"
     assert np.all(np.diff(stamps) > 0)
+
+
+def test_an_on_demand_arm_client_listens_only_inside_its_blocks(client_node, arm):
+    # The capture node and executor hold /joint_states only while they move the arm; opening
+    # and closing the subscription repeatedly must not stop the node's executor.
+    node = rclpy.create_node("mira_test_on_demand_arm")
+    executor = MultiThreadedExecutor(num_threads=2)
+    executor.add_node(node)
+    spinner = threading.Thread(target=spin_until_shutdown, args=(executor,), daemon=True)
+    spinner.start()
+
+    def listening_here(expected: bool) -> bool:
+        # rclpy defers a destruction until the executor's wait releases the handle
+        deadline = time.monotonic() + 2.0
+        while True:
+            infos = client_node.get_subscriptions_info_by_topic("/joint_states")
+            found = any(i.node_name == "mira_test_on_demand_arm" for i in infos)
+            if found == expected or time.monotonic() > deadline:
+                return found
+            time.sleep(0.01)
+
+    try:
+        on_demand = ArmClient(node, MODEL, on_demand=True)
+        assert not listening_here(False)
+        for _ in range(5):
+            with on_demand.listening():
+                assert listening_here(True)
+                with on_demand.listening():  # nested blocks share the subscription
+                    assert listening_here(True)
+                sample = on_demand.wait_for_joint_state(2.0, newer_than_s=time.monotonic())
+                assert sample is not None and sample.positions.shape == (6,)
+            assert not listening_here(False)
+            quiet_since = time.monotonic()
+            time.sleep(0.3)
+            assert on_demand.latest().received_s < quiet_since  # nothing arrives outside a block
+        assert spinner.is_alive()
+    finally:
+        executor.shutdown()
+        node.destroy_node()
 
 
 def test_trajectory_is_followed_and_joint_states_reach_it(client_node, arm):

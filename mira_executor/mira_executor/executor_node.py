@@ -54,7 +54,7 @@ class ExecutorNode(Node):
         )
         if self.pose_source not in ("policy", "oracle"):
             raise ValueError(f"pose_source must be 'policy' or 'oracle', got {self.pose_source!r}")
-        self.arm = ArmClient(self)
+        self.arm = ArmClient(self, on_demand=True)
         self.suction = SuctionClient(self)
         speeds = {
             "transfer": p("speeds.transfer_fraction", 0.5).value,

@@ -33,7 +33,7 @@ from mira_interfaces.srv import EvaluateTask, GetOraclePoses, ResetTask
 class OracleEpisodes(Node):
     def __init__(self) -> None:
         super().__init__("oracle_episode")
-        self.arm = ArmClient(self)
+        self.arm = ArmClient(self, on_demand=True)
         self.suction = SuctionClient(self)
         self.runner = SuctionPrimitiveRunner(self, self.arm, self.suction, DEFAULT_T_FLANGE_TIP)
         self.reset_client = self.create_client(ResetTask, "/mira_sim/reset_task")

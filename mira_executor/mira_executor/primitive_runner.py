@@ -109,6 +109,10 @@ class SuctionPrimitiveRunner:
         return [list(path) for path in plan.paths], ""
 
     def run(self, waypoints: list[Waypoint], progress: Callable[[str], None] | None = None) -> PrimitiveResult:
+        with self.arm.listening():
+            return self._run(waypoints, progress)
+
+    def _run(self, waypoints: list[Waypoint], progress: Callable[[str], None] | None) -> PrimitiveResult:
         t_start = time.monotonic()
         times: dict[str, float] = {}
         state = self.arm.wait_for_joint_state(2.0, newer_than_s=time.monotonic())

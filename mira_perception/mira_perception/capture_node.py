@@ -70,7 +70,7 @@ class CaptureNode(Node):
         action_name = p("action_name", "/mira/capture").value
 
         self.model = UR5Model()
-        self.arm = ArmClient(self, self.model)
+        self.arm = ArmClient(self, self.model, on_demand=True)
         self.group = ReentrantCallbackGroup()
         self.busy = threading.Lock()
         self.frame_cond = threading.Condition()
@@ -117,7 +117,8 @@ class CaptureNode(Node):
             times = {"planning": 0.0, "motion": 0.0, "image_wait": 0.0}
             subs = self.open_camera()
             try:
-                self.run_capture(goal_handle, images, poses, joints, stamps, times)
+                with self.arm.listening():
+                    self.run_capture(goal_handle, images, poses, joints, stamps, times)
                 result.success = True
                 result.message = f"captured {len(images)} views"
             except CaptureFailed as exc:

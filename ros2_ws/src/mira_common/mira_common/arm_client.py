@@ -1,7 +1,12 @@
 """Drive the UR5 over the UR driver's topics, from inside any rclpy node.
 
 Attach an ``ArmClient`` to a node (composition, as pymoveit2 does): it subscribes to
-``/joint_states`` and publishes on the scaled joint trajectory controller's topic. Its
+``/joint_states`` and publishes on the scaled joint trajectory controller's topic.
+
+``on_demand=True`` subscribes only inside ``with arm.listening():`` blocks (the capture and the
+primitive open one around their motion): a Python subscriber to a 100 Hz topic costs 10-40 %
+of a core, which between the idle nodes took half of the CPU the NeRF fits and renders with.
+Its
 blocking calls wait on state that the subscription updates, so the node must spin in a
 ``MultiThreadedExecutor`` and the caller must not be in the client's callback group.
 The same client drives the pybullet bridge and the real arm.
@@ -12,7 +17,8 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,6 +83,7 @@ class ArmClient:
         joint_states_topic: str = JOINT_STATES_TOPIC,
         trajectory_topic: str = TRAJECTORY_TOPIC,
         history_length: int = 500,
+        on_demand: bool = False,
     ) -> None:
         self.node = node
         self.model = model or UR5Model()
@@ -85,11 +92,49 @@ class ArmClient:
         self._latest: JointSample | None = None
         self._history: deque[JointSample] = deque(maxlen=history_length)
         self._cancel = threading.Event()
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        node.create_subscription(
-            JointState, joint_states_topic, self._on_joint_state, qos, callback_group=self.callback_group
-        )
+        self._joint_states_topic = joint_states_topic
+        self._subscription = None
+        self._listeners = 0
+        self._listen_lock = threading.Lock()
+        self.on_demand = on_demand
+        if not on_demand:
+            self._subscribe()
         self._pub = node.create_publisher(JointTrajectory, trajectory_topic, 10)
+
+    def _subscribe(self) -> None:
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self._subscription = self.node.create_subscription(
+            JointState, self._joint_states_topic, self._on_joint_state, qos, callback_group=self.callback_group
+        )
+
+    @contextmanager
+    def listening(self, first_state_timeout_s: float = 5.0) -> Iterator[None]:
+        """Hold the ``/joint_states`` subscription for the block (nested blocks share it).
+
+        A fresh subscription waits up to ``first_state_timeout_s`` for its first state (DDS
+        matching); callers then wait for states as always and report a missing driver themselves.
+        Without ``on_demand`` the subscription is always held and this does nothing.
+        """
+        if not self.on_demand:
+            yield
+            return
+        with self._listen_lock:
+            self._listeners += 1
+            fresh = self._subscription is None
+            if fresh:
+                subscribed_at = time.monotonic()
+                self._subscribe()
+        try:
+            if fresh:
+                self.wait_for_joint_state(first_state_timeout_s, newer_than_s=subscribed_at)
+            yield
+        finally:
+            with self._listen_lock:
+                self._listeners -= 1
+                if self._listeners == 0 and self._subscription is not None:
+                    # Safe while the executor spins: mira_common.node_runner.spin_until_shutdown.
+                    self.node.destroy_subscription(self._subscription)
+                    self._subscription = None
 
     def _on_joint_state(self, msg: JointState) -> None:
         try:
