@@ -8,7 +8,9 @@ is pybullet's orthographic RGB and depth (160x320, 3.125 mm pixels): top-down an
 Depth errors are over every pixel inside the field's box that the ground truth and the fit both
 hit, and over object pixels (surface more than 5 mm above the table). Prints one row per (budget,
 scene), a table of means per budget (the quality-against-time curve), then ONE JSON line for the
-longest budget (means over scenes).
+longest budget (means over scenes). ``--haze-opacity`` renders every fit again with each render-time
+haze threshold (``BakedField``) and times 121 views with each: what dropping faint cells costs in
+quality and gains in speed; the JSON's main figures are those of ``FitConfig``'s default.
 """
 
 from __future__ import annotations
@@ -102,50 +104,73 @@ def main() -> None:
                     help="seed:distribution of each block-insertion scene")  # fmt: skip
     ap.add_argument("--no-render-bench", action="store_true", help="skip timing 121 views")
     ap.add_argument("--device", default=None, help="torch device (default: CUDA when present)")
+    ap.add_argument("--haze-opacity", type=float, nargs="+", default=None,
+                    help="render-time haze thresholds to compare (default: 0 and FitConfig's)")  # fmt: skip
     args = ap.parse_args()
+    default_haze = FitConfig().render_haze_opacity
+    hazes = sorted(set(args.haze_opacity if args.haze_opacity is not None else [0.0, default_haze]))
+    if default_haze not in hazes:
+        hazes.append(default_haze)
     with SimCell() as cell:
         scenes = [make_scene(cell, int(s.split(":")[0]), s.split(":")[1]) for s in args.scenes]
 
     rows = []
-    print(f"{'fit s':>6} {'iters':>6} {'scene':>22} " + " ".join(f"{c[:14]:>14}" for c in COLUMNS))
+    print(f"{'fit s':>6} {'iters':>6} {'scene':>22} {'haze':>6} {'render occ':>10} "
+          + " ".join(f"{c[:14]:>14}" for c in COLUMNS))  # fmt: skip
     for budget in sorted(args.fit_seconds):
         for data in scenes:
             scene, stats = fit_scene(data["train"], FitConfig(time_budget_s=budget, device=args.device))
-            row = {
-                "budget_s": budget,
-                "fit_s": stats.elapsed_s,
-                "iterations": stats.iterations,
-                **evaluate(scene, data),
-            }
-            rows.append(row)
+            for haze in hazes:
+                scene.haze_opacity, scene._baked = haze, None
+                row = {
+                    "budget_s": budget,
+                    "haze_opacity": haze,
+                    "fit_s": stats.elapsed_s,
+                    "iterations": stats.iterations,
+                    "render_occupancy": scene.render_occupancy().fraction,
+                    **evaluate(scene, data),
+                }
+                rows.append(row)
+                print(f"{stats.elapsed_s:6.1f} {stats.iterations:6d} {data['name']:>22} {haze:6.3f} "
+                      f"{row['render_occupancy']:10.3f} " + " ".join(f"{row[c]:14.2f}" for c in COLUMNS),
+                      flush=True)  # fmt: skip
             last_scene, device = scene, stats.device
-            print(f"{stats.elapsed_s:6.1f} {stats.iterations:6d} {data['name']:>22} "
-                  + " ".join(f"{row[c]:14.2f}" for c in COLUMNS), flush=True)  # fmt: skip
 
     print("\nquality against fit time (means over scenes)")
-    print(f"{'budget s':>8} " + " ".join(f"{c[:14]:>14}" for c in COLUMNS))
-    means = {}
+    print(f"{'budget s':>8} {'haze':>6} " + " ".join(f"{c[:14]:>14}" for c in COLUMNS))
+    means: dict[tuple[float, float], dict[str, float]] = {}
     for budget in sorted(args.fit_seconds):
-        sel = [r for r in rows if r["budget_s"] == budget]
-        means[budget] = {k: float(np.mean([r[k] for r in sel])) for k in ("fit_s", "iterations", *COLUMNS)}
-        print(f"{budget:8.0f} " + " ".join(f"{means[budget][c]:14.2f}" for c in COLUMNS))
+        for haze in hazes:
+            sel = [r for r in rows if r["budget_s"] == budget and r["haze_opacity"] == haze]
+            keys = ("fit_s", "iterations", "render_occupancy", *COLUMNS)
+            means[budget, haze] = {k: float(np.mean([r[k] for r in sel])) for k in keys}
+            print(f"{budget:8.0f} {haze:6.3f} " + " ".join(f"{means[budget, haze][c]:14.2f}" for c in COLUMNS))
 
-    render_s = float("nan")
+    render_s: dict[float, float] = {}
     if not args.no_render_bench:
         grid = view_grid(11)
-        last_scene._baked = None  # time the bake of the dense render grids too
-        t0 = time.perf_counter()
-        out = last_scene.render_orthographic(grid)
-        render_s = time.perf_counter() - t0
-        print(f"\n121 orthographic views {grid[0].height}x{grid[0].width} with depth: {render_s:.1f} s "
-              f"({out.mask.mean():.2f} of pixels hit)")  # fmt: skip
-    longest = means[max(args.fit_seconds)]
+        for haze in hazes:
+            last_scene.haze_opacity, last_scene._baked = haze, None  # time the bake of the render grids too
+            t0 = time.perf_counter()
+            out = last_scene.render_orthographic(grid)
+            render_s[haze] = time.perf_counter() - t0
+            print(f"\n121 orthographic views {grid[0].height}x{grid[0].width} with depth, haze {haze:.3f}: "
+                  f"{render_s[haze]:.1f} s ({out.mask.mean():.2f} of pixels hit)")  # fmt: skip
+    longest = means[max(args.fit_seconds), default_haze]
     result = {
         "bench": "nerf",
         **{k: round(v, 3) for k, v in longest.items()},
-        "render_121_s": round(render_s, 2) if np.isfinite(render_s) else None,
+        "haze_opacity": default_haze,
+        "render_121_s": round(render_s[default_haze], 2) if default_haze in render_s else None,
         "scenes": args.scenes,
-        "curve": {str(b): {k: round(v, 2) for k, v in m.items()} for b, m in means.items()},
+        "curve": {str(b): {k: round(v, 2) for k, v in m.items()} for (b, h), m in means.items() if h == default_haze},
+        "haze": {
+            str(h): {
+                **{k: round(v, 3) for k, v in means[max(args.fit_seconds), h].items()},
+                "render_121_s": round(render_s[h], 2) if h in render_s else None,
+            }
+            for h in hazes
+        },
         "machine": {**machine(), "torch_threads": torch.get_num_threads(), "device": device},
     }
     print(json.dumps(result))

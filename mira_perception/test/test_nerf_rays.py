@@ -139,3 +139,33 @@ def test_orthographic_shift_moves_the_image_by_whole_pixels():
     assert a.std() > 0.05  # the image has content
     assert np.abs(b[:-dv, :-du] - a[dv:, du:]).max() < 2e-3
     assert np.abs(r.depth_m[1][:-dv, :-du] - r.depth_m[0][dv:, du:]).max() < 1e-4
+
+
+def _add_haze(field: RadianceField, haze_line: float) -> None:
+    """A faint, uniform haze above the slab (about 3.7 /m for haze_line 2)."""
+    with torch.no_grad():
+        k = torch.arange(field.density_lines[0].shape[2])
+        k_surface = round((SURFACE_Z_M - field.box.lo[2]) / 0.002)
+        field.density_lines[0][0, 0, :, 0] = torch.where(k <= k_surface, 40.0, haze_line)
+
+
+def test_haze_is_dropped_for_rendering_and_the_surface_kept():
+    # A fit keeps faint cells occupied (its pruning is relative to the mean opacity); rendering
+    # with haze_opacity must march only the opaque cells and show what a haze-free field shows.
+    hazy = _slab_field()
+    view = orthographic_view(np.deg2rad(15), 0.0, width=32, height=16, pixel_size_m=0.01, standoff_m=0.5)
+    clean = _scene(hazy).render_orthographic([view])  # before the haze is added
+    _add_haze(hazy, 2.0)
+    occ = OccupancyGrid(hazy.box, 0.008)
+    occ.update(hazy.density_on_grid, 0.001, 1e-4, relative=False)
+    assert occ.fraction == 1.0  # every hazy cell kept, as in a fit
+    kept = Scene(hazy, occ, step_per_voxel=0.5)
+    dropped = Scene(hazy, occ, step_per_voxel=0.5, haze_opacity=0.01)
+    with_haze, without = kept.render_orthographic([view]), dropped.render_orthographic([view])
+    assert kept.render_occupancy().fraction == 1.0
+    assert dropped.render_occupancy().fraction < 0.35  # the slab's cells (and the one above it)
+    assert occ.fraction == 1.0  # the fit's own grid is left as it was
+    # Haze inside the kept cells (just above the surface) stays: closer to the clean render, not equal.
+    tint_kept, tint_dropped = (float(np.abs(r.rgb - clean.rgb).mean()) for r in (with_haze, without))
+    assert tint_kept > 0.06 and tint_dropped < 0.5 * tint_kept, (tint_kept, tint_dropped)
+    assert without.mask.all() and np.abs(without.depth_m - clean.depth_m).max() < 0.004

@@ -5,6 +5,11 @@ a nearest-cell lookup in a dense grid runs at >100 M/s. Density is baked at a fi
 (2 mm: finer than the fitted 4 mm voxels, so the median depth, solved inside a step, keeps
 its accuracy) and set to zero outside occupied cells, so the march needs no occupancy query;
 colour at a coarser cell as 8-bit RGB. 0.6 x 1.0 x 0.32 m at 2 mm is 24 M cells (48 MB as float16).
+
+Haze: the fit prunes its occupancy grid relative to the mean opacity, so faint density the
+photometric loss never removed keeps 25-35 % of the box occupied, and every orthographic ray
+starts marching at the top of it. ``haze_opacity`` drops, for rendering only, the occupancy
+cells in which no render step is more opaque than that; their density is zeroed with them.
 """
 
 from __future__ import annotations
@@ -48,6 +53,20 @@ def _resample_mask(occupancy: OccupancyGrid, shape: tuple[int, int, int]) -> tor
     return F.interpolate(occ, size=shape, mode="nearest")[0, 0] > 0.5
 
 
+def _opaque_cells(
+    sigma: torch.Tensor,
+    fine_shape: tuple[int, int, int],
+    shape: tuple[int, int, int],
+    step_m: float | None,
+    opacity: float,
+) -> torch.Tensor:
+    """Cells of ``shape`` in which some fine cell is more opaque than ``opacity`` over one step."""
+    if step_m is None or not step_m > 0.0:
+        raise ValueError("haze removal needs the render step")
+    peak = F.adaptive_max_pool3d(sigma.view(1, 1, *fine_shape).float(), shape)[0, 0]
+    return (1.0 - torch.exp(-peak * step_m)) > opacity
+
+
 class BakedField:
     """Duck-types the parts of RadianceField that rendering uses: box, lo, density, color, background."""
 
@@ -57,6 +76,8 @@ class BakedField:
         occupancy: OccupancyGrid | None,
         density_cell_m: float = 0.002,
         color_cell_m: float = 0.004,
+        haze_opacity: float = 0.0,
+        step_m: float | None = None,
     ) -> None:
         self.box = field.box
         self.lo, self.hi = field.lo, field.hi
@@ -65,6 +86,11 @@ class BakedField:
         with torch.no_grad():
             self._dg = _DenseGrid(field.lo, field.hi, density_cell_m)
             sigma = field.density_on_grid(self._dg.shape).view(-1)
+            if occupancy is not None and haze_opacity > 0.0:
+                occupancy = occupancy.with_occupied(
+                    occupancy.occupied & _opaque_cells(sigma, self._dg.shape, occupancy.shape, step_m, haze_opacity)
+                )
+            self.occupancy = occupancy  # the cells rendering marches through
             if occupancy is not None:
                 sigma = sigma * _resample_mask(occupancy, self._dg.shape).view(-1)
             # float16 halves the memory; clamp first (its max is 65504), any step is opaque long before.

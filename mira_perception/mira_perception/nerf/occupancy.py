@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import torch
 import torch.nn.functional as F
 
@@ -103,6 +105,15 @@ class OccupancyGrid:
         self._seen_before, self._seen = self._seen, torch.zeros_like(self._seen)
         self.occupied = occupied
         self.bounds = self.occupied_bounds()
+
+    def with_occupied(self, occupied: torch.Tensor) -> OccupancyGrid:
+        """A grid over the same cells with another occupied mask (this one is left unchanged)."""
+        if tuple(occupied.shape) != self.shape:
+            raise ValueError(f"mask of shape {tuple(occupied.shape)} for a grid of {self.shape}")
+        grid = copy.copy(self)  # shares the read-only geometry tensors
+        grid.occupied = occupied.to(device=self.device, dtype=torch.bool)
+        grid.bounds = grid.occupied_bounds()
+        return grid
 
     def boundary_centres(self) -> torch.Tensor:
         """(N, 3) centres of occupied cells with an unoccupied 26-neighbour (or on the grid's edge).

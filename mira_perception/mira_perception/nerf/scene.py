@@ -35,7 +35,12 @@ class SceneRender:
 
 class Scene:
     def __init__(
-        self, field: RadianceField, occupancy: OccupancyGrid, step_per_voxel: float = 1.0, surface_opacity: float = 0.5
+        self,
+        field: RadianceField,
+        occupancy: OccupancyGrid,
+        step_per_voxel: float = 1.0,
+        surface_opacity: float = 0.5,
+        haze_opacity: float = 0.0,
     ) -> None:
         # Rendering marches one voxel per step by default: the median depth is solved inside
         # the crossing step, so a coarser step than training's costs little depth accuracy.
@@ -45,12 +50,18 @@ class Scene:
         if not 0.0 < surface_opacity < 1.0:
             raise ValueError(f"surface_opacity must be in (0, 1), got {surface_opacity}")
         self.surface_opacity = surface_opacity
+        self.haze_opacity = haze_opacity  # see baked.py: faint cells dropped for rendering
         self._baked: BakedField | None = None  # built on the first render (a few seconds on CPU)
 
     def baked(self) -> BakedField:
         if self._baked is None:
-            self._baked = BakedField(self.field, self.occupancy)
+            self._baked = BakedField(self.field, self.occupancy, haze_opacity=self.haze_opacity, step_m=self.step_m)
         return self._baked
+
+    def render_occupancy(self) -> OccupancyGrid:
+        """The occupancy rendering marches through: the fit's, less the haze (``haze_opacity``)."""
+        occupancy = self.baked().occupancy
+        return self.occupancy if occupancy is None else occupancy
 
     @property
     def device(self) -> torch.device:
@@ -78,7 +89,7 @@ class Scene:
             return SceneRender(np.zeros((0, height, width, 3), np.float32), e, e.astype(bool), e)
         rays = RayBundle.cat(bundles).to(self.device)
         if intervals is None:
-            t0, t1 = box_intervals(rays, self.occupancy, self.field)
+            t0, t1 = box_intervals(rays, self.render_occupancy(), self.field)
         else:
             t0, t1 = torch.cat([a for a, _ in intervals]), torch.cat([b for _, b in intervals])
         step = step_m or self.step_m
@@ -113,8 +124,9 @@ class Scene:
         if len(sizes) > 1:
             raise ValueError(f"views must share one image size, got {sorted(sizes)}")
         h, w = sizes.pop() if sizes else (0, 0)
-        cells = self.occupancy.boundary_centres()
-        intervals = [orthographic_intervals(self.occupancy, vw, cells) for vw in views]
+        occupancy = self.render_occupancy()
+        cells = occupancy.boundary_centres()
+        intervals = [orthographic_intervals(occupancy, vw, cells) for vw in views]
         return self._render([orthographic_rays(vw) for vw in views], intervals, h, w, depth, chunk, step_m)
 
     def render_perspective(

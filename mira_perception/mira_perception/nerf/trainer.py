@@ -36,6 +36,7 @@ class FitConfig:
     voxel_schedule: tuple[tuple[float, float], ...] = ((0.0, 0.016), (0.15, 0.008), (0.4, 0.004))
     step_per_voxel: float = 0.5  # ray-marching step as a fraction of the current voxel size
     render_step_per_voxel: float = 1.0  # the fitted Scene's default step
+    render_haze_opacity: float = 0.0  # the fitted Scene's haze_opacity (baked.py)
     lr_grid: float = 0.04
     lr_basis: float = 0.005
     adam_eps: float = 1e-15  # tiny density gradients stall at 1e-8 (NERF_CPU_NOTES)
@@ -216,4 +217,12 @@ def fit_scene(
         history=history,
     )
     field_model.eval()
-    return Scene(field_model, occupancy, step_per_voxel=config.render_step_per_voxel), stats
+    return (
+        Scene(
+            field_model,
+            occupancy,
+            step_per_voxel=config.render_step_per_voxel,
+            haze_opacity=config.render_haze_opacity,
+        ),
+        stats,
+    )
