@@ -38,6 +38,7 @@ class NerfNode(Node):
         self.max_scenes = p("max_scenes", 3).value
         self.max_render_pixels = p("max_render_pixels", 20_000_000).value
         self.depth_estimator = p("depth_estimator", "median").value
+        self.render_haze_opacity = p("render_haze_opacity", FitConfig().render_haze_opacity).value
         device = p("device", "auto").value
         self.device = None if device == "auto" else device
         self.scenes: OrderedDict[str, Scene] = OrderedDict()
@@ -91,6 +92,7 @@ class NerfNode(Node):
                 device=self.device,
                 time_budget_s=goal.time_budget_s or self.time_budget_s,
                 max_iterations=goal.max_iterations or self.max_iterations,
+                render_haze_opacity=float(self.render_haze_opacity),
             )
 
             def progress(iteration: int, loss: float, psnr_db: float, elapsed_s: float) -> None:

@@ -46,6 +46,9 @@ nerf_node:
     max_scenes: 3                # most recent fitted scenes kept for /mira/render_views
     max_render_pixels: 20000000  # refuse bigger render requests (121 views of 160x320 are 6.2 M)
     depth_estimator: median      # median (weight crosses 0.5) | expected (termination)
+    # Renders skip occupancy cells no step of which is more opaque than this (faint haze the fit
+    # left; 0: off). bench/nerf.py --haze-opacity measures what it costs and gains.
+    render_haze_opacity: 0.0
     device: auto                 # auto (CUDA when present) | cpu | cuda
 
 executor_node:
