@@ -131,3 +131,28 @@ def test_queries_answer_refuse_bad_requests_and_keep_serving(client_node, scene_
         assert group["policy_node"].running()
     finally:
         group.stop()
+
+
+def test_a_checkpoint_trained_on_perspective_views_is_served_with_perspective_renders(client_node, scene_id, tmp_path):
+    # The paper's ablation: run.json records the demonstrations' projection and the node renders
+    # its grid the same way (parameter projection: auto), through the NeRF's pinhole renderer.
+    torch.manual_seed(0)
+    agent = MiraAgent(SMALL)
+    save_checkpoint(tmp_path / "last.pt", agent, torch.optim.Adam(agent.parameters()), 0, np.random.default_rng(0))
+    write_run_info(tmp_path, {"command": "random init (test)", "projection": "perspective"}, SMALL)
+    group = start_graph([policy_spec(checkpoint=str(tmp_path / "last.pt"), **VIEWS)])
+    try:
+        pick = call(client_node, QueryPick, "/mira/query_pick", QueryPick.Request(scene_id=scene_id), 120.0)
+        assert pick.success, pick.message
+        assert "perspective" in group["policy_node"].output
+        T_pick = transform_from_msg(pick.pick_pose)
+        assert np.isfinite(T_pick).all() and -0.03 < T_pick[2, 3] < 0.3  # on a rendered surface
+        bad = policy_spec(checkpoint=str(tmp_path / "last.pt"), projection="fisheye", **VIEWS)
+    finally:
+        group.stop()
+    group = start_graph([bad])
+    try:
+        refused = call(client_node, QueryPick, "/mira/query_pick", QueryPick.Request(scene_id=scene_id), 30.0)
+        assert not refused.success and "fisheye" in refused.message
+    finally:
+        group.stop()

@@ -6,7 +6,7 @@ import torch
 
 from mira_common.camera import CameraIntrinsics
 from mira_common.frames import look_at_rotation, make_transform
-from mira_common.views import orthographic_view
+from mira_common.views import orthographic_view, perspective_view
 from mira_perception.nerf import Box, FieldConfig, OccupancyGrid, RadianceField, Scene
 from mira_perception.nerf.rays import RayBundle, intersect_box, orthographic_rays, perspective_rays
 
@@ -169,3 +169,25 @@ def test_haze_is_dropped_for_rendering_and_the_surface_kept():
     tint_kept, tint_dropped = (float(np.abs(r.rgb - clean.rgb).mean()) for r in (with_haze, without))
     assert tint_kept > 0.06 and tint_dropped < 0.5 * tint_kept, (tint_kept, tint_dropped)
     assert without.mask.all() and np.abs(without.depth_m - clean.depth_m).max() < 0.004
+
+
+def test_a_perspective_view_unprojects_the_nerf_perspective_depth_onto_the_surface():
+    # The perspective ablation renders PerspectiveViews through the NeRF's pinhole renderer and
+    # turns (pixel, depth) back into points with the view's own geometry: the two must agree.
+    scene = _scene(_slab_field())
+    view = perspective_view(np.deg2rad(20), np.deg2rad(-15), width=40, height=20, pixel_size_m=0.01, standoff_m=0.5)
+    k = CameraIntrinsics(view.width, view.height, view.fx, view.fx, view.cx, view.cy)
+    r = scene.render_perspective(view.T_base_view, k, near_m=0.05, far_m=1.0)
+    assert r.mask.all()
+    for v, u in [(0, 0), (10, 20), (19, 39), (5, 33)]:
+        point = view.pixel_to_point(u, v, float(r.depth_m[0, v, u]))
+        assert point[2] == pytest.approx(SURFACE_Z_M + 0.001, abs=0.0015)  # on the slab's surface
+        assert view.point_to_pixel(point)[:2] == pytest.approx((u, v), abs=1e-6)
+    # Framed like the orthographic view of the same pose: the workspace centre sits mid-image
+    # and a pixel there spans pixel_size_m at the standoff.
+    centre = view.point_to_pixel(np.array([0.5, 0.0, 0.0]))
+    assert centre == pytest.approx((view.cx, view.cy, 0.5))
+    ortho = orthographic_view(np.deg2rad(20), np.deg2rad(-15), width=40, height=20, pixel_size_m=0.01, standoff_m=0.5)
+    assert np.allclose(view.T_base_view, ortho.T_base_view)
+    step = view.pixel_to_point(view.cx + 1, view.cy, 0.5) - view.pixel_to_point(view.cx, view.cy, 0.5)
+    assert np.linalg.norm(step) == pytest.approx(0.01)

@@ -17,7 +17,7 @@ import torch
 from torch import nn
 
 from mira_common.frames import make_transform, rotation_z
-from mira_common.views import OrthographicView
+from mira_common.views import View
 from mira_policy.inputs import InputConfig, view_inputs
 from mira_policy.models.fcn import parameter_count
 from mira_policy.models.pick import PickConfig, PickNet
@@ -56,13 +56,13 @@ class PickPlaceAction:
     timings_s: dict[str, float]
 
 
-def pixel_to_pose(view: OrthographicView, u: float, v: float, depth_m: float, angle_rad: float = 0.0) -> np.ndarray:
+def pixel_to_pose(view: View, u: float, v: float, depth_m: float, angle_rad: float = 0.0) -> np.ndarray:
     """Tool pose at the surface point seen at (u, v), approaching along the view ray, turned about it."""
     R = view.T_base_view[:3, :3] @ rotation_z(angle_rad)
     return make_transform(R, view.pixel_to_point(u, v, depth_m))
 
 
-def pose_to_pixel(view: OrthographicView, T_base_tool: np.ndarray) -> tuple[float, float, float, float]:
+def pose_to_pixel(view: View, T_base_tool: np.ndarray) -> tuple[float, float, float, float]:
     """(u, v, depth_m, angle_rad) of a tool pose in a view; the tool z should match the view ray."""
     u, v, depth = view.point_to_pixel(T_base_tool[:3, 3])
     R_view_tool = view.T_base_view[:3, :3].T @ T_base_tool[:3, :3]
@@ -98,12 +98,12 @@ class MiraAgent(nn.Module):
         return torch.cat(outs)
 
     @torch.inference_mode()
-    def act(self, rgb: np.ndarray, depth_m: np.ndarray, views: Sequence[OrthographicView]) -> PickPlaceAction:
+    def act(self, rgb: np.ndarray, depth_m: np.ndarray, views: Sequence[View]) -> PickPlaceAction:
         """(V, H, W, 3) RGB in [0, 1], (V, H, W) depth in metres, the V views they were rendered from."""
         return self.act_on_inputs(view_inputs(rgb, depth_m, views, self.config.inputs), depth_m, views)
 
     @torch.inference_mode()
-    def act_on_inputs(self, x: torch.Tensor, depth_m: np.ndarray, views: Sequence[OrthographicView]) -> PickPlaceAction:
+    def act_on_inputs(self, x: torch.Tensor, depth_m: np.ndarray, views: Sequence[View]) -> PickPlaceAction:
         was_training = self.training
         self.eval()
         if self.config.channels_last:

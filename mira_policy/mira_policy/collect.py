@@ -60,7 +60,14 @@ class DemoCollector(Node):
         self.render_client = self.create_client(RenderViews, "/mira/render_views")
 
     def collect(
-        self, task: str, distribution: str, seed: int, fit_seconds: float, n_negatives: int, grid_k: int
+        self,
+        task: str,
+        distribution: str,
+        seed: int,
+        fit_seconds: float,
+        n_negatives: int,
+        grid_k: int,
+        projection: str = "orthographic",
     ) -> StoredEpisode:
         times: dict[str, float] = {}
         t = time.monotonic()
@@ -83,11 +90,11 @@ class DemoCollector(Node):
         if not oracle.success:
             raise EpisodeError(f"oracle refused: {oracle.message}")
         T_pick, T_place = transform_from_msg(oracle.pick_pose), transform_from_msg(oracle.place_pose)
-        labels = demonstration_labels(T_pick, T_place)
+        labels = demonstration_labels(T_pick, T_place, projection=projection)
         if not labels.in_view():
             raise UnusableSeed(f"label pixels outside the aligned views: pick {labels.pick}, place {labels.place}")
         rng = np.random.default_rng(seed)
-        grid = view_grid(k=grid_k)
+        grid = view_grid(k=grid_k, projection=projection)
         negatives = [grid[int(i)] for i in rng.choice(len(grid), size=min(n_negatives, len(grid)), replace=False)]
         views = [labels.pick_view, labels.place_view, *negatives]
         response = call_service(self.render_client, render_request(fit.scene_id, views), 600.0)
@@ -144,6 +151,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fit-seconds", type=float, default=0.0, help="NeRF fit budget (0: the node's default)")
     parser.add_argument("--negatives", type=int, default=8, help="random grid views rendered for negatives")
     parser.add_argument("--grid-k", type=int, default=11, help="grid the negative views are drawn from")
+    parser.add_argument(
+        "--projection",
+        default="orthographic",
+        choices=("orthographic", "perspective"),
+        help="views to render (perspective: the paper's ablation)",
+    )
     parser.add_argument("--max-tries", type=int, default=0, help="seeds to try at most (0: 2 x episodes + 5)")
     args = parser.parse_args(args_in)
     out: Path = args.out
@@ -167,7 +180,13 @@ def main(argv: list[str] | None = None) -> int:
                 t0 = time.monotonic()
                 try:
                     episode = node.collect(
-                        args.task, args.distribution, seed, args.fit_seconds, args.negatives, args.grid_k
+                        args.task,
+                        args.distribution,
+                        seed,
+                        args.fit_seconds,
+                        args.negatives,
+                        args.grid_k,
+                        args.projection,
                     )
                 except UnusableSeed as exc:
                     print(f"seed {seed}: unusable, recorded in skipped.jsonl - {exc}", flush=True)

@@ -17,7 +17,7 @@ from typing import Protocol
 import numpy as np
 import torch
 
-from mira_common.views import OrthographicView
+from mira_common.views import View
 from mira_policy.augment import draw_pick_offset, draw_rotation, offset_place_pixel, rotate_images, rotate_pixel
 from mira_policy.inputs import InputConfig, view_inputs
 
@@ -34,7 +34,7 @@ class PixelLabel:
 class Demonstration:
     rgb: np.ndarray  # (V, H, W, 3) in [0, 1]
     depth_m: np.ndarray  # (V, H, W), along each view's rays from its plane
-    views: Sequence[OrthographicView]
+    views: Sequence[View]
     pick: PixelLabel
     place: PixelLabel
 
@@ -106,7 +106,7 @@ class DemoDataset:
         self.input_config = input_config if input_config is not None else InputConfig()
         self._inputs: dict[int, torch.Tensor] = {}
         # labels and views of each demonstration, kept so a step does not reload its images
-        self._meta: dict[int, tuple[Sequence[OrthographicView], PixelLabel, PixelLabel]] = {}
+        self._meta: dict[int, tuple[Sequence[View], PixelLabel, PixelLabel]] = {}
         self.hard_views: dict[int, tuple[tuple[int, ...], tuple[int, ...]]] = {}  # index -> (pick, place)
 
     def __len__(self) -> int:
@@ -119,7 +119,7 @@ class DemoDataset:
             self._meta[index] = (list(demo.views), demo.pick, demo.place)
         return self._inputs[index]
 
-    def views(self, index: int) -> Sequence[OrthographicView]:
+    def views(self, index: int) -> Sequence[View]:
         self.inputs(index)
         return self._meta[index][0]
 

@@ -10,7 +10,8 @@ Layout of ``<root>/seed_000042/`` (``episode_name(seed)``)::
     views/view_000.npy  rendered depth, float32 metres along the view's rays (NaN: no surface)
 
 ``episode.json`` fields: ``views`` is a list of ``{role, rgb, depth, T_base_view (4x4 row-major),
-width, height, pixel_size_m, near_m, far_m, roll_rad, pitch_rad}`` with role ``pick`` (the view
+width, height, pixel_size_m, near_m, far_m, roll_rad, pitch_rad}`` (perspective views, the
+ablation, add ``projection: perspective`` and ``focal_px``; depth is then camera z) with role ``pick`` (the view
 aligned with the pick tip), ``place`` (aligned with the place tip for that pick) or ``negative``;
 ``labels.pick`` / ``labels.place`` are ``{view_index, u, v, depth_m, angle_rad}`` with continuous
 pixel coordinates (column u, row v; the integer label is the nearest pixel); ``labels`` also keeps
@@ -35,7 +36,7 @@ import cv2
 import numpy as np
 
 from mira_common.capture_set import CaptureSet
-from mira_common.views import OrthographicView
+from mira_common.views import OrthographicView, PerspectiveView, View
 from mira_policy.agent import rotation_bin
 from mira_policy.dataset import Demonstration, PixelLabel
 from mira_policy.seeds import training_seed
@@ -68,7 +69,7 @@ class StoredEpisode:
     task: str
     distribution: str
     seed: int
-    views: Sequence[OrthographicView]
+    views: Sequence[View]
     roles: Sequence[str]
     rgb: np.ndarray  # (V, H, W, 3) uint8
     depth_m: np.ndarray  # (V, H, W) float32
@@ -110,8 +111,9 @@ def surface_offset_m(depth_m: np.ndarray, label: ViewLabel, kind: str) -> float:
     return reference_depth_m(depth_m[label.view_index], u, v, kind) - label.depth_m
 
 
-def _view_entry(view: OrthographicView, role: str, index: int) -> dict:
-    return {
+def _view_entry(view: View, role: str, index: int) -> dict:
+    extra = {"projection": "perspective", "focal_px": view.focal_px} if view.projection == "perspective" else {}
+    return extra | {
         "role": role,
         "rgb": f"views/view_{index:03d}.png",
         "depth": f"views/view_{index:03d}.npy",
@@ -189,18 +191,20 @@ def load_episode(directory: Path | str, with_capture: bool = False) -> StoredEpi
         raise ValueError(f"{directory}: unsupported episode format {meta.get('format_version')}")
     views, roles, rgb, depth = [], [], [], []
     for entry in meta["views"]:
-        views.append(
-            OrthographicView(
-                T_base_view=np.array(entry["T_base_view"], dtype=float),
-                width=int(entry["width"]),
-                height=int(entry["height"]),
-                pixel_size_m=float(entry["pixel_size_m"]),
-                near_m=float(entry["near_m"]),
-                far_m=float(entry["far_m"]),
-                roll_rad=float(entry["roll_rad"]),
-                pitch_rad=float(entry["pitch_rad"]),
-            )
-        )
+        common = {
+            "T_base_view": np.array(entry["T_base_view"], dtype=float),
+            "width": int(entry["width"]),
+            "height": int(entry["height"]),
+            "pixel_size_m": float(entry["pixel_size_m"]),
+            "near_m": float(entry["near_m"]),
+            "far_m": float(entry["far_m"]),
+            "roll_rad": float(entry["roll_rad"]),
+            "pitch_rad": float(entry["pitch_rad"]),
+        }
+        if entry.get("projection", "orthographic") == "perspective":
+            views.append(PerspectiveView(focal_px=float(entry["focal_px"]), **common))
+        else:
+            views.append(OrthographicView(**common))
         roles.append(entry["role"])
         bgr = cv2.imread(str(directory / entry["rgb"]), cv2.IMREAD_COLOR)
         if bgr is None:

@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 import torch
 
-from mira_common.views import OrthographicView
+from mira_common.views import View
 from mira_policy.agent import MiraAgent, PickChoice, pixel_to_pose
 from mira_policy.checkpoints import load_agent, read_run_info
 from mira_policy.inputs import view_inputs
@@ -36,7 +36,7 @@ from mira_policy.surface_depth import reference_depth_m
 class PreparedViews:
     rgb: np.ndarray  # (V, H, W, 3) uint8
     depth_m: np.ndarray  # (V, H, W) float32
-    views: Sequence[OrthographicView]
+    views: Sequence[View]
     x: torch.Tensor  # (V, C, H, W) network inputs (mira_policy.inputs)
 
     @property
@@ -105,7 +105,7 @@ class Policy:
     def n_rotations(self) -> int:
         return self.agent.config.transport.n_rotations
 
-    def prepare(self, rgb: np.ndarray, depth_m: np.ndarray, views: Sequence[OrthographicView]) -> PreparedViews:
+    def prepare(self, rgb: np.ndarray, depth_m: np.ndarray, views: Sequence[View]) -> PreparedViews:
         x = view_inputs(rgb.astype(np.float32) / 255.0, depth_m, views, self.agent.config.inputs)
         return PreparedViews(rgb, depth_m.astype(np.float32), list(views), x)
 

@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 
 from mira_common.cell_geometry import DEFAULT_WORKSPACE
-from mira_common.views import OrthographicView
+from mira_common.views import View
 
 
 @dataclass(frozen=True)
@@ -37,7 +37,7 @@ class InputConfig:
         return 5 if self.slope_channel else 4
 
 
-def center_depth_m(view: OrthographicView, center_base: Sequence[float]) -> float:
+def center_depth_m(view: View, center_base: Sequence[float]) -> float:
     return float(view.point_to_pixel(np.asarray(center_base, dtype=float))[2])
 
 
@@ -53,7 +53,7 @@ def depth_slope(depth_m: torch.Tensor, pixel_size_m: torch.Tensor, smooth_px: in
 
 
 def view_inputs(
-    rgb: np.ndarray, depth_m: np.ndarray, views: Sequence[OrthographicView], config: InputConfig = InputConfig()
+    rgb: np.ndarray, depth_m: np.ndarray, views: Sequence[View], config: InputConfig = InputConfig()
 ) -> torch.Tensor:
     """(V, H, W, 3) RGB in [0, 1] and (V, H, W) depth in metres -> (V, C, H, W) float32 inputs."""
     rgb = np.asarray(rgb, dtype=np.float32)

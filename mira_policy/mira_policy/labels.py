@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mira_common.frames import make_transform, rotation_z
-from mira_common.views import OrthographicView, orthographic_view
+from mira_common.views import View, make_view
 from mira_policy.agent import pose_to_pixel, rotation_bin
 
 
@@ -34,10 +34,10 @@ def roll_pitch_of_direction(direction_base: np.ndarray) -> tuple[float, float]:
     return roll, pitch
 
 
-def aligned_view(T_base_tip: np.ndarray, **view_kwargs) -> OrthographicView:
-    """The orthographic view looking along the tip's z axis (grid convention, see the module doc)."""
+def aligned_view(T_base_tip: np.ndarray, projection: str = "orthographic", **view_kwargs) -> View:
+    """The view looking along the tip's z axis (grid convention, see the module doc)."""
     roll, pitch = roll_pitch_of_direction(T_base_tip[:3, 2])
-    return orthographic_view(roll, pitch, **view_kwargs)
+    return make_view(projection, roll, pitch, **view_kwargs)
 
 
 @dataclass(frozen=True)
@@ -53,8 +53,8 @@ class PoseLabel:
 
 @dataclass(frozen=True)
 class DemonstrationLabels:
-    pick_view: OrthographicView
-    place_view: OrthographicView
+    pick_view: View
+    place_view: View
     pick: PoseLabel  # of T_base_tip_pick (angle 0: the view is aligned with it)
     place: PoseLabel  # of T_place_for_pick
     theta_pick_rad: float  # the oracle pick's in-plane yaw, dropped (the cup is round)
@@ -74,15 +74,15 @@ class DemonstrationLabels:
 
 
 def demonstration_labels(
-    T_base_tip_pick: np.ndarray, T_base_tip_place: np.ndarray, **view_kwargs
+    T_base_tip_pick: np.ndarray, T_base_tip_place: np.ndarray, projection: str = "orthographic", **view_kwargs
 ) -> DemonstrationLabels:
     """Aligned views and label pixels of one oracle pick-and-place (tip poses, z into the surface)."""
-    pick_view = aligned_view(T_base_tip_pick, **view_kwargs)
+    pick_view = aligned_view(T_base_tip_pick, projection, **view_kwargs)
     u, v, depth, theta = pose_to_pixel(pick_view, T_base_tip_pick)
     turn = make_transform(rotation_z(-theta), np.zeros(3))
     T_pick = T_base_tip_pick @ turn
     T_place = T_base_tip_place @ turn
-    place_view = aligned_view(T_place, **view_kwargs)
+    place_view = aligned_view(T_place, projection, **view_kwargs)
     pu, pv, pdepth, angle = pose_to_pixel(place_view, T_place)
     return DemonstrationLabels(
         pick_view=pick_view,

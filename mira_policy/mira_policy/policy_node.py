@@ -23,9 +23,9 @@ from mira_common.node_runner import run_node
 from mira_common.request_errors import unexpected_failure
 from mira_common.ros_conversions import pose_to_msg, rgb_to_msg
 from mira_common.service_call import ServiceError, call_service
-from mira_common.views import OrthographicView, view_grid
+from mira_common.views import PROJECTIONS, View, view_grid
 from mira_interfaces.srv import QueryPick, QueryPlace, RenderViews
-from mira_policy.checkpoints import resolve_checkpoint
+from mira_policy.checkpoints import read_run_info, resolve_checkpoint
 from mira_policy.inference import Policy, PolicyAnswer, PreparedViews, heat_map
 from mira_policy.ros_views import render_arrays, render_request
 
@@ -47,6 +47,8 @@ class PolicyNode(Node):
         self.view_height = int(p("view_height", 160).value)
         self.pixel_size_m = float(p("pixel_size_m", 0.003125).value)
         self.max_tilt_rad = float(p("max_tilt_rad", math.pi / 4).value)
+        # auto: the projection the checkpoint's demonstrations were rendered with (run.json)
+        self.projection = str(p("projection", "auto").value)
         self.render_timeout_s = float(p("render_timeout_s", 600.0).value)
         self.cache_size = int(p("cache_size", 2).value)
         p("confidence_floor", 0.0)
@@ -58,6 +60,13 @@ class PolicyNode(Node):
             except (OSError, RuntimeError, KeyError, ValueError) as exc:
                 self.load_error = f"checkpoint {self.checkpoint!r} could not be loaded: {exc}"
                 self.get_logger().error(self.load_error)
+        if self.projection == "auto":
+            info = (read_run_info(self.checkpoint) if self.checkpoint else None) or {}
+            self.projection = str(info.get("projection", "orthographic"))
+        if self.projection not in PROJECTIONS:
+            self.load_error = f"projection must be auto or one of {sorted(PROJECTIONS)}, got {self.projection!r}"
+            self.get_logger().error(self.load_error)
+            self.policy = None
         self.cache: OrderedDict[tuple[str, int], PreparedViews] = OrderedDict()
         self.cache_lock = threading.Lock()
         self.render_client = self.create_client(
@@ -67,7 +76,7 @@ class PolicyNode(Node):
         self.create_service(QueryPick, "/mira/query_pick", self.on_query_pick, callback_group=queries)
         self.create_service(QueryPlace, "/mira/query_place", self.on_query_place, callback_group=queries)
         model = f"model step {self.policy.step} from {self.checkpoint}" if self.policy else "NO MODEL"
-        self.get_logger().info(f"policy node ready: {model}, grid {self.grid_k}x{self.grid_k}")
+        self.get_logger().info(f"policy node ready: {model}, grid {self.grid_k}x{self.grid_k} {self.projection}")
 
     def _torch_device(self) -> str:
         import torch
@@ -81,10 +90,11 @@ class PolicyNode(Node):
         return float(self.get_parameter("confidence_floor").value)
 
     # -- views -------------------------------------------------------------------------------
-    def grid(self, k: int) -> list[OrthographicView]:
+    def grid(self, k: int) -> list[View]:
         return view_grid(
             k=k,
             max_tilt_rad=self.max_tilt_rad,
+            projection=self.projection,
             width=self.view_width,
             height=self.view_height,
             pixel_size_m=self.pixel_size_m,

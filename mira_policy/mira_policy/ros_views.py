@@ -1,4 +1,4 @@
-"""ROS side of rendered views: a RenderViews request for orthographic views and its answer as arrays.
+"""ROS side of rendered views: a RenderViews request for views (orthographic or perspective) and its answer as arrays.
 
 Shared by the policy node and the demonstration collector (both are rclpy clients of /mira/render_views).
 """
@@ -10,32 +10,33 @@ from collections.abc import Sequence
 import numpy as np
 
 from mira_common.ros_conversions import image_from_msg, pose_to_msg
-from mira_common.views import OrthographicView
+from mira_common.views import View
 from mira_interfaces.srv import RenderViews
 
 
-def render_request(scene_id: str, views: Sequence[OrthographicView]) -> RenderViews.Request:
-    """One request for views that share size, pixel size and depth range (those of the first)."""
+def _shared(view: View) -> tuple:
+    return (view.projection, view.width, view.height, view.pixel_size_m, view.fx, view.near_m, view.far_m)
+
+
+def render_request(scene_id: str, views: Sequence[View]) -> RenderViews.Request:
+    """One request for views that share projection, size, pixel size (or focal length) and depth range."""
     first = views[0]
-    for view in views:
-        if (view.width, view.height, view.pixel_size_m, view.near_m, view.far_m) != (
-            first.width,
-            first.height,
-            first.pixel_size_m,
-            first.near_m,
-            first.far_m,
-        ):
-            raise ValueError("views of one render request must share size, pixel size and depth range")
-    return RenderViews.Request(
+    if any(_shared(view) != _shared(first) for view in views):
+        raise ValueError("views of one render request must share projection, size, pixel size and depth range")
+    request = RenderViews.Request(
         scene_id=scene_id,
         view_poses=[pose_to_msg(view.T_base_view) for view in views],
-        projection="orthographic",
+        projection=first.projection,
         width=first.width,
         height=first.height,
         pixel_size_m=first.pixel_size_m,
         near_m=first.near_m,
         far_m=first.far_m,
     )
+    if first.projection == "perspective":
+        request.fx = request.fy = float(first.fx)
+        request.cx, request.cy = float(first.cx), float(first.cy)
+    return request
 
 
 def render_arrays(response: RenderViews.Response, n_views: int) -> tuple[np.ndarray, np.ndarray]:

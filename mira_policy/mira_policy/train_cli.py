@@ -103,10 +103,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"train: {args.out} was trained on other episodes {previous.get('episode_seeds')}", file=sys.stderr)
         return 1
     offsets = {"pick": [], "place": []}
+    projections = set()
     for path in source.paths:
         episode = load_episode(path)
+        projections.update(view.projection for view in episode.views)
         offsets["pick"].append(surface_offset_m(episode.depth_m, episode.pick, "pick"))
         offsets["place"].append(surface_offset_m(episode.depth_m, episode.place, "place"))
+    if len(projections) != 1:
+        print(f"train: episodes mix projections {sorted(projections)}", file=sys.stderr)
+        return 1
     info = {
         "command": "train " + shlex.join(argv),
         "seed": args.seed,
@@ -125,6 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         "hard_mining_every": args.hard_mining_every if args.hard_negatives else 0,
         "near_positive_deg": args.near_positive_deg,
         "pick_offset_px": args.pick_offset_px,
+        "projection": projections.pop(),  # of the demonstrations' views; the policy node renders the same
         "device": str(resolve_device(args.device)),
         # Median rendered surface beyond the demonstrated tip at the label pixels: the policy moves its
         # poses back by these along the rays (render depth bias at picks; goal surface below the

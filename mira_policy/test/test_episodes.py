@@ -8,7 +8,7 @@ import pytest
 import mira_policy.episodes as episodes
 from mira_common.camera import CameraIntrinsics
 from mira_common.capture_set import CaptureSet
-from mira_common.views import orthographic_view
+from mira_common.views import orthographic_view, perspective_view
 from mira_policy.agent import rotation_bin
 from mira_policy.episodes import (
     EpisodeDirectory,
@@ -81,6 +81,18 @@ def test_round_trip_keeps_views_labels_capture_and_gives_demonstrations(tmp_path
     assert (demo.place.view_index, demo.place.u, demo.place.v) == (1, 20, 3)
     assert demo.place.rotation_bin == rotation_bin(1.3, 36) == 7
     assert demo.rgb.dtype == np.float32 and demo.rgb.max() <= 1.0
+
+
+def test_perspective_views_of_the_ablation_round_trip(tmp_path):
+    original = tiny_episode(6)
+    original.views = [perspective_view(r, p, width=32, height=16, pixel_size_m=0.03) for r, p in ((0, 0), (0.3, -0.2))]
+    original.views.append(orthographic_view(0.1, 0.1, width=32, height=16, pixel_size_m=0.03))
+    loaded = load_episode(write_episode(tmp_path, original))
+    assert [v.projection for v in loaded.views] == ["perspective", "perspective", "orthographic"]
+    for a, b in zip(loaded.views, original.views):
+        assert type(a) is type(b) and np.allclose(a.T_base_view, b.T_base_view) and a.fx == pytest.approx(b.fx)
+    point = np.array([0.55, -0.1, 0.03])
+    assert loaded.views[1].point_to_pixel(point) == pytest.approx(original.views[1].point_to_pixel(point))
 
 
 def test_existing_episode_is_not_overwritten(tmp_path):

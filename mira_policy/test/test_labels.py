@@ -88,3 +88,18 @@ def test_pick_offset_moves_the_place_as_the_part_held_off_centre_would(du, dv):
     expected = offset_place_pixel((labels.place.u, labels.place.v), (du, dv), labels.place.angle_rad)
     assert moved_place[:2] == pytest.approx(expected, abs=1e-9)
     assert abs(labels.place.angle_rad) > 0.3  # a turn the sign of which matters
+
+
+def test_perspective_labels_reproduce_the_tip_poses_through_the_agents_conversion():
+    # The perspective-view ablation: same labels, pinhole views at the aligned poses.
+    T_pick = tip_pose(0.3, -0.1, 0.9, (0.5, 0.1, 0.05))
+    T_place = tip_pose(-0.2, 0.25, -1.4, (0.45, -0.2, 0.07))
+    labels = demonstration_labels(T_pick, T_place, projection="perspective")
+    assert labels.pick_view.projection == labels.place_view.projection == "perspective"
+    assert np.allclose(labels.pick_view.direction, T_pick[:3, 2], atol=1e-12)
+    p, q = labels.pick, labels.place
+    assert np.allclose(pixel_to_pose(labels.pick_view, p.u, p.v, p.depth_m, 0.0), labels.T_base_tip_pick, atol=1e-9)
+    T = pixel_to_pose(labels.place_view, q.u, q.v, q.depth_m, q.angle_rad)
+    assert np.allclose(T, labels.T_base_tip_place, atol=1e-9)
+    ortho = demonstration_labels(T_pick, T_place)
+    assert (p.u, p.v) != pytest.approx((ortho.pick.u, ortho.pick.v))  # a different image of the same pose

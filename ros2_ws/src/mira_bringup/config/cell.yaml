@@ -78,6 +78,7 @@ policy_node:
     checkpoint: checkpoints/block-insertion-10demos/last.pt
     device: cpu                  # cpu | cuda | auto (CUDA when present)
     grid_k: 11                   # default k x k roll/pitch grid of orthographic views (121 views)
+    projection: auto             # auto (the checkpoint's demonstrations') | orthographic | perspective (ablation)
     max_tilt_rad: 0.7853981634   # grid spans roll and pitch in [-max, max] around top-down
     view_width: 320              # rendered view size and resolution (the training views')
     view_height: 160

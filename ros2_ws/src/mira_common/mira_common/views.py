@@ -1,10 +1,16 @@
-"""Virtual orthographic views: what a rendered view is, for the NeRF and the policy alike.
+"""Virtual views: what a rendered view is, for the NeRF and the policy alike.
 
 An orthographic view casts parallel rays (the paper's orthographic ray casting):
 origin ``o = t + R [(u - cx) / fx, (v - cy) / fy, 0]``, direction ``d = R [0, 0, 1]``, with
 ``fx = fy = 1 / pixel_size_m`` and ``(R, t) = T_base_view``. Depth is measured along ``d``
 from the view plane through ``t``; ``near_m``/``far_m`` bound it (so the arm above the
 workspace can be cut away).
+
+A perspective view (the paper's ablation "perspective views instead of orthographic") is a
+pinhole camera at the same pose: rays from ``t`` through ``R [(u - cx) / f, (v - cy) / f, 1]``,
+depth the camera-frame z (the NeRF's perspective depth), so in both kinds a pixel's depth is its
+point's coordinate along the view axis. Its focal length makes a pixel cover ``pixel_size_m``
+at the standoff, so both kinds frame the workspace alike.
 """
 
 from __future__ import annotations
@@ -22,6 +28,8 @@ R_BASE_TOPDOWN = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 @dataclass(frozen=True)
 class OrthographicView:
+    projection = "orthographic"
+
     T_base_view: np.ndarray  # 4x4; column 2 of the rotation is the ray direction
     width: int = 320
     height: int = 160
@@ -60,6 +68,52 @@ class OrthographicView:
         return p[0] / self.pixel_size_m + self.cx, p[1] / self.pixel_size_m + self.cy, p[2]
 
 
+@dataclass(frozen=True)
+class PerspectiveView:
+    projection = "perspective"
+
+    T_base_view: np.ndarray  # 4x4 camera pose (optical frame: x along u, y along v, z forward)
+    width: int = 320
+    height: int = 160
+    focal_px: float = 160.0
+    pixel_size_m: float = 0.003125  # footprint of a pixel at the standoff (for metric image slopes)
+    near_m: float = 0.0
+    far_m: float = 1.0
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
+
+    @property
+    def fx(self) -> float:
+        return self.focal_px
+
+    @property
+    def cx(self) -> float:
+        return self.width / 2.0
+
+    @property
+    def cy(self) -> float:
+        return self.height / 2.0
+
+    @property
+    def direction(self) -> np.ndarray:
+        return self.T_base_view[:3, 2].copy()
+
+    def pixel_to_point(self, u: float, v: float, depth_m: float) -> np.ndarray:
+        """3D point (base_link) seen at pixel (u, v) at z-depth ``depth_m``."""
+        R, t = self.T_base_view[:3, :3], self.T_base_view[:3, 3]
+        f = self.focal_px
+        return t + R @ np.array([(u - self.cx) / f * depth_m, (v - self.cy) / f * depth_m, depth_m])
+
+    def point_to_pixel(self, point_base: np.ndarray) -> tuple[float, float, float]:
+        """(u, v, z-depth) of a base_link point."""
+        R, t = self.T_base_view[:3, :3], self.T_base_view[:3, 3]
+        p = R.T @ (np.asarray(point_base, dtype=float) - t)
+        return self.focal_px * p[0] / p[2] + self.cx, self.focal_px * p[1] / p[2] + self.cy, p[2]
+
+
+View = OrthographicView | PerspectiveView
+
+
 def tilted_view_rotation(roll_rad: float, pitch_rad: float) -> np.ndarray:
     """Top-down rotation tilted about base x (roll) then base y (pitch)."""
     return rotation_x(roll_rad) @ rotation_y(pitch_rad) @ R_BASE_TOPDOWN
@@ -90,7 +144,44 @@ def orthographic_view(
     )
 
 
-def view_grid(k: int = 11, max_tilt_rad: float = np.pi / 4, **view_kwargs) -> list[OrthographicView]:
+def perspective_view(
+    roll_rad: float,
+    pitch_rad: float,
+    center_base: tuple[float, float, float] = (0.5, 0.0, 0.0),
+    standoff_m: float = 0.5,
+    width: int = 320,
+    height: int = 160,
+    pixel_size_m: float = 0.003125,
+    depth_range_m: float = 1.0,
+) -> PerspectiveView:
+    """The pinhole camera at ``orthographic_view``'s pose, framing the same footprint at ``center_base``."""
+    ortho = orthographic_view(roll_rad, pitch_rad, center_base, standoff_m, width, height, pixel_size_m, depth_range_m)
+    return PerspectiveView(
+        T_base_view=ortho.T_base_view,
+        width=width,
+        height=height,
+        focal_px=standoff_m / pixel_size_m,
+        pixel_size_m=pixel_size_m,
+        near_m=0.0,
+        far_m=depth_range_m,
+        roll_rad=roll_rad,
+        pitch_rad=pitch_rad,
+    )
+
+
+PROJECTIONS = {"orthographic": orthographic_view, "perspective": perspective_view}
+
+
+def make_view(projection: str, roll_rad: float, pitch_rad: float, **view_kwargs) -> View:
+    """``orthographic_view`` or ``perspective_view`` by name."""
+    if projection not in PROJECTIONS:
+        raise ValueError(f"projection must be one of {sorted(PROJECTIONS)}, got {projection!r}")
+    return PROJECTIONS[projection](roll_rad, pitch_rad, **view_kwargs)
+
+
+def view_grid(
+    k: int = 11, max_tilt_rad: float = np.pi / 4, projection: str = "orthographic", **view_kwargs
+) -> list[View]:
     """k x k grid of roll/pitch in [-max_tilt, max_tilt] around top-down (k = 11: the paper's 121).
 
     Ordered roll-major; the top-down view is at index (k * k) // 2 for odd k.
@@ -98,4 +189,4 @@ def view_grid(k: int = 11, max_tilt_rad: float = np.pi / 4, **view_kwargs) -> li
     if k < 1:
         raise ValueError("k must be >= 1")
     angles = np.linspace(-max_tilt_rad, max_tilt_rad, k) if k > 1 else np.zeros(1)
-    return [orthographic_view(float(r), float(p), **view_kwargs) for r in angles for p in angles]
+    return [make_view(projection, float(r), float(p), **view_kwargs) for r in angles for p in angles]
