@@ -6,10 +6,11 @@ a nearest-cell lookup in a dense grid runs at >100 M/s. Density is baked at a fi
 its accuracy) and set to zero outside occupied cells, so the march needs no occupancy query;
 colour at a coarser cell as 8-bit RGB. 0.6 x 1.0 x 0.32 m at 2 mm is 24 M cells (48 MB as float16).
 
-Haze: the fit prunes its occupancy grid relative to the mean opacity, so faint density the
-photometric loss never removed keeps 25-35 % of the box occupied, and every orthographic ray
-starts marching at the top of it. ``haze_opacity`` drops, for rendering only, the occupancy
-cells in which no render step is more opaque than that; their density is zeroed with them.
+Haze: the fit prunes its occupancy grid relative to the mean opacity, so density the
+photometric loss never removed can keep cells occupied and rays marching through them.
+``haze_opacity`` drops, for rendering only, the occupancy cells in which no render step is more
+opaque than that; their density is zeroed with them. (Measured on sim fits, README: up to 0.03
+it drops almost nothing; the extra 25-46 % of the box are floaters, not faint haze.)
 """
 
 from __future__ import annotations

@@ -6,8 +6,8 @@ Attach an ``ArmClient`` to a node (composition, as pymoveit2 does): it subscribe
 ``on_demand=True`` subscribes only inside ``with arm.listening():`` blocks (the capture and the
 primitive open one around their motion): a Python subscriber to a 100 Hz topic costs 10-40 %
 of a core, which between the idle nodes took half of the CPU the NeRF fits and renders with.
-Its
-blocking calls wait on state that the subscription updates, so the node must spin in a
+
+Its blocking calls wait on state that the subscription updates, so the node must spin in a
 ``MultiThreadedExecutor`` and the caller must not be in the client's callback group.
 The same client drives the pybullet bridge and the real arm.
 """
