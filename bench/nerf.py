@@ -121,7 +121,7 @@ def main() -> None:
         for data in scenes:
             scene, stats = fit_scene(data["train"], FitConfig(time_budget_s=budget, device=args.device))
             for haze in hazes:
-                scene.haze_opacity, scene._baked = haze, None
+                scene.haze_opacity = haze  # rebakes
                 row = {
                     "budget_s": budget,
                     "haze_opacity": haze,
@@ -150,7 +150,7 @@ def main() -> None:
     if not args.no_render_bench:
         grid = view_grid(11)
         for haze in hazes:
-            last_scene.haze_opacity, last_scene._baked = haze, None  # time the bake of the render grids too
+            last_scene.haze_opacity = haze  # rebakes: the bake of the render grids is timed too
             t0 = time.perf_counter()
             out = last_scene.render_orthographic(grid)
             render_s[haze] = time.perf_counter() - t0

@@ -9,7 +9,6 @@ their pixels are the negatives of equation 5.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -20,6 +19,7 @@ import torch
 from mira_common.views import View
 from mira_policy.augment import draw_pick_offset, draw_rotation, offset_place_pixel, rotate_images, rotate_pixel
 from mira_policy.inputs import InputConfig, view_inputs
+from mira_policy.models.transport import rotation_angle_rad
 
 
 @dataclass(frozen=True)
@@ -164,7 +164,7 @@ class DemoDataset:
         h, w = x.shape[-2:]
         if self.pick_offset_px > 0.0 and rng.uniform() < 0.5:
             du, dv = (round(c) for c in draw_pick_offset(rng, self.pick_offset_px))
-            angle = 2.0 * math.pi * place.rotation_bin / self.n_rotations
+            angle = rotation_angle_rad(place.rotation_bin, self.n_rotations)
             su, sv = (round(c) for c in offset_place_pixel((qu, qv), (du, dv), angle))
             if 0 <= pu + du < w and 0 <= pv + dv < h and 0 <= su < w and 0 <= sv < h:
                 (tu, tv), (qu, qv) = (pu + du, pv + dv), (su, sv)

@@ -54,19 +54,18 @@ class PolicyNode(Node):
         p("confidence_floor", 0.0)
         self.policy: Policy | None = None
         self.load_error = "no checkpoint configured (parameter 'checkpoint' is empty)"
-        if self.checkpoint:
-            try:
-                self.policy = Policy.from_checkpoint(self.checkpoint, self._torch_device())
-            except (OSError, RuntimeError, KeyError, ValueError) as exc:
-                self.load_error = f"checkpoint {self.checkpoint!r} could not be loaded: {exc}"
-                self.get_logger().error(self.load_error)
         if self.projection == "auto":
             info = (read_run_info(self.checkpoint) if self.checkpoint else None) or {}
             self.projection = str(info.get("projection", "orthographic"))
         if self.projection not in PROJECTIONS:
             self.load_error = f"projection must be auto or one of {sorted(PROJECTIONS)}, got {self.projection!r}"
             self.get_logger().error(self.load_error)
-            self.policy = None
+        elif self.checkpoint:  # no model is loaded for a projection the node cannot render
+            try:
+                self.policy = Policy.from_checkpoint(self.checkpoint, self._torch_device())
+            except (OSError, RuntimeError, KeyError, ValueError) as exc:
+                self.load_error = f"checkpoint {self.checkpoint!r} could not be loaded: {exc}"
+                self.get_logger().error(self.load_error)
         self.cache: OrderedDict[tuple[str, int], PreparedViews] = OrderedDict()
         self.cache_lock = threading.Lock()
         self.render_client = self.create_client(

@@ -15,6 +15,7 @@ import numpy as np
 
 from mira_common.views import OrthographicView, view_grid
 from mira_policy.dataset import Demonstration, PixelLabel
+from mira_policy.models.transport import rotation_angle_rad
 
 _RED, _BLUE, _GREEN = (1.0, 0.1, 0.1), (0.1, 0.2, 1.0), (0.1, 0.9, 0.2)
 _YELLOW, _WHITE = (1.0, 1.0, 0.0), (1.0, 1.0, 1.0)
@@ -70,7 +71,7 @@ def synthetic_demonstration(
     place_view = int(rng.integers(n_views)) if place_view is None else place_view
     rotation_bin = int(rng.integers(config.n_rotations)) if rotation_bin is None else rotation_bin
     part_angle = float(rng.uniform(0.0, 2.0 * math.pi))
-    goal_angle = part_angle + 2.0 * math.pi * rotation_bin / config.n_rotations
+    goal_angle = part_angle + rotation_angle_rad(rotation_bin, config.n_rotations)
     decoy_angle = float(rng.uniform(0.0, 2.0 * math.pi))
     rgb = np.empty((n_views, h, w, 3), dtype=np.float32)
     depth = np.empty((n_views, h, w), dtype=np.float32)

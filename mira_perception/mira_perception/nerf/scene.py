@@ -50,8 +50,18 @@ class Scene:
         if not 0.0 < surface_opacity < 1.0:
             raise ValueError(f"surface_opacity must be in (0, 1), got {surface_opacity}")
         self.surface_opacity = surface_opacity
-        self.haze_opacity = haze_opacity  # see baked.py: faint cells dropped for rendering
         self._baked: BakedField | None = None  # built on the first render (a few seconds on CPU)
+        self._haze_opacity = haze_opacity
+
+    @property
+    def haze_opacity(self) -> float:
+        """Faint cells dropped for rendering (baked.py); setting it rebakes on the next render."""
+        return self._haze_opacity
+
+    @haze_opacity.setter
+    def haze_opacity(self, value: float) -> None:
+        self._haze_opacity = value
+        self._baked = None
 
     def baked(self) -> BakedField:
         if self._baked is None:

@@ -42,6 +42,11 @@ class PlaceChoice:
     value: float
 
 
+def rotation_angle_rad(rotation_bin: int, n_rotations: int) -> float:
+    """The turn of rotation bin ``rotation_bin`` of ``n_rotations`` (image u toward v)."""
+    return 2.0 * math.pi * rotation_bin / n_rotations
+
+
 def _fast_size(n: int) -> int:
     """Smallest m >= n whose prime factors are 2, 3, 5 (quick FFT sizes)."""
     m = n
@@ -126,7 +131,7 @@ class TransportNet(nn.Module):
         return max(1, math.ceil(self.config.crop_radius_px / self.config.coarse_factor))
 
     def angle(self, rotation_bin: int) -> float:
-        return 2.0 * math.pi * rotation_bin / self.config.n_rotations
+        return rotation_angle_rad(rotation_bin, self.config.n_rotations)
 
     def kernels(self, query_features: torch.Tensor, pick_uv: tuple[int, int], coarse: bool = False) -> torch.Tensor:
         """(1, C, H, W) query features of the pick view -> (R, C, k, k) kernels at full or coarse resolution."""

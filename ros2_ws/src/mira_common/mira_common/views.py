@@ -27,23 +27,19 @@ R_BASE_TOPDOWN = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 
 @dataclass(frozen=True)
-class OrthographicView:
-    projection = "orthographic"
+class _ViewPose:
+    """What every kind of view has: its pose, image size, depth range and place in the grid."""
 
-    T_base_view: np.ndarray  # 4x4; column 2 of the rotation is the ray direction
+    T_base_view: np.ndarray  # 4x4; column 2 of the rotation is the view axis (the rays' direction)
     width: int = 320
     height: int = 160
-    pixel_size_m: float = 0.003125
+    pixel_size_m: float = 0.003125  # perspective: a pixel's footprint at the standoff
     near_m: float = 0.0
     far_m: float = 1.0
     roll_rad: float = 0.0  # tilt of this view in the grid (about base x), for bookkeeping
     pitch_rad: float = 0.0  # (about base y)
 
     @property
-    def fx(self) -> float:
-        return 1.0 / self.pixel_size_m
-
-    @property
     def cx(self) -> float:
         return self.width / 2.0
 
@@ -55,59 +51,52 @@ class OrthographicView:
     def direction(self) -> np.ndarray:
         return self.T_base_view[:3, 2].copy()
 
+    def _to_base(self, point_view: np.ndarray) -> np.ndarray:
+        return self.T_base_view[:3, 3] + self.T_base_view[:3, :3] @ point_view
+
+    def _to_view(self, point_base: np.ndarray) -> np.ndarray:
+        return self.T_base_view[:3, :3].T @ (np.asarray(point_base, dtype=float) - self.T_base_view[:3, 3])
+
+
+@dataclass(frozen=True)
+class OrthographicView(_ViewPose):
+    projection = "orthographic"
+
+    @property
+    def fx(self) -> float:
+        return 1.0 / self.pixel_size_m
+
     def pixel_to_point(self, u: float, v: float, depth_m: float) -> np.ndarray:
         """3D point (base_link) seen at pixel (u, v) at ``depth_m`` along the ray."""
-        R, t = self.T_base_view[:3, :3], self.T_base_view[:3, 3]
-        offset = np.array([(u - self.cx) * self.pixel_size_m, (v - self.cy) * self.pixel_size_m, depth_m])
-        return t + R @ offset
+        p = self.pixel_size_m
+        return self._to_base(np.array([(u - self.cx) * p, (v - self.cy) * p, depth_m]))
 
     def point_to_pixel(self, point_base: np.ndarray) -> tuple[float, float, float]:
         """(u, v, depth_m) of a base_link point."""
-        R, t = self.T_base_view[:3, :3], self.T_base_view[:3, 3]
-        p = R.T @ (np.asarray(point_base, dtype=float) - t)
+        p = self._to_view(point_base)
         return p[0] / self.pixel_size_m + self.cx, p[1] / self.pixel_size_m + self.cy, p[2]
 
 
 @dataclass(frozen=True)
-class PerspectiveView:
+class PerspectiveView(_ViewPose):
+    """T_base_view is the camera pose (optical frame: x along u, y along v, z forward)."""
+
     projection = "perspective"
 
-    T_base_view: np.ndarray  # 4x4 camera pose (optical frame: x along u, y along v, z forward)
-    width: int = 320
-    height: int = 160
     focal_px: float = 160.0
-    pixel_size_m: float = 0.003125  # footprint of a pixel at the standoff (for metric image slopes)
-    near_m: float = 0.0
-    far_m: float = 1.0
-    roll_rad: float = 0.0
-    pitch_rad: float = 0.0
 
     @property
     def fx(self) -> float:
         return self.focal_px
 
-    @property
-    def cx(self) -> float:
-        return self.width / 2.0
-
-    @property
-    def cy(self) -> float:
-        return self.height / 2.0
-
-    @property
-    def direction(self) -> np.ndarray:
-        return self.T_base_view[:3, 2].copy()
-
     def pixel_to_point(self, u: float, v: float, depth_m: float) -> np.ndarray:
         """3D point (base_link) seen at pixel (u, v) at z-depth ``depth_m``."""
-        R, t = self.T_base_view[:3, :3], self.T_base_view[:3, 3]
         f = self.focal_px
-        return t + R @ np.array([(u - self.cx) / f * depth_m, (v - self.cy) / f * depth_m, depth_m])
+        return self._to_base(np.array([(u - self.cx) / f * depth_m, (v - self.cy) / f * depth_m, depth_m]))
 
     def point_to_pixel(self, point_base: np.ndarray) -> tuple[float, float, float]:
         """(u, v, z-depth) of a base_link point."""
-        R, t = self.T_base_view[:3, :3], self.T_base_view[:3, 3]
-        p = R.T @ (np.asarray(point_base, dtype=float) - t)
+        p = self._to_view(point_base)
         return self.focal_px * p[0] / p[2] + self.cx, self.focal_px * p[1] / p[2] + self.cy, p[2]
 
 
