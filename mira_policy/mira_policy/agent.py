@@ -87,7 +87,9 @@ class MiraAgent(nn.Module):
             "transport_key": parameter_count(self.transport.key),
         }
 
-    def _batched(self, net: nn.Module, x: torch.Tensor) -> torch.Tensor:
+    def run_batched(self, net: nn.Module, x: torch.Tensor) -> torch.Tensor:
+        """``net`` (one of this agent's networks) over (V, C, H, W) views, ``view_batch`` views at a
+        time on the agent's device and memory format: the passes inference and hard mining share."""
         device = next(self.parameters()).device
         outs = []
         for i in range(0, x.shape[0], self.config.view_batch):
@@ -130,13 +132,13 @@ class MiraAgent(nn.Module):
     @torch.inference_mode()
     def pick_logits(self, x: torch.Tensor) -> torch.Tensor:
         """(V, C, H, W) view inputs -> (V, H, W) pick action values."""
-        return self._batched(self.pick_net, x)
+        return self.run_batched(self.pick_net, x)
 
     @torch.inference_mode()
     def place_logits_in_view(self, x: torch.Tensor, pick_view_index: int, pick_uv: tuple[int, int], view_index: int):
         """(R, H, W) full-resolution place values of one place view, for a pick at ``pick_uv`` of ``pick_view_index``."""
-        query = self._batched(self.transport.query, x[pick_view_index : pick_view_index + 1])
-        keys = self._batched(self.transport.key, x[view_index : view_index + 1])
+        query = self.run_batched(self.transport.query, x[pick_view_index : pick_view_index + 1])
+        keys = self.run_batched(self.transport.key, x[view_index : view_index + 1])
         return fft_correlate(keys, self.transport.kernels(query, pick_uv))[0]
 
     @torch.inference_mode()
@@ -151,11 +153,11 @@ class MiraAgent(nn.Module):
     @torch.inference_mode()
     def choose_place(self, x: torch.Tensor, pick: PickChoice) -> tuple[PlaceChoice, dict[str, float]]:
         t0 = time.perf_counter()
-        query = self._batched(self.transport.query, x[pick.view_index : pick.view_index + 1])
+        query = self.run_batched(self.transport.query, x[pick.view_index : pick.view_index + 1])
         kernels_fine = self.transport.kernels(query, (pick.u, pick.v))
         kernels_coarse = self.transport.kernels(query, (pick.u, pick.v), coarse=True)
         t1 = time.perf_counter()
-        keys = self._batched(self.transport.key, x)
+        keys = self.run_batched(self.transport.key, x)
         timings = {"place_query_kernels": t1 - t0, "place_key_fcn": time.perf_counter() - t1}
         cfg = self.config
         place = self.transport.search(kernels_fine, kernels_coarse, keys, cfg.fine_pairs, cfg.view_batch, timings)

@@ -171,11 +171,11 @@ def mine_hard_views(
 
     # the agent's own view-batched passes and coarse Transport scores: what inference ranks views by
     pick_views = scanned("pick", old_pick)
-    pick_scores = agent._batched(agent.pick_net, x[pick_views]).flatten(1).amax(1)
+    pick_scores = agent.run_batched(agent.pick_net, x[pick_views]).flatten(1).amax(1)
     place_views = scanned("place", old_place)
     tr, p = agent.transport, pick_label.view_index
-    kernels = tr.kernels(agent._batched(tr.query, x[p : p + 1]), (pick_label.u, pick_label.v), coarse=True)
-    keys = agent._batched(tr.key, x[place_views])
+    kernels = tr.kernels(agent.run_batched(tr.query, x[p : p + 1]), (pick_label.u, pick_label.v), coarse=True)
+    keys = agent.run_batched(tr.key, x[place_views])
     place_scores = tr.coarse_scores(kernels, keys, agent.config.view_batch).amax(1)
     return top(pick_views, pick_scores), top(place_views, place_scores)
 
