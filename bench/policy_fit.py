@@ -6,7 +6,12 @@ no view aligned with the demonstration), and the answer is compared with the dem
 the angle between the chosen view's axis and the demonstrated tool axis, the distance of the
 chosen 3D point from the demonstrated one, and (place) the in-plane rotation error. The view grid
 spacing (9 deg for 11 x 11 over +-45) bounds how small the axis errors can be. No ROS, no rendering.
-Ends with one JSON line of the medians (and the machine).
+
+The place is also searched for the demonstrated pick (the aligned pick view at the label pixel),
+over all grid views and in the grid view nearest the demonstrated place view alone: this separates
+the place's own errors from the pick's, and the choice of the place view from the pixel and
+rotation found in a view. Place pixel errors there are lateral: the demonstrated place point
+projected into the chosen view. Ends with one JSON line of the medians (and the machine).
 """
 
 from __future__ import annotations
@@ -21,12 +26,38 @@ import numpy as np
 import torch
 from bench_common import machine
 
+from mira_policy.agent import PickChoice
 from mira_policy.checkpoints import load_agent, read_run_info, shipped_checkpoint
 from mira_policy.episodes import EpisodeDirectory, load_episode
+from mira_policy.inputs import view_inputs
 
 
 def axis_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(a @ b, -1.0, 1.0))))
+
+
+def yaw_error_deg(a_rad: float, b_rad: float) -> float:
+    return abs(math.degrees((a_rad - b_rad + math.pi) % (2 * math.pi) - math.pi))
+
+
+def place_for_demonstrated_pick(agent, ep, grid: list[int]) -> dict[str, float]:
+    """Place errors given the demonstrated pick: over the grid views, and in the nearest one alone."""
+    order = [ep.pick.view_index, *grid]
+    views = [ep.views[i] for i in order]
+    x = view_inputs(ep.rgb[order].astype(np.float32) / 255.0, ep.depth_m[order], views, agent.config.inputs)
+    pick = PickChoice(0, round(ep.pick.u), round(ep.pick.v), 0.0)
+    place_view = ep.views[ep.place.view_index]
+    target = place_view.pixel_to_point(ep.place.u, ep.place.v, ep.place.depth_m)
+    nearest = 1 + int(np.argmax([v.direction @ place_view.direction for v in views[1:]]))
+    out = {}
+    for name, candidates in (("grid", list(range(1, len(order)))), ("nearest", [nearest])):
+        choice, _ = agent.choose_place(x, pick, place_views=candidates)
+        view = views[candidates[choice.view_index]]
+        u, v, _ = view.point_to_pixel(target)
+        out[f"{name}_axis_deg"] = axis_angle_deg(view.direction, place_view.direction)
+        out[f"{name}_px"] = float(math.hypot(choice.u - u, choice.v - v))
+        out[f"{name}_yaw_deg"] = yaw_error_deg(choice.angle_rad, ep.place.angle_rad)
+    return out
 
 
 def main() -> int:
@@ -42,9 +73,11 @@ def main() -> int:
     if len(source) == 0:
         print(f"policy_fit: no episodes in {data}", file=sys.stderr)
         return 1
+    agent.eval()
     rows = []
-    print("| seed | grid views | pick axis deg | pick mm | place axis deg | place mm | place yaw deg |")
-    print("|---|---|---|---|---|---|---|")
+    print("| seed | grid views | pick axis deg | pick mm | place axis deg | place mm | place yaw deg "
+          "| demonstrated pick: place axis deg / px / yaw deg | in the nearest view: px / yaw deg |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|")
     for path in source.paths:
         ep = load_episode(path)
         grid = [i for i, role in enumerate(ep.roles) if role == "negative"]
@@ -53,19 +86,32 @@ def main() -> int:
         pick_view, place_view = ep.views[ep.pick.view_index], ep.views[ep.place.view_index]
         pick_point = pick_view.pixel_to_point(ep.pick.u, ep.pick.v, ep.pick.depth_m)
         place_point = place_view.pixel_to_point(ep.place.u, ep.place.v, ep.place.depth_m)
-        yaw = (action.place.angle_rad - ep.place.angle_rad + math.pi) % (2 * math.pi) - math.pi
         row = {
             "seed": ep.seed,
             "pick_axis_deg": axis_angle_deg(views[action.pick.view_index].direction, pick_view.direction),
             "pick_mm": float(np.linalg.norm(action.T_base_pick[:3, 3] - pick_point) * 1e3),
             "place_axis_deg": axis_angle_deg(views[action.place.view_index].direction, place_view.direction),
             "place_mm": float(np.linalg.norm(action.T_base_place[:3, 3] - place_point) * 1e3),
-            "place_yaw_deg": abs(math.degrees(yaw)),
+            "place_yaw_deg": yaw_error_deg(action.place.angle_rad, ep.place.angle_rad),
         }
+        given = place_for_demonstrated_pick(agent, ep, grid)
+        row.update({f"given_pick_place_{k}": val for k, val in given.items()})
         rows.append(row)
         print(f"| {row['seed']} | {len(grid)} | {row['pick_axis_deg']:.1f} | {row['pick_mm']:.1f} | "
-              f"{row['place_axis_deg']:.1f} | {row['place_mm']:.1f} | {row['place_yaw_deg']:.0f} |", flush=True)  # fmt: skip
-    keys = ("pick_axis_deg", "pick_mm", "place_axis_deg", "place_mm", "place_yaw_deg")
+              f"{row['place_axis_deg']:.1f} | {row['place_mm']:.1f} | {row['place_yaw_deg']:.0f} | "
+              f"{given['grid_axis_deg']:.1f} / {given['grid_px']:.1f} / {given['grid_yaw_deg']:.0f} | "
+              f"{given['nearest_px']:.1f} / {given['nearest_yaw_deg']:.0f} |", flush=True)  # fmt: skip
+    keys = (
+        "pick_axis_deg",
+        "pick_mm",
+        "place_axis_deg",
+        "place_mm",
+        "place_yaw_deg",
+        *(
+            f"given_pick_place_{k}"
+            for k in ("grid_axis_deg", "grid_px", "grid_yaw_deg", "nearest_px", "nearest_yaw_deg")
+        ),
+    )
     summary = {
         "bench": "policy_fit",
         "checkpoint": str(args.checkpoint),
@@ -75,6 +121,9 @@ def main() -> int:
         # within the task's tolerances (15 deg, 10 mm) for the pick axis and place position
         "pick_axis_within_15deg": sum(r["pick_axis_deg"] <= 15.0 for r in rows),
         "place_within_10mm": sum(r["place_mm"] <= 10.0 for r in rows),
+        # for the demonstrated pick: the place view within 10 deg, and the rotation within 15 deg
+        "given_pick_place_view_within_10deg": sum(r["given_pick_place_grid_axis_deg"] <= 10.0 for r in rows),
+        "given_pick_nearest_view_yaw_within_15deg": sum(r["given_pick_place_nearest_yaw_deg"] <= 15.0 for r in rows),
         "machine": machine(),
     }
     print(json.dumps(summary))

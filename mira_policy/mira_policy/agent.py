@@ -151,13 +151,17 @@ class MiraAgent(nn.Module):
         return PickChoice(view, rest % w, rest // w, float(logits.flatten()[flat]))
 
     @torch.inference_mode()
-    def choose_place(self, x: torch.Tensor, pick: PickChoice) -> tuple[PlaceChoice, dict[str, float]]:
+    def choose_place(
+        self, x: torch.Tensor, pick: PickChoice, place_views: Sequence[int] | None = None
+    ) -> tuple[PlaceChoice, dict[str, float]]:
+        """The place for ``pick`` searched over every view of ``x`` (or only ``place_views``; the
+        choice's view_index is then into ``place_views``)."""
         t0 = time.perf_counter()
         query = self.run_batched(self.transport.query, x[pick.view_index : pick.view_index + 1])
         kernels_fine = self.transport.kernels(query, (pick.u, pick.v))
         kernels_coarse = self.transport.kernels(query, (pick.u, pick.v), coarse=True)
         t1 = time.perf_counter()
-        keys = self.run_batched(self.transport.key, x)
+        keys = self.run_batched(self.transport.key, x if place_views is None else x[list(place_views)])
         timings = {"place_query_kernels": t1 - t0, "place_key_fcn": time.perf_counter() - t1}
         cfg = self.config
         place = self.transport.search(kernels_fine, kernels_coarse, keys, cfg.fine_pairs, cfg.view_batch, timings)

@@ -2,10 +2,11 @@ import math
 
 import numpy as np
 import pytest
+import torch
 
 from mira_common.frames import rotation_angle
 from mira_common.views import view_grid
-from mira_policy.agent import AgentConfig, MiraAgent, pixel_to_pose, pose_to_pixel, rotation_bin
+from mira_policy.agent import AgentConfig, MiraAgent, PickChoice, pixel_to_pose, pose_to_pixel, rotation_bin
 from mira_policy.inputs import view_inputs
 from mira_policy.models import FCNConfig, PickConfig, TransportConfig
 
@@ -93,3 +94,23 @@ def test_act_returns_poses_of_its_pixel_choices():
     # acting leaves the networks trainable
     agent.pick_net(view_inputs(rgb, depth, views)[:2]).sum().backward()
     assert all(p.grad is not None for p in agent.pick_net.parameters())
+
+
+def test_place_searched_in_chosen_views_is_the_best_of_those_views():
+    views = view_grid(k=2, width=48, height=24, pixel_size_m=0.02)
+    rng = np.random.default_rng(5)
+    x = view_inputs(rng.random((4, 24, 48, 3)), 0.5 + 0.05 * rng.random((4, 24, 48)), views)
+    cfg = AgentConfig(
+        pick=PickConfig(FCNConfig(out_channels=1, base_width=4, levels=2)),
+        transport=TransportConfig(FCNConfig(out_channels=4, base_width=4, levels=2), crop_radius_px=4, n_rotations=6),
+        fine_pairs=1000,  # exhaustive: the answer does not depend on a coarse shortlist
+    )
+    agent = MiraAgent(cfg).eval()
+    pick = PickChoice(0, 20, 10, 0.0)
+    for candidates in ([2], [3, 1], [1, 2, 3]):
+        chosen, _ = agent.choose_place(x, pick, place_views=candidates)
+        # each candidate's full-resolution place values, searched by hand
+        values = torch.stack([agent.place_logits_in_view(x, 0, (20, 10), k) for k in candidates])
+        j, r, v, u = np.unravel_index(int(values.argmax()), values.shape)
+        assert (chosen.view_index, chosen.rotation_bin, chosen.v, chosen.u) == (j, r, v, u)
+        assert chosen.value == pytest.approx(float(values.max()), abs=1e-4)
