@@ -88,10 +88,14 @@ class DemoDataset:
         near_positive_rad: float = 0.0,
         pick_offset_px: float = 0.0,
         n_rotations: int = 36,
+        n_place_negatives: int | None = None,
     ):
         self.source = source
         self.rotation_augmentation = rotation_augmentation
         self.n_negatives = n_negatives
+        # The place may see more negative views than the pick (None: as many): its view choice is
+        # learnt from them alone, and the Transport's key network is the cheaper one to run on them.
+        self.n_place_negatives = n_negatives if n_place_negatives is None else n_place_negatives
         # Of the negatives, up to this many come from the views set by ``set_hard_views`` (those the
         # current model scores highest); the rest are drawn uniformly.
         self.n_hard_negatives = n_hard_negatives
@@ -147,10 +151,11 @@ class DemoDataset:
         positive = self.label(index, kind).view_index
         candidates = self.negative_candidates(index, kind)
         hard_pool = [i for i in self.hard_views.get(index, ((), ()))[kind == "place"] if i in candidates]
-        n_hard = min(self.n_hard_negatives, self.n_negatives, len(hard_pool))
+        n_negatives = self.n_place_negatives if kind == "place" else self.n_negatives
+        n_hard = min(self.n_hard_negatives, n_negatives, len(hard_pool))
         hard = [int(i) for i in rng.choice(hard_pool, size=n_hard, replace=False)] if n_hard else []
         rest = np.array([i for i in candidates if i not in hard], dtype=int)
-        k = min(self.n_negatives - n_hard, len(rest))
+        k = min(n_negatives - n_hard, len(rest))
         return (positive, *hard, *(int(i) for i in rng.choice(rest, size=k, replace=False)))
 
     def example(self, index: int, rng: np.random.Generator) -> TrainingExample:

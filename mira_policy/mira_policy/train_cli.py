@@ -11,6 +11,7 @@ command again to resume from the checkpoint. CPU by default when no GPU, CUDA wh
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import shlex
 import sys
 import time
@@ -20,7 +21,7 @@ import numpy as np
 import torch
 
 from mira_policy.agent import AgentConfig, MiraAgent
-from mira_policy.checkpoints import read_run_info, write_run_info
+from mira_policy.checkpoints import agent_config_from_dict, read_run_info, write_run_info
 from mira_policy.dataset import DemoDataset
 from mira_policy.episodes import EpisodeDirectory, load_episode, surface_offset_m
 from mira_policy.training import CHECKPOINT_NAME, TrainConfig, TrainProgress, resolve_device, train
@@ -45,6 +46,18 @@ def clamped_offset_m(kind: str, values: list[float]) -> float:
     return median
 
 
+def agent_config(transport_width: int | None = None, transport_levels: int | None = None) -> AgentConfig:
+    """The default agent, with the Transport's query and key networks resized where asked."""
+    config = AgentConfig()
+    fcn = config.transport.fcn
+    fcn = dataclasses.replace(
+        fcn,
+        base_width=fcn.base_width if transport_width is None else transport_width,
+        levels=fcn.levels if transport_levels is None else transport_levels,
+    )
+    return dataclasses.replace(config, transport=dataclasses.replace(config.transport, fcn=fcn))
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     parser = argparse.ArgumentParser(prog="train", description=__doc__.splitlines()[0])
@@ -56,6 +69,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--lr", type=float, default=1e-4)
     parser.add_argument("--final-lr", type=float, default=None, help="decay the rate linearly to this at --steps")
     parser.add_argument("--negatives", type=int, default=3, help="negative views batched with each positive")
+    parser.add_argument(
+        "--place-negatives", type=int, default=None, help="negative views of the place (default: --negatives)"
+    )
+    parser.add_argument(
+        "--transport-width", type=int, default=None, help="Transport query/key networks' full-resolution channels"
+    )
+    parser.add_argument(
+        "--transport-levels", type=int, default=None, help="Transport query/key networks' resolution levels"
+    )
     parser.add_argument(
         "--no-multiview-negatives", action="store_true", help="ablation: softmax over the positive view"
     )
@@ -93,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default="auto", help="auto (CUDA when present) | cpu | cuda")
     args = parser.parse_args(argv)
 
-    config = AgentConfig()
+    config = agent_config(args.transport_width, args.transport_levels)
     source = EpisodeDirectory(args.data, config.transport.n_rotations, limit=args.demos or None)
     if len(source) == 0:
         print(f"train: no complete episodes in {args.data}", file=sys.stderr)
@@ -101,6 +123,13 @@ def main(argv: list[str] | None = None) -> int:
     previous = read_run_info(args.out / CHECKPOINT_NAME)
     if previous is not None and previous.get("episode_seeds") != source.seeds():
         print(f"train: {args.out} was trained on other episodes {previous.get('episode_seeds')}", file=sys.stderr)
+        return 1
+    if (
+        previous is not None
+        and "agent_config" in previous
+        and agent_config_from_dict(previous["agent_config"]) != config
+    ):
+        print(f"train: {args.out} holds networks of another configuration; choose another --out", file=sys.stderr)
         return 1
     offsets = {"pick": [], "place": []}
     projections = set()
@@ -122,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
         "learning_rate": args.lr,
         "final_learning_rate": args.final_lr,
         "negatives": args.negatives,
+        "place_negatives": args.negatives if args.place_negatives is None else args.place_negatives,
         "multiview_negatives": not args.no_multiview_negatives,
         "rotation_augmentation": not args.no_rotation_augmentation,
         "fine_place_negatives": not args.coarse_place_negatives_only,
@@ -155,6 +185,7 @@ def main(argv: list[str] | None = None) -> int:
         near_positive_rad=float(np.radians(args.near_positive_deg)),
         pick_offset_px=args.pick_offset_px,
         n_rotations=config.transport.n_rotations,
+        n_place_negatives=args.place_negatives,
     )
     train_config = TrainConfig(
         steps=args.steps,

@@ -23,6 +23,15 @@ def test_example_batches_the_positive_view_first_with_distinct_negatives():
     assert ex.pick_uv == (demo.pick.u, demo.pick.v)
 
 
+def test_the_place_can_see_more_negative_views_than_the_pick():
+    demo = synthetic_demonstration(
+        np.random.default_rng(0), SyntheticConfig(grid_k=3), pick_view=4, place_view=7, rotation_bin=3
+    )
+    ds = DemoDataset(InMemoryEpisodes([demo]), n_negatives=2, n_place_negatives=6)
+    pick_views, place_views = ds.example(0, np.random.default_rng(1)).source_views
+    assert len(pick_views) == 3 and len(set(place_views)) == 7 and place_views[0] == 7
+
+
 def test_synthetic_labels_sit_on_the_drawn_part_and_goal():
     demo = synthetic_demonstration(np.random.default_rng(2))
     p, q = demo.pick, demo.place

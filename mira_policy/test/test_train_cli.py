@@ -47,3 +47,19 @@ def test_train_writes_checkpoint_and_run_info_resumes_and_the_policy_applies_off
     policy = Policy.from_checkpoint(out / "last.pt")
     assert policy.step == 3 and policy.place_offset_m == pytest.approx(0.02, abs=1e-6)
     assert np.isfinite(policy.pick_offset_m)
+
+
+def test_train_sizes_the_transport_and_refuses_to_resume_other_sizes(tmp_path, capsys):
+    data, out = tmp_path / "demos", tmp_path / "ckpt"
+    for seed in (0, 2):
+        write_episode(data, tiny_episode(seed, with_capture=False))
+    args = ["--data", str(data), "--out", str(out), "--steps", "1", "--negatives", "1", "--place-negatives", "1"]
+    assert main([*args, "--transport-width", "4", "--transport-levels", "2"]) == 0
+    info = json.loads((out / "run.json").read_text())
+    assert info["agent_config"]["transport"]["fcn"]["base_width"] == 4
+    assert info["agent_config"]["transport"]["fcn"]["levels"] == 2 and info["place_negatives"] == 1
+    policy = Policy.from_checkpoint(out / "last.pt")  # the sizes come back from run.json
+    assert policy.agent.transport.config.fcn.base_width == 4
+    capsys.readouterr()
+    assert main([*args[:5], "2", *args[6:]]) == 1  # default sizes into a run of other sizes
+    assert "another configuration" in capsys.readouterr().err
