@@ -60,7 +60,7 @@ class Evaluator(Node):
     def __init__(self) -> None:
         super().__init__("bench_evaluate")
         self.arm = ArmClient(self, on_demand=True)
-        self.suction = SuctionClient(self)
+        self.suction = SuctionClient(self, on_demand=True)
         self.runner = SuctionPrimitiveRunner(self, self.arm, self.suction, DEFAULT_T_FLANGE_TIP)
         c = self.create_client
         self.reset = c(ResetTask, "/mira_sim/reset_task")

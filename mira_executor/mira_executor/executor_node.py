@@ -55,7 +55,7 @@ class ExecutorNode(Node):
         if self.pose_source not in ("policy", "oracle"):
             raise ValueError(f"pose_source must be 'policy' or 'oracle', got {self.pose_source!r}")
         self.arm = ArmClient(self, on_demand=True)
-        self.suction = SuctionClient(self)
+        self.suction = SuctionClient(self, on_demand=True)
         speeds = {
             "transfer": p("speeds.transfer_fraction", 0.5).value,
             "linear": p("speeds.linear_fraction", 0.15).value,

@@ -34,7 +34,7 @@ class OracleEpisodes(Node):
     def __init__(self) -> None:
         super().__init__("oracle_episode")
         self.arm = ArmClient(self, on_demand=True)
-        self.suction = SuctionClient(self)
+        self.suction = SuctionClient(self, on_demand=True)
         self.runner = SuctionPrimitiveRunner(self, self.arm, self.suction, DEFAULT_T_FLANGE_TIP)
         self.reset_client = self.create_client(ResetTask, "/mira_sim/reset_task")
         self.oracle_client = self.create_client(GetOraclePoses, "/mira_sim/oracle")

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,6 +22,7 @@ from std_msgs.msg import Bool
 from std_srvs.srv import SetBool
 
 from mira_common.arm_client import ArmClient
+from mira_common.on_demand_subscription import OnDemandSubscription
 from mira_common.primitive_planning import PrimitivePlanner, PrimitivePlanningConfig, PrimitivePlanningError
 from mira_common.service_call import ServiceError, call_service
 from mira_common.suction_primitive import Waypoint
@@ -36,27 +38,57 @@ class PrimitiveResult:
 
 
 class SuctionClient:
-    """The vacuum valve service and the grasp (vacuum sealed) signal."""
+    """The vacuum valve service and the grasp (vacuum sealed) signal.
+
+    ``on_demand=True`` subscribes to the grasp signal only inside ``with suction.listening():``
+    blocks (the primitive runner opens one around its motion): it is published at 100 Hz.
+    """
 
     def __init__(
-        self, node: Node, service: str = "/mira/suction", grasped_topic: str = "/mira/suction/grasped"
+        self,
+        node: Node,
+        service: str = "/mira/suction",
+        grasped_topic: str = "/mira/suction/grasped",
+        on_demand: bool = False,
     ) -> None:
         self.callback_group = ReentrantCallbackGroup()
         self._client = node.create_client(SetBool, service, callback_group=self.callback_group)
         self._grasped = False
-        self._grasped_stamp = 0.0
-        self._lock = threading.Lock()
-        node.create_subscription(Bool, grasped_topic, self._on_grasped, 10, callback_group=self.callback_group)
+        self._grasped_stamp = 0.0  # local monotonic time of the last signal
+        self._cond = threading.Condition()
+        self._signal = OnDemandSubscription(
+            node, Bool, grasped_topic, self._on_grasped, 10, self.callback_group, on_demand
+        )
         self.service = service
 
     def _on_grasped(self, msg: Bool) -> None:
-        with self._lock:
+        with self._cond:
             self._grasped = bool(msg.data)
             self._grasped_stamp = time.monotonic()
+            self._cond.notify_all()
+
+    @contextmanager
+    def listening(self, first_signal_timeout_s: float = 5.0) -> Iterator[None]:
+        """Hold the grasp signal's subscription for the block (see ``ArmClient.listening``); a fresh
+        one waits up to ``first_signal_timeout_s`` for its first message, so ``grasped`` is current."""
+        with self._signal.held() as opened_at:
+            if opened_at is not None:
+                self.wait_for_signal(first_signal_timeout_s, newer_than_s=opened_at)
+            yield
+
+    def wait_for_signal(self, timeout_s: float, newer_than_s: float = float("-inf")) -> bool:
+        """Whether a grasp signal arrives after local monotonic time ``newer_than_s`` within the timeout."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while self._grasped_stamp <= newer_than_s:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or not self._cond.wait(remaining):
+                    return False
+            return True
 
     @property
     def grasped(self) -> bool:
-        with self._lock:
+        with self._cond:
             return self._grasped
 
     def wait_grasped(self, value: bool, timeout_s: float) -> bool:
@@ -109,7 +141,7 @@ class SuctionPrimitiveRunner:
         return [list(path) for path in plan.paths], ""
 
     def run(self, waypoints: list[Waypoint], progress: Callable[[str], None] | None = None) -> PrimitiveResult:
-        with self.arm.listening():
+        with self.arm.listening(), self.suction.listening():
             return self._run(waypoints, progress)
 
     def _run(self, waypoints: list[Waypoint], progress: Callable[[str], None] | None) -> PrimitiveResult:

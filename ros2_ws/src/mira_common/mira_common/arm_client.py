@@ -4,8 +4,7 @@ Attach an ``ArmClient`` to a node (composition, as pymoveit2 does): it subscribe
 ``/joint_states`` and publishes on the scaled joint trajectory controller's topic.
 
 ``on_demand=True`` subscribes only inside ``with arm.listening():`` blocks (the capture and the
-primitive open one around their motion): a Python subscriber to a 100 Hz topic costs 10-40 %
-of a core, which between the idle nodes took half of the CPU the NeRF fits and renders with.
+primitive open one around their motion; ``mira_common.on_demand_subscription`` says why).
 
 Its blocking calls wait on state that the subscription updates, so the node must spin in a
 ``MultiThreadedExecutor`` and the caller must not be in the client's callback group.
@@ -28,6 +27,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from mira_common.on_demand_subscription import OnDemandSubscription
 from mira_common.ros_conversions import duration_to_msg, time_from_msg, ur5_positions_from_msg
 from mira_common.ur5 import UR5_JOINT_NAMES, UR5Model
 
@@ -92,20 +92,17 @@ class ArmClient:
         self._latest: JointSample | None = None
         self._history: deque[JointSample] = deque(maxlen=history_length)
         self._cancel = threading.Event()
-        self._joint_states_topic = joint_states_topic
-        self._subscription = None
-        self._listeners = 0
-        self._listen_lock = threading.Lock()
         self.on_demand = on_demand
-        if not on_demand:
-            self._subscribe()
-        self._pub = node.create_publisher(JointTrajectory, trajectory_topic, 10)
-
-    def _subscribe(self) -> None:
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self._subscription = self.node.create_subscription(
-            JointState, self._joint_states_topic, self._on_joint_state, qos, callback_group=self.callback_group
+        self._joint_states = OnDemandSubscription(
+            node,
+            JointState,
+            joint_states_topic,
+            self._on_joint_state,
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE),
+            self.callback_group,
+            on_demand,
         )
+        self._pub = node.create_publisher(JointTrajectory, trajectory_topic, 10)
 
     @contextmanager
     def listening(self, first_state_timeout_s: float = 5.0) -> Iterator[None]:
@@ -115,26 +112,10 @@ class ArmClient:
         matching); callers then wait for states as always and report a missing driver themselves.
         Without ``on_demand`` the subscription is always held and this does nothing.
         """
-        if not self.on_demand:
+        with self._joint_states.held() as opened_at:
+            if opened_at is not None:
+                self.wait_for_joint_state(first_state_timeout_s, newer_than_s=opened_at)
             yield
-            return
-        with self._listen_lock:
-            self._listeners += 1
-            fresh = self._subscription is None
-            if fresh:
-                subscribed_at = time.monotonic()
-                self._subscribe()
-        try:
-            if fresh:
-                self.wait_for_joint_state(first_state_timeout_s, newer_than_s=subscribed_at)
-            yield
-        finally:
-            with self._listen_lock:
-                self._listeners -= 1
-                if self._listeners == 0 and self._subscription is not None:
-                    # Safe while the executor spins: mira_common.node_runner.spin_until_shutdown.
-                    self.node.destroy_subscription(self._subscription)
-                    self._subscription = None
 
     def _on_joint_state(self, msg: JointState) -> None:
         try:
