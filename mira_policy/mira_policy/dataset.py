@@ -89,6 +89,7 @@ class DemoDataset:
         pick_offset_px: float = 0.0,
         n_rotations: int = 36,
         n_place_negatives: int | None = None,
+        n_place_hard_negatives: int | None = None,
     ):
         self.source = source
         self.rotation_augmentation = rotation_augmentation
@@ -99,6 +100,7 @@ class DemoDataset:
         # Of the negatives, up to this many come from the views set by ``set_hard_views`` (those the
         # current model scores highest); the rest are drawn uniformly.
         self.n_hard_negatives = n_hard_negatives
+        self.n_place_hard_negatives = n_hard_negatives if n_place_hard_negatives is None else n_place_hard_negatives
         # Views looking within this angle of the positive's direction are never negatives: one
         # grid step away they show the same surfaces nearly the same way, and a pick from them
         # is within the task's tolerance.
@@ -152,7 +154,8 @@ class DemoDataset:
         candidates = self.negative_candidates(index, kind)
         hard_pool = [i for i in self.hard_views.get(index, ((), ()))[kind == "place"] if i in candidates]
         n_negatives = self.n_place_negatives if kind == "place" else self.n_negatives
-        n_hard = min(self.n_hard_negatives, n_negatives, len(hard_pool))
+        n_hard = self.n_place_hard_negatives if kind == "place" else self.n_hard_negatives
+        n_hard = min(n_hard, n_negatives, len(hard_pool))
         hard = [int(i) for i in rng.choice(hard_pool, size=n_hard, replace=False)] if n_hard else []
         rest = np.array([i for i in candidates if i not in hard], dtype=int)
         k = min(n_negatives - n_hard, len(rest))

@@ -5,13 +5,15 @@
 
 Writes ``<out>/last.pt`` atomically every ``--checkpoint-every`` steps and at the end, and
 ``<out>/run.json`` (command, seed, data, the episodes' seeds, steps, the agent config); run the same
-command again to resume from the checkpoint. CPU by default when no GPU, CUDA when present.
+command again to resume from the checkpoint. ``--init-from CKPT`` starts a new run from another
+run's weights (fine-tuning with other loss settings). CPU by default when no GPU, CUDA when present.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import shlex
 import sys
 import time
@@ -58,6 +60,23 @@ def agent_config(transport_width: int | None = None, transport_levels: int | Non
     return dataclasses.replace(config, transport=dataclasses.replace(config.transport, fcn=fcn))
 
 
+def initial_weights(path: Path, config: AgentConfig) -> dict | str:
+    """What run.json records of the checkpoint a new run starts from, or why it cannot start from it."""
+    if not path.is_file():
+        return "no such checkpoint"
+    source = read_run_info(path)
+    if source is None or "agent_config" not in source:
+        return "no run.json with its network sizes next to it"
+    if agent_config_from_dict(source["agent_config"]) != config:
+        return "its networks are of another configuration (--transport-width/--transport-levels)"
+    return {
+        "checkpoint": str(path),
+        "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+        "step": source.get("steps_done"),
+        "command": source.get("command"),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     parser = argparse.ArgumentParser(prog="train", description=__doc__.splitlines()[0])
@@ -98,7 +117,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--hard-negatives", type=int, default=0, help="negatives per example drawn from the mined hard views"
     )
+    parser.add_argument(
+        "--place-hard-negatives",
+        type=int,
+        default=None,
+        help="of the place negatives, this many from the mined hard views (default: --hard-negatives)",
+    )
     parser.add_argument("--hard-mining-every", type=int, default=200, help="steps between hard-view mining passes")
+    parser.add_argument(
+        "--coarse-place-weight",
+        type=float,
+        default=TrainConfig.coarse_place_weight,
+        help="weight of the coarse place loss (the pass that chooses the place view)",
+    )
+    parser.add_argument(
+        "--init-from",
+        type=Path,
+        default=None,
+        help="start a new run from this checkpoint's weights (same network sizes; fresh optimiser, step 0)",
+    )
     parser.add_argument(
         "--near-positive-deg",
         type=float,
@@ -131,6 +168,12 @@ def main(argv: list[str] | None = None) -> int:
     ):
         print(f"train: {args.out} holds networks of another configuration; choose another --out", file=sys.stderr)
         return 1
+    init_from = None
+    if args.init_from is not None and not (args.out / CHECKPOINT_NAME).is_file():
+        init_from = initial_weights(args.init_from, config)
+        if isinstance(init_from, str):
+            print(f"train: --init-from {args.init_from}: {init_from}", file=sys.stderr)
+            return 1
     offsets = {"pick": [], "place": []}
     projections = set()
     for path in source.paths:
@@ -157,7 +200,9 @@ def main(argv: list[str] | None = None) -> int:
         "fine_place_negatives": not args.coarse_place_negatives_only,
         "fine_place_rotations": args.fine_place_rotations,
         "hard_negatives": args.hard_negatives,
-        "hard_mining_every": args.hard_mining_every if args.hard_negatives else 0,
+        "place_hard_negatives": args.hard_negatives if args.place_hard_negatives is None else args.place_hard_negatives,
+        "hard_mining_every": args.hard_mining_every if args.hard_negatives or args.place_hard_negatives else 0,
+        "coarse_place_weight": args.coarse_place_weight,
         "near_positive_deg": args.near_positive_deg,
         "pick_offset_px": args.pick_offset_px,
         "projection": projections.pop(),  # of the demonstrations' views; the policy node renders the same
@@ -167,6 +212,10 @@ def main(argv: list[str] | None = None) -> int:
         # released part at places).
         "surface_offsets_m": {k: clamped_offset_m(k, v) for k, v in offsets.items()},
     }
+    if init_from is not None:
+        info["init_from"] = init_from
+    elif previous is not None and "init_from" in previous:
+        info["init_from"] = previous["init_from"]
     if previous is not None and previous.get("command") and previous["command"] != info["command"]:
         # A resumed run continued with other settings: keep how the earlier steps were trained.
         earlier = {k: previous.get(k) for k in ("command", "steps_done", "last_loss")}
@@ -186,6 +235,7 @@ def main(argv: list[str] | None = None) -> int:
         pick_offset_px=args.pick_offset_px,
         n_rotations=config.transport.n_rotations,
         n_place_negatives=args.place_negatives,
+        n_place_hard_negatives=args.place_hard_negatives,
     )
     train_config = TrainConfig(
         steps=args.steps,
@@ -198,7 +248,9 @@ def main(argv: list[str] | None = None) -> int:
         device=args.device,
         fine_place_negatives=not args.coarse_place_negatives_only,
         fine_place_rotations=args.fine_place_rotations,
-        hard_mining_every=args.hard_mining_every if args.hard_negatives else 0,
+        hard_mining_every=args.hard_mining_every if args.hard_negatives or args.place_hard_negatives else 0,
+        coarse_place_weight=args.coarse_place_weight,
+        init_from=str(args.init_from) if init_from is not None else None,
     )
     every = max(1, args.steps // 50)
     window: list[float] = []

@@ -55,6 +55,9 @@ class TrainConfig:
     hard_pool: int = 6
     checkpoint_dir: str | None = None
     checkpoint_every: int = 100
+    # A new run (no checkpoint in ``checkpoint_dir`` yet) starts from these weights, with a fresh
+    # optimiser and step 0: fine-tuning a trained agent on other loss settings. Ignored on resume.
+    init_from: str | None = None
     device: str = "auto"  # "auto": CUDA when present, else CPU
 
 
@@ -238,6 +241,8 @@ def train(
     ckpt = Path(config.checkpoint_dir) / CHECKPOINT_NAME if config.checkpoint_dir else None
     if ckpt is not None and ckpt.exists():
         step = resumed = load_checkpoint(ckpt, agent, optimizer, rng, dataset)
+    elif config.init_from is not None:
+        load_checkpoint(config.init_from, agent)
     t0 = time.perf_counter()
     last = float("nan")
     while step < config.steps:

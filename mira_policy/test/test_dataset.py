@@ -65,6 +65,23 @@ def test_negatives_skip_near_positive_views_and_draw_from_the_hard_ones():
         assert place_views[0] == 0 and place_views[1] == 8 and len(set(place_views)) == 4
 
 
+def test_the_place_draws_its_own_number_of_hard_negatives():
+    cfg = SyntheticConfig(grid_k=3)
+    demo = synthetic_demonstration(np.random.default_rng(0), cfg, pick_view=4, place_view=0, rotation_bin=3)
+    ds = DemoDataset(
+        InMemoryEpisodes([demo]), n_negatives=2, n_hard_negatives=0, n_place_negatives=5, n_place_hard_negatives=3
+    )
+    ds.set_hard_views(0, pick=[8, 6], place=[8, 6, 5, 2])
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        pick_views, place_views = ds.example(0, rng).source_views
+        assert len(pick_views) == 3 and len(place_views) == 6
+        assert set(place_views[1:4]) <= {8, 6, 5, 2} and len(set(place_views)) == 6
+    # pick hard negatives off: its two negatives are not always the two hard views
+    picks = {ds.example(0, rng).source_views[0][1:] for _ in range(30)}
+    assert any(not set(p) <= {6, 8} for p in picks)
+
+
 def test_offset_picks_ask_the_transport_for_the_same_spot_of_the_goal():
     # A query on another spot of the drawn part must be answered by the matching spot of the
     # (turned) goal outline: the part's yellow tip by the goal's white tip. The body alone is

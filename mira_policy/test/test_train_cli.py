@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 from test_episodes import tiny_episode
 
 from mira_policy.episodes import surface_offset_m, write_episode
@@ -63,3 +64,26 @@ def test_train_sizes_the_transport_and_refuses_to_resume_other_sizes(tmp_path, c
     capsys.readouterr()
     assert main([*args[:5], "2", *args[6:]]) == 1  # default sizes into a run of other sizes
     assert "another configuration" in capsys.readouterr().err
+
+
+def test_init_from_starts_a_new_run_from_another_runs_weights(tmp_path, capsys):
+    data = tmp_path / "demos"
+    for seed in (0, 2):
+        write_episode(data, tiny_episode(seed, with_capture=False))
+    base = ["--data", str(data), "--steps", "1", "--negatives", "1"]
+    assert main([*base, "--out", str(tmp_path / "a"), "--seed", "1", "--lr", "1e-2"]) == 0
+    # lr 0: the one step changes nothing, so the new run holds exactly the weights it started from
+    tuned = ["--seed", "2", "--lr", "0", "--place-negatives", "1", "--coarse-place-weight", "2"]
+    assert main([*base, "--out", str(tmp_path / "b"), *tuned, "--init-from", str(tmp_path / "a" / "last.pt")]) == 0
+    assert main([*base, "--out", str(tmp_path / "c"), *tuned]) == 0
+    a, b, c = (Policy.from_checkpoint(tmp_path / n / "last.pt").agent.state_dict() for n in "abc")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not all(torch.equal(a[k], c[k]) for k in a)
+    info = json.loads((tmp_path / "b" / "run.json").read_text())
+    assert info["init_from"]["step"] == 1 and len(info["init_from"]["sha256"]) == 64
+    assert info["coarse_place_weight"] == 2.0
+    capsys.readouterr()
+    other = ["--transport-width", "4", "--init-from", str(tmp_path / "a" / "last.pt")]
+    assert main([*base, "--out", str(tmp_path / "d"), *other]) == 1
+    assert "another configuration" in capsys.readouterr().err
+    assert main([*base, "--out", str(tmp_path / "e"), "--init-from", str(tmp_path / "nothing.pt")]) == 1
