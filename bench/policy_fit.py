@@ -40,11 +40,10 @@ def yaw_error_deg(a_rad: float, b_rad: float) -> float:
     return abs(math.degrees((a_rad - b_rad + math.pi) % (2 * math.pi) - math.pi))
 
 
-def place_for_demonstrated_pick(agent, ep, grid: list[int]) -> dict[str, float]:
-    """Place errors given the demonstrated pick: over the grid views, and in the nearest one alone."""
-    order = [ep.pick.view_index, *grid]
+def place_for_demonstrated_pick(agent, ep, x: torch.Tensor, order: list[int]) -> dict[str, float]:
+    """Place errors given the demonstrated pick (``order[0]`` its view, the grid after it, ``x`` their
+    inputs): over the grid views, and in the nearest one alone."""
     views = [ep.views[i] for i in order]
-    x = view_inputs(ep.rgb[order].astype(np.float32) / 255.0, ep.depth_m[order], views, agent.config.inputs)
     pick = PickChoice(0, round(ep.pick.u), round(ep.pick.v), 0.0)
     place_view = ep.views[ep.place.view_index]
     target = place_view.pixel_to_point(ep.place.u, ep.place.v, ep.place.depth_m)
@@ -82,7 +81,15 @@ def main() -> int:
         ep = load_episode(path)
         grid = [i for i, role in enumerate(ep.roles) if role == "negative"]
         views = [ep.views[i] for i in grid]
-        action = agent.act(ep.rgb[grid].astype(np.float32) / 255.0, ep.depth_m[grid], views)
+        # inputs computed once: the demonstrated pick view first, then the grid the agent searches
+        order = [ep.pick.view_index, *grid]
+        x = view_inputs(
+            ep.rgb[order].astype(np.float32) / 255.0,
+            ep.depth_m[order],
+            [ep.views[i] for i in order],
+            agent.config.inputs,
+        )
+        action = agent.act_on_inputs(x[1:], ep.depth_m[grid], views)
         pick_view, place_view = ep.views[ep.pick.view_index], ep.views[ep.place.view_index]
         pick_point = pick_view.pixel_to_point(ep.pick.u, ep.pick.v, ep.pick.depth_m)
         place_point = place_view.pixel_to_point(ep.place.u, ep.place.v, ep.place.depth_m)
@@ -94,7 +101,7 @@ def main() -> int:
             "place_mm": float(np.linalg.norm(action.T_base_place[:3, 3] - place_point) * 1e3),
             "place_yaw_deg": yaw_error_deg(action.place.angle_rad, ep.place.angle_rad),
         }
-        given = place_for_demonstrated_pick(agent, ep, grid)
+        given = place_for_demonstrated_pick(agent, ep, x, order)
         row.update({f"given_pick_place_{k}": val for k, val in given.items()})
         rows.append(row)
         print(f"| {row['seed']} | {len(grid)} | {row['pick_axis_deg']:.1f} | {row['pick_mm']:.1f} | "

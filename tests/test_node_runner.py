@@ -2,30 +2,18 @@
 
 from __future__ import annotations
 
-import threading
 import time
 
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor
+from spun_node import spun_node
 from std_msgs.msg import String
-
-from mira_common.node_runner import spin_until_shutdown
 
 
 def test_spin_survives_subscriptions_destroyed_while_it_waits():
     # The capture node opens and closes its camera subscriptions around every capture, from an
     # executor thread; rclpy's own spin() dies of InvalidHandle within a few dozen such cycles.
-    context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("spin_survival", context=context)
-    executor = MultiThreadedExecutor(num_threads=4, context=context)
-    executor.add_node(node)
-    publisher = node.create_publisher(String, "/spin_survival", 10)
-    node.create_timer(0.001, lambda: publisher.publish(String(data="x")))
-    spinner = threading.Thread(target=spin_until_shutdown, args=(executor,), daemon=True)
-    spinner.start()
-    try:
+    with spun_node("spin_survival", num_threads=4) as (node, spinner):
+        publisher = node.create_publisher(String, "/spin_survival", 10)
+        node.create_timer(0.001, lambda: publisher.publish(String(data="x")))
         received: list[str] = []
         cycles_end = time.monotonic() + 8.0  # plain spin() died within 35 cycles (3 s) in 5 of 5 runs
         for _ in range(150):
@@ -43,9 +31,4 @@ def test_spin_survives_subscriptions_destroyed_while_it_waits():
         while not after and time.monotonic() < deadline:
             time.sleep(0.01)
         assert after, "the node stopped delivering messages"
-    finally:
-        executor.shutdown()
-        spinner.join(5.0)
-        node.destroy_node()
-        rclpy.shutdown(context=context)
     assert not spinner.is_alive(), "spin did not return on shutdown"

@@ -2,15 +2,11 @@
 
 from __future__ import annotations
 
-import threading
 import time
 
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor
+from spun_node import spun_node
 from std_msgs.msg import Bool
 
-from mira_common.node_runner import spin_until_shutdown
 from mira_common.on_demand_subscription import OnDemandSubscription
 from mira_executor.primitive_runner import SuctionClient
 
@@ -27,20 +23,13 @@ def _wait(predicate, timeout_s: float = 3.0) -> bool:
 
 
 def test_a_subscription_exists_and_delivers_only_inside_its_blocks():
-    context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("on_demand_subscription", context=context)
-    executor = MultiThreadedExecutor(num_threads=2, context=context)
-    executor.add_node(node)
-    publisher = node.create_publisher(Bool, TOPIC, 10)
-    node.create_timer(0.01, lambda: publisher.publish(Bool(data=True)))  # 100 Hz, as the bridge
-    spinner = threading.Thread(target=spin_until_shutdown, args=(executor,), daemon=True)
-    spinner.start()
+    with spun_node("on_demand_subscription") as (node, spinner):
+        publisher = node.create_publisher(Bool, TOPIC, 10)
+        node.create_timer(0.01, lambda: publisher.publish(Bool(data=True)))  # 100 Hz, as the bridge
 
-    def subscribed() -> bool:
-        return any(i.node_name == "on_demand_subscription" for i in node.get_subscriptions_info_by_topic(TOPIC))
+        def subscribed() -> bool:
+            return any(i.node_name == "on_demand_subscription" for i in node.get_subscriptions_info_by_topic(TOPIC))
 
-    try:
         arrivals: list[float] = []
         sub = OnDemandSubscription(node, Bool, TOPIC, lambda _: arrivals.append(time.monotonic()), 10)
         assert not sub.active and not subscribed()
@@ -69,8 +58,3 @@ def test_a_subscription_exists_and_delivers_only_inside_its_blocks():
         with suction.listening():
             assert suction.grasped
         assert spinner.is_alive()
-    finally:
-        executor.shutdown()
-        spinner.join(5.0)
-        node.destroy_node()
-        rclpy.shutdown(context=context)

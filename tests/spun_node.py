@@ -1,0 +1,36 @@
+"""A node of its own rclpy context, spun by the shared spin loop on a background thread."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+
+from mira_common.node_runner import spin_until_shutdown
+
+
+@contextmanager
+def spun_node(name: str, num_threads: int = 2) -> Iterator[tuple[Node, threading.Thread]]:
+    """(node, spin thread); on leaving, the executor shuts down, the thread is joined and the context closed.
+
+    Its own context, so a test can tear it down without touching the session's client node.
+    """
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node(name, context=context)
+    executor = MultiThreadedExecutor(num_threads=num_threads, context=context)
+    executor.add_node(node)
+    spinner = threading.Thread(target=spin_until_shutdown, args=(executor,), daemon=True)
+    spinner.start()
+    try:
+        yield node, spinner
+    finally:
+        executor.shutdown()
+        spinner.join(5.0)
+        node.destroy_node()
+        rclpy.shutdown(context=context)
