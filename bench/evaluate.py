@@ -262,12 +262,12 @@ def main() -> int:
             print(f"[{n_done}/{len(seeds)}] seed {seed}: {verdict} - {record.get('message', '')} "
                   f"({record['wall_s']:.0f} s; {wins}/{n_done} so far)", flush=True)  # fmt: skip
     finally:
-        executor.shutdown()
+        if group is not None:
+            group.stop()  # first: on SIGTERM the node processes must go before anything can hang
+        executor.shutdown(timeout_sec=5.0)
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
-        if group is not None:
-            group.stop()
     rows = [done[s] for s in seeds if s in done]
     successes = sum(r["success"] for r in rows)
     print("\n| seed | success | stage | pick err mm | place err mm | wall s |")

@@ -15,6 +15,7 @@ import pytest
 import yaml
 
 from mira_bringup.executables import resolve_executable
+from mira_bringup.processes import NodeSpec, ProcessGroup
 from mira_bringup.stack import STACK_NAMES, stack_nodes, stack_with
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -99,6 +100,30 @@ def test_stack_starts_the_nodes_and_stops_them_all_on_sigint():
     finally:
         if stack.poll() is None:
             os.killpg(stack.pid, signal.SIGKILL)
+
+
+class StubbornProcess(NodeSpec):
+    """A real process that ignores SIGINT, as a node busy in a long render sometimes does."""
+
+    def command(self) -> list[str]:
+        script = "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); print('ready', flush=True); time.sleep(120)"
+        return [sys.executable, "-c", script]
+
+
+def test_a_group_stops_its_nodes_together_not_one_after_another():
+    group = ProcessGroup([StubbornProcess("none", "stubborn", name=f"stubborn{i}") for i in range(3)], echo=False)
+    group.start()
+    try:
+        group.wait_ready(30.0)
+        t0 = time.monotonic()
+        codes = group.stop(timeout_s=1.0)
+        elapsed = time.monotonic() - t0
+    finally:
+        for node in group.nodes.values():
+            node.signal_group(signal.SIGKILL)
+    assert all(code == -signal.SIGKILL for code in codes.values()), codes
+    # one after another: 3 x (1 + 0.5) s of SIGINT waits before the kills
+    assert elapsed < 3.0, f"stopping took {elapsed:.1f} s"
 
 
 def test_dockerfile_passes_hadolint():

@@ -151,8 +151,29 @@ class ProcessGroup:
     def failed(self) -> list[str]:
         return [name for name, node in self.nodes.items() if not node.running()]
 
-    def stop(self) -> dict[str, int | None]:
-        codes = {name: node.stop() for name, node in reversed(list(self.nodes.items()))}
+    def stop(self, timeout_s: float = 5.0) -> dict[str, int | None]:
+        """Every node at once: SIGINT, SIGINT again, then SIGKILL of what is left.
+
+        All together, so that stopping takes the slowest node's time, not the sum of them: a
+        script killed with SIGTERM must have its nodes gone before whoever killed it gives up.
+        """
+        nodes = list(reversed(self.nodes.values()))
+        for sig, wait_s in ((signal.SIGINT, timeout_s), (signal.SIGINT, timeout_s / 2)):
+            running = [node for node in nodes if node.running()]
+            if not running:
+                break
+            for node in running:
+                node.signal_group(sig)
+            deadline = time.monotonic() + wait_s
+            for node in running:
+                try:
+                    node.process.wait(max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pass
+        for node in nodes:
+            if node.running():
+                node.signal_group(signal.SIGKILL)
+        codes = {node.name: node.stop(timeout_s) for node in nodes}  # reaps, and kills group leftovers
         clean_shared_memory()
         return codes
 
