@@ -39,6 +39,7 @@ class NerfNode(Node):
         self.max_render_pixels = p("max_render_pixels", 20_000_000).value
         self.depth_estimator = p("depth_estimator", "median").value
         self.render_haze_opacity = p("render_haze_opacity", FitConfig().render_haze_opacity).value
+        self.render_workers = p("render_workers", FitConfig().render_workers).value
         device = p("device", "auto").value
         self.device = None if device == "auto" else device
         self.scenes: OrderedDict[str, Scene] = OrderedDict()
@@ -93,6 +94,7 @@ class NerfNode(Node):
                 time_budget_s=goal.time_budget_s or self.time_budget_s,
                 max_iterations=goal.max_iterations or self.max_iterations,
                 render_haze_opacity=float(self.render_haze_opacity),
+                render_workers=int(self.render_workers),
             )
 
             def progress(iteration: int, loss: float, psnr_db: float, elapsed_s: float) -> None:

@@ -8,6 +8,7 @@ reaches that level.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,6 +21,7 @@ from mira_perception.nerf.field import RadianceField
 from mira_perception.nerf.march import box_intervals, cat_outputs, march_rays, orthographic_intervals
 from mira_perception.nerf.occupancy import OccupancyGrid
 from mira_perception.nerf.rays import RayBundle, orthographic_rays, perspective_rays
+from mira_perception.nerf.rendering import RenderOutput
 
 
 @dataclass
@@ -41,6 +43,7 @@ class Scene:
         step_per_voxel: float = 1.0,
         surface_opacity: float = 0.5,
         haze_opacity: float = 0.0,
+        render_workers: int = 1,
     ) -> None:
         # Rendering marches one voxel per step by default: the median depth is solved inside
         # the crossing step, so a coarser step than training's costs little depth accuracy.
@@ -52,6 +55,11 @@ class Scene:
         self.surface_opacity = surface_opacity
         self._baked: BakedField | None = None  # built on the first render (a few seconds on CPU)
         self._haze_opacity = haze_opacity
+        # Ray chunks marched on this many threads at once (CPU): one march keeps ~1.2 of 2 cores
+        # busy (its small per-step ops are serial); torch releases the GIL inside its ops.
+        if render_workers < 1:
+            raise ValueError(f"render_workers must be >= 1, got {render_workers}")
+        self.render_workers = render_workers
 
     @property
     def haze_opacity(self) -> float:
@@ -104,18 +112,18 @@ class Scene:
             t0, t1 = torch.cat([a for a, _ in intervals]), torch.cat([b for _, b in intervals])
         step = step_m or self.step_m
         baked = self.baked()  # its density is already zero outside occupied cells: no occupancy query
-        outs = [
-            march_rays(
-                baked,
-                None,
-                rays[i : i + chunk],
-                t0[i : i + chunk],
-                t1[i : i + chunk],
-                step,
-                surface_opacity=self.surface_opacity,
-            )
-            for i in range(0, len(rays), chunk)
-        ]
+
+        def march(i: int) -> RenderOutput:
+            ends = slice(i, i + chunk)
+            return march_rays(baked, None, rays[ends], t0[ends], t1[ends], step, surface_opacity=self.surface_opacity)
+
+        starts = range(0, len(rays), chunk)
+        workers = min(self.render_workers, len(starts)) if self.device.type == "cpu" else 1
+        if workers > 1:
+            with ThreadPoolExecutor(workers, thread_name_prefix="march") as pool:
+                outs = list(pool.map(march, starts))  # in order: chunks are independent
+        else:
+            outs = [march(i) for i in starts]
         out = cat_outputs(outs, self.device)
         d = out.depth_median if depth == "median" else out.depth_expected
         shape = (v, height, width)

@@ -49,6 +49,8 @@ nerf_node:
     # Renders skip occupancy cells no step of which is more opaque than this (faint haze the fit
     # left; 0: off). bench/nerf.py --haze-opacity measures what it costs and gains.
     render_haze_opacity: 0.0
+    # Threads marching ray chunks at once (CPU; a GPU renders on one): bench/render_workers.py.
+    render_workers: 1
     device: auto                 # auto (CUDA when present) | cpu | cuda
 
 executor_node:
