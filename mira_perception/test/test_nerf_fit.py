@@ -47,10 +47,11 @@ def test_small_fit_converges(small_scene):
     assert abs(np.nanmedian(depth) - 0.5) < 0.02  # 12 mm measured after 78 iterations: coarse geometry only
     # Chunks marched on several threads give the same images as one after another.
     views = [orthographic_view(r, p, width=40, height=20, pixel_size_m=0.01) for r, p in ((0, 0), (0.3, -0.2))]
+    assert scene.render_workers == FitConfig().render_workers
+    scene.render_workers = 1
     one = scene.render_orthographic(views, chunk=300)
     scene.render_workers = 3
     many = scene.render_orthographic(views, chunk=300)  # 6 chunks
-    scene.render_workers = 1
     assert np.array_equal(one.rgb, many.rgb) and np.array_equal(one.opacity, many.opacity)
     assert np.array_equal(one.depth_m, many.depth_m, equal_nan=True) and one.mask.any()
 

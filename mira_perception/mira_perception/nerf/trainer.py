@@ -37,7 +37,7 @@ class FitConfig:
     step_per_voxel: float = 0.5  # ray-marching step as a fraction of the current voxel size
     render_step_per_voxel: float = 1.0  # the fitted Scene's default step
     render_haze_opacity: float = 0.0  # the fitted Scene's haze_opacity (baked.py)
-    render_workers: int = 1  # the fitted Scene's render_workers (threads marching ray chunks)
+    render_workers: int = 2  # the Scene's threads marching ray chunks (bench/render_workers.py)
     lr_grid: float = 0.04
     lr_basis: float = 0.005
     adam_eps: float = 1e-15  # tiny density gradients stall at 1e-8 (NERF_CPU_NOTES)

@@ -50,7 +50,7 @@ nerf_node:
     # left; 0: off). bench/nerf.py --haze-opacity measures what it costs and gains.
     render_haze_opacity: 0.0
     # Threads marching ray chunks at once (CPU; a GPU renders on one): bench/render_workers.py.
-    render_workers: 1
+    render_workers: 2
     device: auto                 # auto (CUDA when present) | cpu | cuda
 
 executor_node:
