@@ -99,7 +99,9 @@ class PolicyNode(Node):
             pixel_size_m=self.pixel_size_m,
         )
 
-    def render_grid(self, scene_id: str, k: int) -> PreparedViews:
+    def render_grid(self, scene_id: str, k: int) -> tuple[PreparedViews, float]:
+        """The grid's prepared views, and the NeRF node's own render time (the rest of the call is
+        the transfer and conversion of the images)."""
         assert self.policy is not None
         views = self.grid(k)
         try:
@@ -115,7 +117,7 @@ class PolicyNode(Node):
             self.cache.move_to_end((scene_id, k))
             while len(self.cache) > self.cache_size:
                 self.cache.popitem(last=False)
-        return prepared
+        return prepared, float(response.render_s)
 
     def check_request(self, scene_id: str, k_requested: int) -> int:
         if self.policy is None:
@@ -144,7 +146,7 @@ class PolicyNode(Node):
         t0 = time.perf_counter()
         try:
             k = self.check_request(request.scene_id, request.view_grid_size)
-            prepared = self.render_grid(request.scene_id, k)
+            prepared, nerf_s = self.render_grid(request.scene_id, k)
             t1 = time.perf_counter()
             answer = self.policy.pick(prepared)
             self.check_score("pick", answer)
@@ -163,7 +165,7 @@ class PolicyNode(Node):
         response.render_s, response.inference_s = t1 - t0, time.perf_counter() - t1
         response.message = (
             f"pick in view {answer.view_index} at ({answer.u}, {answer.v}), p = {answer.score:.3g}; "
-            f"render {t1 - t0:.1f} s, policy {time.perf_counter() - t1:.1f} s"
+            f"render {t1 - t0:.1f} s (NeRF node {nerf_s:.1f} s), policy {time.perf_counter() - t1:.1f} s"
         )
         self.get_logger().info(f"query_pick {request.scene_id}: {response.message}")
         return response
@@ -176,7 +178,7 @@ class PolicyNode(Node):
                 prepared = self.cache.get((request.scene_id, k))
             rendered = prepared is None
             if prepared is None:
-                prepared = self.render_grid(request.scene_id, k)
+                prepared, _ = self.render_grid(request.scene_id, k)
             t1 = time.perf_counter()
             answer = self.policy.place(prepared, int(request.pick_view_index), int(request.pick_u), int(request.pick_v))
             self.check_score("place", answer)
