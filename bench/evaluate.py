@@ -262,6 +262,7 @@ def main() -> int:
             print(f"[{n_done}/{len(seeds)}] seed {seed}: {verdict} - {record.get('message', '')} "
                   f"({record['wall_s']:.0f} s; {wins}/{n_done} so far)", flush=True)  # fmt: skip
     finally:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second kill must not cut the cleanup short
         if group is not None:
             group.stop()  # first: on SIGTERM the node processes must go before anything can hang
         executor.shutdown(timeout_sec=5.0)

@@ -122,8 +122,9 @@ def test_a_group_stops_its_nodes_together_not_one_after_another():
         for node in group.nodes.values():
             node.signal_group(signal.SIGKILL)
     assert all(code == -signal.SIGKILL for code in codes.values()), codes
-    # one after another: 3 x (1 + 0.5) s of SIGINT waits before the kills
-    assert elapsed < 3.0, f"stopping took {elapsed:.1f} s"
+    # one after another: 3 x (1 + 0.5) = 4.5 s of SIGINT waits before the kills; together 1.5 s
+    # (plus `fastdds shm clean`)
+    assert elapsed < 4.0, f"stopping took {elapsed:.1f} s"
 
 
 def test_dockerfile_passes_hadolint():

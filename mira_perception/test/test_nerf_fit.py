@@ -94,3 +94,5 @@ def test_bad_config_is_rejected():
         fit_scene(_good(), FitConfig(image_scale=0.0))
     with pytest.raises(ValueError, match="voxel_schedule"):
         fit_scene(_good(), FitConfig(voxel_schedule=((0.5, 0.01),)))
+    with pytest.raises(ValueError, match="render_workers"):
+        fit_scene(_good(), FitConfig(render_workers=0))

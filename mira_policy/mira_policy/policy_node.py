@@ -100,8 +100,8 @@ class PolicyNode(Node):
         )
 
     def render_grid(self, scene_id: str, k: int) -> tuple[PreparedViews, float]:
-        """The grid's prepared views, and the NeRF node's own render time (the rest of the call is
-        the transfer and conversion of the images)."""
+        """The grid's prepared views, and the NeRF node's time for the request (render and image
+        messages); the rest of the call is the transfer and this node's conversion and inputs."""
         assert self.policy is not None
         views = self.grid(k)
         try:

@@ -14,6 +14,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import hashlib
+import io
+import os
 import shlex
 import sys
 import time
@@ -60,19 +62,33 @@ def agent_config(transport_width: int | None = None, transport_levels: int | Non
     return dataclasses.replace(config, transport=dataclasses.replace(config.transport, fcn=fcn))
 
 
-def initial_weights(path: Path, config: AgentConfig) -> dict | str:
-    """What run.json records of the checkpoint a new run starts from, or why it cannot start from it."""
+INIT_NAME = "init.pt"  # the copy of the --init-from checkpoint a run started from
+
+
+def copy_initial_weights(path: Path, out: Path, config: AgentConfig) -> dict | str:
+    """Copy the checkpoint a new run starts from into ``out`` and return what run.json records of
+    it (or why the run cannot start from it). The copy is what training loads, so the recorded
+    digest and step are those of the weights used even while the source run goes on writing."""
     if not path.is_file():
         return "no such checkpoint"
     source = read_run_info(path)
     if source is None or "agent_config" not in source:
         return "no run.json with its network sizes next to it"
     if agent_config_from_dict(source["agent_config"]) != config:
-        return "its networks are of another configuration (--transport-width/--transport-levels)"
+        return "its networks are of another configuration (the --transport-* sizes, or the inputs)"
+    data = path.read_bytes()
+    try:
+        state = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+    except Exception as exc:  # a torn or foreign file: say so rather than fail mid-run
+        return f"unreadable checkpoint ({exc})"
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / f".{INIT_NAME}.tmp{os.getpid()}"
+    tmp.write_bytes(data)
+    os.replace(tmp, out / INIT_NAME)
     return {
         "checkpoint": str(path),
-        "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
-        "step": source.get("steps_done"),
+        "sha256": hashlib.sha256(data).hexdigest()[:16],  # the prefix evaluate.py records too
+        "step": int(state["step"]),
         "command": source.get("command"),
     }
 
@@ -169,11 +185,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"train: {args.out} holds networks of another configuration; choose another --out", file=sys.stderr)
         return 1
     init_from = None
-    if args.init_from is not None and not (args.out / CHECKPOINT_NAME).is_file():
-        init_from = initial_weights(args.init_from, config)
+    if args.init_from is not None and (args.out / CHECKPOINT_NAME).is_file():
+        started_from = (previous or {}).get("init_from", {}).get("checkpoint")
+        if started_from != str(args.init_from):
+            print(f"train: {args.out} was not started from {args.init_from} (from {started_from})", file=sys.stderr)
+            return 1
+    elif args.init_from is not None:
+        init_from = copy_initial_weights(args.init_from, args.out, config)
         if isinstance(init_from, str):
             print(f"train: --init-from {args.init_from}: {init_from}", file=sys.stderr)
             return 1
+    place_hard_negatives = args.hard_negatives if args.place_hard_negatives is None else args.place_hard_negatives
+    mining_every = args.hard_mining_every if args.hard_negatives or place_hard_negatives else 0
     offsets = {"pick": [], "place": []}
     projections = set()
     for path in source.paths:
@@ -200,8 +223,8 @@ def main(argv: list[str] | None = None) -> int:
         "fine_place_negatives": not args.coarse_place_negatives_only,
         "fine_place_rotations": args.fine_place_rotations,
         "hard_negatives": args.hard_negatives,
-        "place_hard_negatives": args.hard_negatives if args.place_hard_negatives is None else args.place_hard_negatives,
-        "hard_mining_every": args.hard_mining_every if args.hard_negatives or args.place_hard_negatives else 0,
+        "place_hard_negatives": place_hard_negatives,
+        "hard_mining_every": mining_every,
         "coarse_place_weight": args.coarse_place_weight,
         "near_positive_deg": args.near_positive_deg,
         "pick_offset_px": args.pick_offset_px,
@@ -235,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
         pick_offset_px=args.pick_offset_px,
         n_rotations=config.transport.n_rotations,
         n_place_negatives=args.place_negatives,
-        n_place_hard_negatives=args.place_hard_negatives,
+        n_place_hard_negatives=place_hard_negatives,
     )
     train_config = TrainConfig(
         steps=args.steps,
@@ -248,9 +271,9 @@ def main(argv: list[str] | None = None) -> int:
         device=args.device,
         fine_place_negatives=not args.coarse_place_negatives_only,
         fine_place_rotations=args.fine_place_rotations,
-        hard_mining_every=args.hard_mining_every if args.hard_negatives or args.place_hard_negatives else 0,
+        hard_mining_every=mining_every,
         coarse_place_weight=args.coarse_place_weight,
-        init_from=str(args.init_from) if init_from is not None else None,
+        init_from=str(args.out / INIT_NAME) if init_from is not None else None,
     )
     every = max(1, args.steps // 50)
     window: list[float] = []

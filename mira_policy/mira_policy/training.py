@@ -246,8 +246,8 @@ def train(
     t0 = time.perf_counter()
     last = float("nan")
     while step < config.steps:
-        # mined from step 0 when the weights come trained (--init-from): its hard views are known already
-        mine_now = step > 0 or (config.init_from is not None and resumed is None)
+        # from step 0 too when the weights start trained (init_from): they can rank the views already
+        mine_now = step > 0 or config.init_from is not None
         if config.hard_mining_every > 0 and mine_now and step % config.hard_mining_every == 0:
             for index in range(len(dataset)):
                 dataset.set_hard_views(index, *mine_hard_views(agent, dataset, index, rng, config))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 
 import numpy as np
@@ -71,19 +72,45 @@ def test_init_from_starts_a_new_run_from_another_runs_weights(tmp_path, capsys):
     for seed in (0, 2):
         write_episode(data, tiny_episode(seed, with_capture=False))
     base = ["--data", str(data), "--steps", "1", "--negatives", "1"]
+    source = tmp_path / "a" / "last.pt"
     assert main([*base, "--out", str(tmp_path / "a"), "--seed", "1", "--lr", "1e-2"]) == 0
     # lr 0: the one step changes nothing, so the new run holds exactly the weights it started from
-    tuned = ["--seed", "2", "--lr", "0", "--place-negatives", "1", "--coarse-place-weight", "2"]
-    assert main([*base, "--out", str(tmp_path / "b"), *tuned, "--init-from", str(tmp_path / "a" / "last.pt")]) == 0
+    tuned = [
+        "--seed",
+        "2",
+        "--lr",
+        "0",
+        "--place-negatives",
+        "1",
+        "--coarse-place-weight",
+        "2",
+        "--hard-negatives",
+        "1",
+    ]
+    assert main([*base, "--out", str(tmp_path / "b"), *tuned, "--init-from", str(source)]) == 0
     assert main([*base, "--out", str(tmp_path / "c"), *tuned]) == 0
     a, b, c = (Policy.from_checkpoint(tmp_path / n / "last.pt").agent.state_dict() for n in "abc")
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert not all(torch.equal(a[k], c[k]) for k in a)
     info = json.loads((tmp_path / "b" / "run.json").read_text())
-    assert info["init_from"]["step"] == 1 and len(info["init_from"]["sha256"]) == 64
+    assert info["init_from"]["step"] == 1 and info["init_from"]["checkpoint"] == str(source)
+    assert info["init_from"]["sha256"] == hashlib.sha256(source.read_bytes()).hexdigest()[:16]
+    assert (tmp_path / "b" / "init.pt").read_bytes() == source.read_bytes()  # what training loaded
     assert info["coarse_place_weight"] == 2.0
+    # trained weights rank hard views from step 0; a fresh run mines only once it has learnt something
+    hard = {n: torch.load(tmp_path / n / "last.pt", weights_only=True)["hard_views"] for n in "bc"}
+    assert hard["b"] and not hard["c"]
+    # resuming keeps the record; a resume naming another source is refused
+    assert (
+        main([*base[:2], "--steps", "2", *base[4:], "--out", str(tmp_path / "b"), *tuned, "--init-from", str(source)])
+        == 0
+    )
+    assert json.loads((tmp_path / "b" / "run.json").read_text())["init_from"]["step"] == 1
     capsys.readouterr()
-    other = ["--transport-width", "4", "--init-from", str(tmp_path / "a" / "last.pt")]
+    other_source = ["--init-from", str(tmp_path / "c" / "last.pt")]
+    assert main([*base, "--out", str(tmp_path / "b"), *tuned, *other_source]) == 1
+    assert "was not started from" in capsys.readouterr().err
+    other = ["--transport-width", "4", "--init-from", str(source)]
     assert main([*base, "--out", str(tmp_path / "d"), *other]) == 1
     assert "another configuration" in capsys.readouterr().err
     assert main([*base, "--out", str(tmp_path / "e"), "--init-from", str(tmp_path / "nothing.pt")]) == 1

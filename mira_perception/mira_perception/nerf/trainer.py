@@ -122,6 +122,8 @@ def fit_scene(
     _check_capture_set(capture_set)
     if not (config.time_budget_s > 0 and config.max_iterations > 0 and config.batch_rays > 0):
         raise ValueError("time budget, iteration budget and batch size must be positive")
+    if config.render_workers < 1:  # checked before the fit, not after its whole budget
+        raise ValueError(f"render_workers must be >= 1, got {config.render_workers}")
     if not (0 < config.image_scale <= 1.0):
         raise ValueError(f"image_scale must be in (0, 1], got {config.image_scale}")
     schedule = sorted(config.voxel_schedule)
