@@ -107,18 +107,30 @@ class NodeProcess:
 
     def stop(self, timeout_s: float = 5.0) -> int | None:
         """SIGINT, SIGINT again, then SIGKILL of the whole group; returns the exit code."""
-        for sig, wait_s in ((signal.SIGINT, timeout_s), (signal.SIGINT, timeout_s / 2), (signal.SIGKILL, timeout_s)):
-            if not self.running():
-                break
-            self.signal_group(sig)
-            try:
-                self.process.wait(wait_s)
-            except subprocess.TimeoutExpired:
-                continue
-        # The node may be gone while something it spawned lingers in its group.
-        self.signal_group(signal.SIGKILL)
-        self._reader.join(timeout=2.0)
+        stop_nodes([self], timeout_s)
         return self.process.poll()
+
+
+def stop_nodes(nodes: Sequence[NodeProcess], timeout_s: float = 5.0) -> None:
+    """SIGINT, SIGINT again, then SIGKILL, to every node at once: stopping takes the slowest
+    node's time, not the sum (a script killed with SIGTERM must have its nodes gone before
+    whoever killed it gives up)."""
+    for sig, wait_s in ((signal.SIGINT, timeout_s), (signal.SIGINT, timeout_s / 2), (signal.SIGKILL, timeout_s)):
+        running = [node for node in nodes if node.running()]
+        if not running:
+            break
+        for node in running:
+            node.signal_group(sig)
+        deadline = time.monotonic() + wait_s
+        for node in running:
+            try:
+                node.process.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+    for node in nodes:
+        # The node may be gone while something it spawned lingers in its group.
+        node.signal_group(signal.SIGKILL)
+        node._reader.join(timeout=2.0)
 
 
 class ProcessGroup:
@@ -152,30 +164,11 @@ class ProcessGroup:
         return [name for name, node in self.nodes.items() if not node.running()]
 
     def stop(self, timeout_s: float = 5.0) -> dict[str, int | None]:
-        """Every node at once: SIGINT, SIGINT again, then SIGKILL of what is left.
-
-        All together, so that stopping takes the slowest node's time, not the sum of them: a
-        script killed with SIGTERM must have its nodes gone before whoever killed it gives up.
-        """
+        """Every node at once (``stop_nodes``); returns their exit codes."""
         nodes = list(reversed(self.nodes.values()))
-        for sig, wait_s in ((signal.SIGINT, timeout_s), (signal.SIGINT, timeout_s / 2)):
-            running = [node for node in nodes if node.running()]
-            if not running:
-                break
-            for node in running:
-                node.signal_group(sig)
-            deadline = time.monotonic() + wait_s
-            for node in running:
-                try:
-                    node.process.wait(max(0.0, deadline - time.monotonic()))
-                except subprocess.TimeoutExpired:
-                    pass
-        for node in nodes:
-            if node.running():
-                node.signal_group(signal.SIGKILL)
-        codes = {node.name: node.stop(timeout_s) for node in nodes}  # reaps, and kills group leftovers
+        stop_nodes(nodes, timeout_s)
         clean_shared_memory()
-        return codes
+        return {node.name: node.process.poll() for node in nodes}
 
     def __enter__(self) -> ProcessGroup:
         return self.start()
