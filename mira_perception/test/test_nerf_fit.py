@@ -3,6 +3,7 @@
 import nerf_sim_scene
 import numpy as np
 import pytest
+import torch
 
 from mira_common.camera import CameraIntrinsics
 from mira_common.capture_set import CaptureSet
@@ -96,3 +97,17 @@ def test_bad_config_is_rejected():
         fit_scene(_good(), FitConfig(voxel_schedule=((0.5, 0.01),)))
     with pytest.raises(ValueError, match="render_workers"):
         fit_scene(_good(), FitConfig(render_workers=0))
+
+
+def test_a_fit_follows_its_seed_not_the_global_rng(small_scene):
+    """Same seed, different global RNG state: the same field (nn.Linear alone would draw globally)."""
+    train, _ = small_scene
+
+    def fitted(global_seed: int, seed: int):
+        torch.manual_seed(global_seed)
+        scene, _ = fit_scene(train, FitConfig(max_iterations=2, image_scale=0.25, seed=seed, device="cpu"))
+        return torch.cat([p.detach().flatten() for p in scene.field.parameters()])
+
+    a, b = fitted(1, seed=0), fitted(2, seed=0)
+    assert torch.equal(a, b)
+    assert not torch.equal(a, fitted(1, seed=1))

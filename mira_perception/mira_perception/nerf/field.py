@@ -28,8 +28,10 @@ _PAIRS = ((0, 1, 2), (0, 2, 1), (1, 2, 0))
 @dataclass
 class FieldConfig:
     box: Box = field(default_factory=Box)
-    # Per axis pair. grid_sample's cost grows faster than linearly with channels on CPU.
-    density_components: int = 4
+    # Per axis pair. grid_sample's cost grows faster than linearly with channels on CPU. Density
+    # has 8: with 4 the tilted parts' faces came out soft (README, NeRF: object depth 4.4 -> 3.3 mm
+    # in 60 s fits of the bench scenes, the tilted scene 5.5 -> 3.5 mm); 12 cost too many iterations.
+    density_components: int = 8
     color_components: int = 4
     init_opacity: float = 1e-3  # opacity of one voxel-length step at initialisation
     env_map_size: tuple[int, int] = (8, 16)  # (elevation, azimuth) cells of the background
@@ -73,6 +75,10 @@ class RadianceField(nn.Module):
         self.color_planes = planes(cc, 0.1)
         self.color_lines = lines(cc)
         self.color_basis = nn.Linear(3 * cc, 3)
+        with torch.no_grad():  # nn.Linear's default draws from the global RNG: a fit's outcome would not follow its seed
+            bound = 1.0 / math.sqrt(3 * cc)
+            self.color_basis.weight.uniform_(-bound, bound, generator=generator)
+            self.color_basis.bias.uniform_(-bound, bound, generator=generator)
         # density = softplus(raw - shift) * scale, scale fixed at the first (coarsest) voxel size:
         # raw = 0 gives init_opacity over one such voxel, and upsampling keeps the function.
         self.density_scale = 1.0 / self.voxel_size_m

@@ -34,7 +34,10 @@ class FitConfig:
     warmup_batch_rays: int = 1024  # before the occupancy grid has pruned anything every ray is long
     # Coarse to fine: (fraction of the budget elapsed, voxel size m); the first entry starts at 0.
     voxel_schedule: tuple[tuple[float, float], ...] = ((0.0, 0.016), (0.15, 0.008), (0.4, 0.004))
-    step_per_voxel: float = 0.5  # ray-marching step as a fraction of the current voxel size
+    # Ray-marching step as a fraction of the current voxel size. One voxel (jittered): half the
+    # samples of 0.5, so ~1.6x the iterations in a budget, which gained more than the finer step
+    # (README, NeRF: 60 s fits, held-out 26.4 -> 27.9 dB, object depth 4.1 -> 3.3 mm).
+    step_per_voxel: float = 1.0
     render_step_per_voxel: float = 1.0  # the fitted Scene's default step
     render_haze_opacity: float = 0.0  # the fitted Scene's haze_opacity (baked.py)
     render_workers: int = 2  # the Scene's threads marching ray chunks (bench/render_workers.py)
