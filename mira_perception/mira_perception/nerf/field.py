@@ -75,7 +75,8 @@ class RadianceField(nn.Module):
         self.color_planes = planes(cc, 0.1)
         self.color_lines = lines(cc)
         self.color_basis = nn.Linear(3 * cc, 3)
-        with torch.no_grad():  # nn.Linear's default draws from the global RNG: a fit's outcome would not follow its seed
+        # nn.Linear's default draws from the global RNG: a fit's outcome would not follow its seed.
+        with torch.no_grad():
             bound = 1.0 / math.sqrt(3 * cc)
             self.color_basis.weight.uniform_(-bound, bound, generator=generator)
             self.color_basis.bias.uniform_(-bound, bound, generator=generator)
