@@ -293,11 +293,14 @@ def main() -> int:
         "mean_wall_s": round(float(np.mean([r.get("wall_s", 0) for r in rows])), 1) if rows else None,
         "machine": machine(),
     }
-    # The score is recorded next to the checkpoint it belongs to (with run.json: command and seed).
-    write_json_atomic(
-        checkpoint.parent / f"evaluation-{args.task}-{args.distribution}.json",
-        {**summary, "command": "python bench/evaluate.py " + " ".join(sys.argv[1:])},
-    )
+    # The score is recorded next to the checkpoint it belongs to (with run.json: command and seed),
+    # unless the score recorded there covers more episodes: a shorter run must not replace it.
+    scored = checkpoint.parent / f"evaluation-{args.task}-{args.distribution}.json"
+    recorded = json.loads(scored.read_text()).get("episodes", 0) if scored.is_file() else 0
+    if len(rows) < recorded:
+        print(f"evaluate: {scored} records {recorded} episodes; this summary goes beside the results")
+        scored = results_path.with_suffix(".summary.json")
+    write_json_atomic(scored, {**summary, "command": "python bench/evaluate.py " + " ".join(sys.argv[1:])})
     print(json.dumps(summary))
     return 0
 
