@@ -1,11 +1,16 @@
-"""How well a checkpoint fits its own demonstrations, searched the way a test episode is.
+"""How well a checkpoint fits its own demonstrations (or held-out ones), searched the way a test episode is.
 
-Run: ``. ./env.sh && python bench/policy_fit.py [--checkpoint PATH] [--data DIR]``. For each stored
+Run: ``. ./env.sh && python bench/policy_fit.py [--checkpoint PATH] [--data DIR]``. With ``--data`` a
+validation set (``collect_demos --split validation``: odd seeds from 1001, never trained on and not
+test seeds) it measures unseen layouts without running the graph. For each stored
 episode the agent searches only the episode's grid views (role ``negative``: at test time there is
 no view aligned with the demonstration), and the answer is compared with the demonstrated labels:
 the angle between the chosen view's axis and the demonstrated tool axis, the distance of the
 chosen 3D point from the demonstrated one, and (place) the in-plane rotation error. The view grid
 spacing (9 deg for 11 x 11 over +-45) bounds how small the axis errors can be. No ROS, no rendering.
+
+The pick is also searched in the grid view nearest the demonstrated one alone (``nearest_pick_mm``):
+a pick right there but wrong over all views is a view-ranking failure, wrong there too a pixel one.
 
 The place is also searched for the demonstrated pick (the aligned pick view at the label pixel),
 over all grid views and in the grid view nearest the demonstrated place view alone: this separates
@@ -30,6 +35,7 @@ from mira_policy.agent import PickChoice
 from mira_policy.checkpoints import load_agent, read_run_info, shipped_checkpoint
 from mira_policy.episodes import EpisodeDirectory, load_episode
 from mira_policy.inputs import view_inputs
+from mira_policy.seeds import seed_split
 
 
 def axis_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -74,9 +80,9 @@ def main() -> int:
         return 1
     agent.eval()
     rows = []
-    print("| seed | grid views | pick axis deg | pick mm | place axis deg | place mm | place yaw deg "
+    print("| seed | grid views | pick axis deg | pick mm | nearest view: pick mm | place axis deg | place mm | place yaw deg "
           "| demonstrated pick: place axis deg / px / yaw deg | in the nearest view: px / yaw deg |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for path in source.paths:
         ep = load_episode(path)
         grid = [i for i, role in enumerate(ep.roles) if role == "negative"]
@@ -101,16 +107,22 @@ def main() -> int:
             "place_mm": float(np.linalg.norm(action.T_base_place[:3, 3] - place_point) * 1e3),
             "place_yaw_deg": yaw_error_deg(action.place.angle_rad, ep.place.angle_rad),
         }
+        nearest = int(np.argmax([view.direction @ pick_view.direction for view in views]))
+        logits = agent.pick_logits(x[1 + nearest : 2 + nearest])[0]
+        nv, nu = divmod(int(logits.flatten().argmax()), logits.shape[1])
+        nearest_point = views[nearest].pixel_to_point(nu, nv, float(ep.depth_m[grid[nearest], nv, nu]))
+        row["nearest_pick_mm"] = float(np.linalg.norm(nearest_point - pick_point) * 1e3)
         given = place_for_demonstrated_pick(agent, ep, x, order)
         row.update({f"given_pick_place_{k}": val for k, val in given.items()})
         rows.append(row)
         print(f"| {row['seed']} | {len(grid)} | {row['pick_axis_deg']:.1f} | {row['pick_mm']:.1f} | "
-              f"{row['place_axis_deg']:.1f} | {row['place_mm']:.1f} | {row['place_yaw_deg']:.0f} | "
+              f"{row['nearest_pick_mm']:.1f} | {row['place_axis_deg']:.1f} | {row['place_mm']:.1f} | {row['place_yaw_deg']:.0f} | "
               f"{given['grid_axis_deg']:.1f} / {given['grid_px']:.1f} / {given['grid_yaw_deg']:.0f} | "
               f"{given['nearest_px']:.1f} / {given['nearest_yaw_deg']:.0f} |", flush=True)  # fmt: skip
     keys = (
         "pick_axis_deg",
         "pick_mm",
+        "nearest_pick_mm",
         "place_axis_deg",
         "place_mm",
         "place_yaw_deg",
@@ -124,9 +136,11 @@ def main() -> int:
         "checkpoint": str(args.checkpoint),
         "step": step,
         "episodes": len(rows),
+        "splits": sorted({seed_split(r["seed"]) for r in rows}),  # train: its own demonstrations
         **{f"median_{k}": round(float(np.median([r[k] for r in rows])), 2) for k in keys},
         # within the task's tolerances (15 deg, 10 mm) for the pick axis and place position
         "pick_axis_within_15deg": sum(r["pick_axis_deg"] <= 15.0 for r in rows),
+        "pick_within_10mm": sum(r["pick_mm"] <= 10.0 for r in rows),
         "place_within_10mm": sum(r["place_mm"] <= 10.0 for r in rows),
         # for the demonstrated pick: the place view within 10 deg, and the rotation within 15 deg
         "given_pick_place_view_within_10deg": sum(r["given_pick_place_grid_axis_deg"] <= 10.0 for r in rows),

@@ -36,6 +36,7 @@ from mira_policy.episodes import (
     complete_seeds,
     record_skipped,
     remove_stale_temporaries,
+    seeds_of_other_splits,
     seeds_to_collect,
     surface_offset_m,
     write_episode,
@@ -157,6 +158,12 @@ def main(argv: list[str] | None = None) -> int:
         choices=("orthographic", "perspective"),
         help="views to render (perspective: the paper's ablation)",
     )
+    parser.add_argument(
+        "--split",
+        default="train",
+        choices=("train", "validation"),
+        help="seeds to collect (mira_policy.seeds): train (even) or validation (odd from 1001, never trained on)",
+    )
     parser.add_argument("--max-tries", type=int, default=0, help="seeds to try at most (0: 2 x episodes + 5)")
     args = parser.parse_args(args_in)
     out: Path = args.out
@@ -168,11 +175,15 @@ def main(argv: list[str] | None = None) -> int:
     if already:
         print(f"{len(already)} episodes already complete in {out} (seeds {already}); resuming", flush=True)
 
+    foreign = seeds_of_other_splits(out, args.split)
+    if foreign:
+        print(f"collect_demos: {out} holds episodes of seeds {foreign}, not {args.split} seeds", file=sys.stderr)
+        return 2
     tried = 0
     t_start = time.monotonic()
     try:
         with node_in_background(DemoCollector, argv) as node:
-            for seed in seeds_to_collect(out, args.episodes):
+            for seed in seeds_to_collect(out, args.episodes, args.split):
                 if tried >= max_tries:
                     print(f"collect_demos: stopping after {tried} tries", flush=True)
                     break

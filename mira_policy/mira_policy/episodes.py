@@ -39,7 +39,7 @@ from mira_common.capture_set import CaptureSet
 from mira_common.views import OrthographicView, PerspectiveView, View
 from mira_policy.agent import rotation_bin
 from mira_policy.dataset import Demonstration, PixelLabel
-from mira_policy.seeds import training_seed
+from mira_policy.seeds import seed_split, split_seed
 from mira_policy.surface_depth import reference_depth_m
 
 FORMAT_VERSION = 1
@@ -286,15 +286,24 @@ def complete_seeds(root: Path | str) -> list[int]:
     return sorted(int(p.parent.name.split("_")[1]) for p in Path(root).glob(f"seed_*/{EPISODE_FILE}"))
 
 
-def seeds_to_collect(root: Path | str, wanted: int) -> Iterator[int]:
-    """Training seeds in order that still need collecting, until ``wanted`` episodes are complete.
+def seeds_of_other_splits(root: Path | str, split: str) -> list[int]:
+    """Seeds of the complete episodes in ``root`` that do not belong to ``split``."""
+    return [s for s in complete_seeds(root) if seed_split(s) != split]
+
+
+def seeds_to_collect(root: Path | str, wanted: int, split: str = "train") -> Iterator[int]:
+    """Seeds of ``split`` in order that still need collecting, until ``wanted`` episodes are complete.
 
     Complete episodes and skipped seeds are passed over, so a rerun resumes where the last one stopped.
     The count is re-read before each seed: the caller writes (or skips) the yielded seed meanwhile.
+    A directory holding another split's episodes is refused: training and validation never mix.
     """
+    other = seeds_of_other_splits(root, split)
+    if other:
+        raise ValueError(f"{root} holds episodes of seeds {other}, which are not {split} seeds")
     index = 0
     while len(complete_seeds(root)) < wanted:
-        seed = training_seed(index)
+        seed = split_seed(split, index)
         index += 1
         if is_complete(root, seed) or seed in skipped_seeds(root):
             continue

@@ -27,7 +27,7 @@ import torch
 from mira_policy.agent import AgentConfig, MiraAgent
 from mira_policy.checkpoints import agent_config_from_dict, read_run_info, write_run_info
 from mira_policy.dataset import DemoDataset
-from mira_policy.episodes import EpisodeDirectory, load_episode, surface_offset_m
+from mira_policy.episodes import EpisodeDirectory, load_episode, seeds_of_other_splits, surface_offset_m
 from mira_policy.training import CHECKPOINT_NAME, TrainConfig, TrainProgress, resolve_device, train
 
 # A larger median offset means the renders are wrong, not that the parts are thick: never let
@@ -172,6 +172,11 @@ def main(argv: list[str] | None = None) -> int:
     source = EpisodeDirectory(args.data, config.transport.n_rotations, limit=args.demos or None)
     if len(source) == 0:
         print(f"train: no complete episodes in {args.data}", file=sys.stderr)
+        return 1
+    held_out = seeds_of_other_splits(args.data, "train")
+    if held_out:
+        print(f"train: {args.data} holds test or validation episodes (seeds {held_out}); train on train seeds only",
+              file=sys.stderr)  # fmt: skip
         return 1
     previous = read_run_info(args.out / CHECKPOINT_NAME)
     if previous is not None and previous.get("episode_seeds") != source.seeds():

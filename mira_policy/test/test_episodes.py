@@ -20,6 +20,7 @@ from mira_policy.episodes import (
     load_episode,
     record_skipped,
     remove_stale_temporaries,
+    seeds_of_other_splits,
     seeds_to_collect,
     write_episode,
 )
@@ -141,3 +142,16 @@ def test_seeds_to_collect_resumes_past_complete_and_skipped_seeds(tmp_path):
     assert list(wanted) == []  # four complete: nothing more
     assert complete_seeds(tmp_path) == [0, 4, 6, 8]
     assert EpisodeDirectory(tmp_path, 36, limit=2).seeds() == [0, 4]
+
+
+def test_validation_episodes_come_from_their_own_seeds_and_never_share_a_directory_with_training(tmp_path):
+    val, train = tmp_path / "val", tmp_path / "train"
+    wanted = seeds_to_collect(val, 2, "validation")
+    first = next(wanted)
+    assert first == 1001  # odd, beyond every test seed
+    write_episode(val, tiny_episode(first, with_capture=False))
+    assert next(wanted) == 1003
+    write_episode(train, tiny_episode(0, with_capture=False))
+    assert seeds_of_other_splits(train, "train") == [] and seeds_of_other_splits(val, "train") == [1001]
+    with pytest.raises(ValueError, match="not train seeds"):
+        next(seeds_to_collect(val, 5, "train"))

@@ -12,7 +12,7 @@ from mira_common.views import R_BASE_TOPDOWN, tilted_view_rotation
 from mira_policy.agent import pixel_to_pose, pose_to_pixel
 from mira_policy.augment import offset_place_pixel
 from mira_policy.labels import aligned_view, demonstration_labels, roll_pitch_of_direction
-from mira_policy.seeds import check_seed, evaluation_seed, seed_split, training_seed
+from mira_policy.seeds import TEST_SEEDS, check_seed, evaluation_seed, seed_split, training_seed, validation_seed
 
 
 def tip_pose(roll: float, pitch: float, yaw: float, position) -> np.ndarray:
@@ -71,6 +71,17 @@ def test_training_and_evaluation_seeds_never_overlap():
     check_seed(4, "train")
     with pytest.raises(ValueError, match="test seed"):
         check_seed(3, "train")
+
+
+def test_validation_seeds_are_neither_training_nor_test_seeds():
+    validation = {validation_seed(i) for i in range(100)}
+    test = {evaluation_seed(i) for i in range(TEST_SEEDS)}
+    assert not validation & test and not validation & {training_seed(i) for i in range(1000)}
+    assert all(seed_split(s) == "validation" for s in validation) and all(seed_split(s) == "test" for s in test)
+    with pytest.raises(ValueError, match="test seeds"):
+        evaluation_seed(TEST_SEEDS)  # would be the first validation seed
+    with pytest.raises(ValueError, match="validation seed"):
+        check_seed(validation_seed(0), "test")
 
 
 @pytest.mark.parametrize("du,dv", [(9.0, 0.0), (0.0, -7.0), (6.0, 5.0)])

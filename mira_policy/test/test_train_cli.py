@@ -51,6 +51,14 @@ def test_train_writes_checkpoint_and_run_info_resumes_and_the_policy_applies_off
     assert np.isfinite(policy.pick_offset_m)
 
 
+def test_train_refuses_a_dataset_holding_held_out_episodes(tmp_path, capsys):
+    data = tmp_path / "demos"
+    for seed in (0, 1001):
+        write_episode(data, tiny_episode(seed, with_capture=False))
+    assert main(["--data", str(data), "--out", str(tmp_path / "ckpt"), "--steps", "1"]) == 1
+    assert "1001" in capsys.readouterr().err and not (tmp_path / "ckpt" / "last.pt").exists()
+
+
 def test_train_sizes_the_transport_and_refuses_to_resume_other_sizes(tmp_path, capsys):
     data, out = tmp_path / "demos", tmp_path / "ckpt"
     for seed in (0, 2):
