@@ -294,9 +294,11 @@ def main() -> int:
         "machine": machine(),
     }
     # The score is recorded next to the checkpoint it belongs to (with run.json: command and seed),
-    # unless the score recorded there covers more episodes: a shorter run must not replace it.
+    # unless the score recorded there, for these same weights, covers more episodes: a shorter run
+    # must not replace it (a score of other weights, copied over by a new checkpoint, is stale).
     scored = checkpoint.parent / f"evaluation-{args.task}-{args.distribution}.json"
-    recorded = json.loads(scored.read_text()).get("episodes", 0) if scored.is_file() else 0
+    previous = json.loads(scored.read_text()) if scored.is_file() else {}
+    recorded = previous.get("episodes", 0) if previous.get("checkpoint_sha256") == digest else 0
     if len(rows) < recorded:
         print(f"evaluate: {scored} records {recorded} episodes; this summary goes beside the results")
         scored = results_path.with_suffix(".summary.json")
