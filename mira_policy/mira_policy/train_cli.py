@@ -252,9 +252,6 @@ def main(argv: list[str] | None = None) -> int:
         info["earlier_runs"] = previous.get("earlier_runs", [])
     write_run_info(args.out, {**info, "status": "training"}, config)
     torch.manual_seed(args.seed)
-    # Adam's second moments of rarely used weights decay into subnormal floats, which x86 CPUs
-    # handle in microcode: a pick-only run slowed from 0.2 to 1 s a step after 300 steps without this.
-    torch.set_flush_denormal(True)
     agent = MiraAgent(config)
     dataset = DemoDataset(
         source,
