@@ -50,6 +50,7 @@ from mira_interfaces.srv import EvaluateTask, GetOraclePoses, QueryPick, QueryPl
 from mira_policy.checkpoints import (  # noqa: E402
     data_root,
     default_checkpoint,
+    evaluation_summary_path,
     shipped_checkpoint,
     write_json_atomic,
 )
@@ -293,15 +294,14 @@ def main() -> int:
         "mean_wall_s": round(float(np.mean([r.get("wall_s", 0) for r in rows])), 1) if rows else None,
         "machine": machine(),
     }
-    # The score is recorded next to the checkpoint it belongs to (with run.json: command and seed),
-    # unless the score recorded there, for these same weights, covers more episodes: a shorter run
-    # must not replace it (a score of other weights, copied over by a new checkpoint, is stale).
-    scored = checkpoint.parent / f"evaluation-{args.task}-{args.distribution}.json"
-    previous = json.loads(scored.read_text()) if scored.is_file() else {}
-    recorded = previous.get("episodes", 0) if previous.get("checkpoint_sha256") == digest else 0
-    if len(rows) < recorded:
-        print(f"evaluate: {scored} records {recorded} episodes; this summary goes beside the results")
-        scored = results_path.with_suffix(".summary.json")
+    # The score is recorded next to the checkpoint it belongs to (with run.json: command and seed).
+    scored = evaluation_summary_path(
+        checkpoint, args.task, args.distribution, digest, len(rows), results_path.with_suffix(".summary.json")
+    )
+    if scored.parent != checkpoint.parent:
+        print(
+            f"evaluate: {checkpoint.parent} records more episodes of these weights; this summary goes beside the results"
+        )
     write_json_atomic(scored, {**summary, "command": "python bench/evaluate.py " + " ".join(sys.argv[1:])})
     print(json.dumps(summary))
     return 0

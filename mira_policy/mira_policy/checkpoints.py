@@ -80,6 +80,18 @@ def write_json_atomic(path: Path | str, record: dict) -> Path:
     return path
 
 
+def evaluation_summary_path(
+    checkpoint_path: Path | str, task: str, distribution: str, sha256: str, episodes: int, fallback: Path | str
+) -> Path:
+    """Where an evaluation's summary goes: beside the checkpoint (``evaluation-<task>-<distribution>.json``,
+    the score recorded with it), unless the one there scores these same weights on more episodes
+    (a shorter run must not replace it): then ``fallback``. A summary of other weights is stale."""
+    recorded_path = Path(checkpoint_path).parent / f"evaluation-{task}-{distribution}.json"
+    previous = json.loads(recorded_path.read_text()) if recorded_path.is_file() else {}
+    recorded = previous.get("episodes", 0) if previous.get("checkpoint_sha256") == sha256 else 0
+    return Path(fallback) if episodes < recorded else recorded_path
+
+
 def write_run_info(checkpoint_dir: Path | str, info: dict, config: AgentConfig) -> Path:
     """Atomically (re)write ``run.json`` next to the checkpoint."""
     return write_json_atomic(
