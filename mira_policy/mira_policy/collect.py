@@ -3,8 +3,8 @@
     ros2 run mira_policy collect_demos --task block-insertion --distribution in-distribution \
         --episodes 10 --out data/demos/block-insertion-in-distribution [--fit-seconds 30]
 
-Per episode (training seeds only, see ``mira_policy.seeds``): reset the task, capture, fit the NeRF,
-ask the oracle for the tip poses, render the views aligned with the pick and the place
+Per episode (training seeds, or validation seeds with ``--split validation``; see
+``mira_policy.seeds``): reset the task, capture, fit the NeRF, ask the oracle for the tip poses, render the views aligned with the pick and the place
 (``mira_policy.labels``) and ``--negatives`` random grid views, and write the episode atomically
 (``mira_policy.episodes``). Complete episodes already in ``--out`` are kept and skipped, so an
 interrupted run resumes; seeds whose labels fall outside the views are logged in ``skipped.jsonl``
@@ -36,7 +36,6 @@ from mira_policy.episodes import (
     complete_seeds,
     record_skipped,
     remove_stale_temporaries,
-    seeds_of_other_splits,
     seeds_to_collect,
     surface_offset_m,
     write_episode,
@@ -175,15 +174,16 @@ def main(argv: list[str] | None = None) -> int:
     if already:
         print(f"{len(already)} episodes already complete in {out} (seeds {already}); resuming", flush=True)
 
-    foreign = seeds_of_other_splits(out, args.split)
-    if foreign:
-        print(f"collect_demos: {out} holds episodes of seeds {foreign}, not {args.split} seeds", file=sys.stderr)
+    try:
+        seeds = seeds_to_collect(out, args.episodes, args.split)
+    except ValueError as exc:  # the directory holds another split's episodes
+        print(f"collect_demos: {exc}", file=sys.stderr)
         return 2
     tried = 0
     t_start = time.monotonic()
     try:
         with node_in_background(DemoCollector, argv) as node:
-            for seed in seeds_to_collect(out, args.episodes, args.split):
+            for seed in seeds:
                 if tried >= max_tries:
                     print(f"collect_demos: stopping after {tried} tries", flush=True)
                     break

@@ -296,15 +296,20 @@ def seeds_to_collect(root: Path | str, wanted: int, split: str = "train") -> Ite
 
     Complete episodes and skipped seeds are passed over, so a rerun resumes where the last one stopped.
     The count is re-read before each seed: the caller writes (or skips) the yielded seed meanwhile.
-    A directory holding another split's episodes is refused: training and validation never mix.
+    A directory holding another split's episodes is refused (ValueError, raised by this call, before
+    any seed is drawn): training and validation never mix.
     """
     other = seeds_of_other_splits(root, split)
     if other:
         raise ValueError(f"{root} holds episodes of seeds {other}, which are not {split} seeds")
-    index = 0
-    while len(complete_seeds(root)) < wanted:
-        seed = split_seed(split, index)
-        index += 1
-        if is_complete(root, seed) or seed in skipped_seeds(root):
-            continue
-        yield seed
+
+    def seeds() -> Iterator[int]:
+        index = 0
+        while len(complete_seeds(root)) < wanted:
+            seed = split_seed(split, index)
+            index += 1
+            if is_complete(root, seed) or seed in skipped_seeds(root):
+                continue
+            yield seed
+
+    return seeds()

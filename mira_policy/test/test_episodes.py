@@ -155,3 +155,11 @@ def test_validation_episodes_come_from_their_own_seeds_and_never_share_a_directo
     assert seeds_of_other_splits(train, "train") == [] and seeds_of_other_splits(val, "train") == [1001]
     with pytest.raises(ValueError, match="not train seeds"):
         next(seeds_to_collect(val, 5, "train"))
+
+
+def test_collect_demos_refuses_a_directory_of_another_split_before_starting_its_node(tmp_path, capsys):
+    from mira_policy.collect import main
+
+    write_episode(tmp_path, tiny_episode(1001, with_capture=False))
+    assert main(["collect_demos", "--episodes", "2", "--out", str(tmp_path)]) == 2
+    assert "1001" in capsys.readouterr().err and complete_seeds(tmp_path) == [1001]
