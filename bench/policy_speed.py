@@ -8,6 +8,7 @@ which costs the same as real renderings: no stage depends on the image content.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -35,6 +36,11 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument(
         "--fine-pairs", type=int, default=AgentConfig().fine_pairs, help="full-resolution (view, rotation) pairs"
     )
+    parser.add_argument(
+        "--coarse-networks",
+        action="store_true",
+        help="the coarse place pass with networks of its own (train --coarse-networks)",
+    )
     parser.add_argument("--repeats", type=int, default=2, help="timed runs; the fastest is reported")
     parser.add_argument("--device", default="cpu", help="cpu or cuda")
     args = parser.parse_args(argv)
@@ -45,7 +51,9 @@ def main(argv: list[str] | None = None) -> dict:
     rng = np.random.default_rng(0)
     rgb = rng.random((n, h, w, 3), dtype=np.float32)
     depth = np.stack([np.full((h, w), v.point_to_pixel(np.array([0.5, 0.0, 0.0]))[2], np.float32) for v in views])
-    agent = MiraAgent(AgentConfig(fine_pairs=args.fine_pairs)).to(args.device)
+    base = AgentConfig()
+    transport = dataclasses.replace(base.transport, coarse_networks=args.coarse_networks)
+    agent = MiraAgent(AgentConfig(transport=transport, fine_pairs=args.fine_pairs)).to(args.device)
     load_before = _loadavg()
     agent.act(rgb[:11], depth[:11], views[:11])  # warm-up: allocator, kernels
     best: dict[str, float] | None = None
@@ -66,11 +74,16 @@ def main(argv: list[str] | None = None) -> dict:
     rows = [
         ("view inputs (normalise RGB-D)", best["inputs"], "-"),
         (f"pick FCN w{cfg.pick.fcn.base_width} L{cfg.pick.fcn.levels} + argmax, {n} views", pick_s, params["pick"]),
-        ("place query FCN (pick view) + 2x36 rotated crops", best["place_query_kernels"], params["transport_query"]),
         (
-            f"place key FCN w{tcfg.fcn.base_width} L{tcfg.fcn.levels} -> {tcfg.fcn.out_channels} ch, {n} views",
+            f"place query FCN{'s' * tcfg.coarse_networks} (pick view) + 2x36 rotated crops",
+            best["place_query_kernels"],
+            params["transport_query"] + params.get("transport_coarse_query", 0),
+        ),
+        (
+            f"place key FCN{' x2 (fine, coarse)' * tcfg.coarse_networks} w{tcfg.fcn.base_width} L{tcfg.fcn.levels}"
+            f" -> {tcfg.fcn.out_channels} ch, {n} views",
             best["place_key_fcn"],
-            params["transport_key"],
+            params["transport_key"] + params.get("transport_coarse_key", 0),
         ),
         (
             f"place coarse FFT search 1/{tcfg.coarse_factor} res, {n} x {tcfg.n_rotations}",
@@ -96,6 +109,7 @@ def main(argv: list[str] | None = None) -> dict:
         "n_rotations": tcfg.n_rotations,
         "crop_px": 2 * tcfg.crop_radius_px + 1,
         "fine_pairs": cfg.fine_pairs,
+        "coarse_networks": tcfg.coarse_networks,
         "device": args.device,
         "machine": {
             "node": platform.node(),

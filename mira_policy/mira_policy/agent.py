@@ -30,6 +30,9 @@ class AgentConfig:
     transport: TransportConfig = field(default_factory=TransportConfig)
     inputs: InputConfig = field(default_factory=InputConfig)
     fine_pairs: int = 24  # (view, rotation) pairs searched at full resolution after the coarse pass
+    # With the Transport's own coarse networks (trained on negative views, unlike the full-resolution
+    # term) the full-resolution pass searches every rotation of this many best coarse views instead.
+    fine_views: int = 1
     view_batch: int = 11
     channels_last: bool = True  # about 3x faster convolutions on CPU
 
@@ -81,11 +84,15 @@ class MiraAgent(nn.Module):
         self.transport = TransportNet(config.transport)
 
     def parameter_counts(self) -> dict[str, int]:
-        return {
+        counts = {
             "pick": parameter_count(self.pick_net),
             "transport_query": parameter_count(self.transport.query),
             "transport_key": parameter_count(self.transport.key),
         }
+        if self.transport.coarse_query is not None:
+            counts["transport_coarse_query"] = parameter_count(self.transport.coarse_query)
+            counts["transport_coarse_key"] = parameter_count(self.transport.coarse_key)
+        return counts
 
     def run_batched(self, net: nn.Module, x: torch.Tensor) -> torch.Tensor:
         """``net`` (one of this agent's networks) over (V, C, H, W) views, ``view_batch`` views at a
@@ -157,12 +164,20 @@ class MiraAgent(nn.Module):
         """The place for ``pick`` searched over every view of ``x`` (or only ``place_views``; the
         choice's view_index is then into ``place_views``)."""
         t0 = time.perf_counter()
-        query = self.run_batched(self.transport.query, x[pick.view_index : pick.view_index + 1])
-        kernels_fine = self.transport.kernels(query, (pick.u, pick.v))
-        kernels_coarse = self.transport.kernels(query, (pick.u, pick.v), coarse=True)
+        tr = self.transport
+        pick_view = x[pick.view_index : pick.view_index + 1]
+        query = self.run_batched(tr.query, pick_view)
+        kernels_fine = tr.kernels(query, (pick.u, pick.v))
+        coarse_query = query if tr.coarse_query is None else self.run_batched(tr.coarse_query, pick_view)
+        kernels_coarse = tr.kernels(coarse_query, (pick.u, pick.v), coarse=True)
         t1 = time.perf_counter()
-        keys = self.run_batched(self.transport.key, x if place_views is None else x[list(place_views)])
+        candidates = x if place_views is None else x[list(place_views)]
+        keys = self.run_batched(tr.key, candidates)
+        coarse_keys = None if tr.coarse_key is None else self.run_batched(tr.coarse_key, candidates)
         timings = {"place_query_kernels": t1 - t0, "place_key_fcn": time.perf_counter() - t1}
         cfg = self.config
-        place = self.transport.search(kernels_fine, kernels_coarse, keys, cfg.fine_pairs, cfg.view_batch, timings)
+        fine_views = cfg.fine_views if tr.coarse_query is not None else 0
+        place = tr.search(
+            kernels_fine, kernels_coarse, keys, cfg.fine_pairs, cfg.view_batch, timings, coarse_keys, fine_views
+        )
         return place, timings

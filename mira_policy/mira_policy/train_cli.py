@@ -50,7 +50,9 @@ def clamped_offset_m(kind: str, values: list[float]) -> float:
     return median
 
 
-def agent_config(transport_width: int | None = None, transport_levels: int | None = None) -> AgentConfig:
+def agent_config(
+    transport_width: int | None = None, transport_levels: int | None = None, coarse_networks: bool = False
+) -> AgentConfig:
     """The default agent, with the Transport's query and key networks resized where asked."""
     config = AgentConfig()
     fcn = config.transport.fcn
@@ -59,7 +61,8 @@ def agent_config(transport_width: int | None = None, transport_levels: int | Non
         base_width=fcn.base_width if transport_width is None else transport_width,
         levels=fcn.levels if transport_levels is None else transport_levels,
     )
-    return dataclasses.replace(config, transport=dataclasses.replace(config.transport, fcn=fcn))
+    transport = dataclasses.replace(config.transport, fcn=fcn, coarse_networks=coarse_networks)
+    return dataclasses.replace(config, transport=transport)
 
 
 INIT_NAME = "init.pt"  # the copy of the --init-from checkpoint a run started from
@@ -74,7 +77,12 @@ def copy_initial_weights(path: Path, out: Path, config: AgentConfig) -> dict | s
     source = read_run_info(path)
     if source is None or "agent_config" not in source:
         return "no run.json with its network sizes next to it"
-    if agent_config_from_dict(source["agent_config"]) != config:
+    source_config = agent_config_from_dict(source["agent_config"])
+    if source_config.transport.coarse_networks and not config.transport.coarse_networks:
+        return "it has coarse Transport networks of its own (--coarse-networks)"
+    # A run may give a trained agent coarse networks: they start as copies (training.load_checkpoint).
+    added = dataclasses.replace(source_config.transport, coarse_networks=config.transport.coarse_networks)
+    if dataclasses.replace(source_config, transport=added) != config:
         return "its networks are of another configuration (the --transport-* sizes, or the inputs)"
     data = path.read_bytes()
     try:
@@ -112,6 +120,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--transport-levels", type=int, default=None, help="Transport query/key networks' resolution levels"
+    )
+    parser.add_argument(
+        "--coarse-networks",
+        action="store_true",
+        help="the Transport's coarse pass (which chooses the place view) gets query and key networks of its own",
     )
     parser.add_argument(
         "--no-multiview-negatives", action="store_true", help="ablation: softmax over the positive view"
@@ -168,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default="auto", help="auto (CUDA when present) | cpu | cuda")
     args = parser.parse_args(argv)
 
-    config = agent_config(args.transport_width, args.transport_levels)
+    config = agent_config(args.transport_width, args.transport_levels, args.coarse_networks)
     source = EpisodeDirectory(args.data, config.transport.n_rotations, limit=args.demos or None)
     if len(source) == 0:
         print(f"train: no complete episodes in {args.data}", file=sys.stderr)

@@ -130,10 +130,24 @@ def load_checkpoint(
     optimizer: torch.optim.Optimizer | None = None,
     rng: np.random.Generator | None = None,
     dataset: DemoDataset | None = None,
+    add_coarse_networks: bool = False,
 ) -> int:
-    """Restores what ``save_checkpoint`` wrote (into the given objects); returns the step."""
+    """Restores what ``save_checkpoint`` wrote (into the given objects); returns the step.
+
+    ``add_coarse_networks``: weights of an agent without coarse Transport networks may fill an
+    agent with them; they start as copies of the query and key networks (what the coarse pass
+    used): a run adding them to a trained agent (``init_from``)."""
     state = torch.load(path, map_location=next(agent.parameters()).device, weights_only=True)
-    agent.load_state_dict(state["agent"])
+    weights = state["agent"]
+    if add_coarse_networks and agent.transport.coarse_query is not None:
+        prefixes = {"transport.query.": "transport.coarse_query.", "transport.key.": "transport.coarse_key."}
+        copies = {}
+        for name, value in weights.items():
+            for old, new in prefixes.items():
+                if name.startswith(old):
+                    copies.setdefault(new + name[len(old) :], value.clone())
+        weights = {**copies, **weights}  # the checkpoint's own coarse networks, where it has them
+    agent.load_state_dict(weights)
     if optimizer is not None:
         optimizer.load_state_dict(state["optimizer"])
     if rng is not None:
@@ -177,8 +191,9 @@ def mine_hard_views(
     pick_scores = agent.run_batched(agent.pick_net, x[pick_views]).flatten(1).amax(1)
     place_views = scanned("place", old_place)
     tr, p = agent.transport, pick_label.view_index
-    kernels = tr.kernels(agent.run_batched(tr.query, x[p : p + 1]), (pick_label.u, pick_label.v), coarse=True)
-    keys = agent.run_batched(tr.key, x[place_views])
+    query = agent.run_batched(tr.coarse_query_net, x[p : p + 1])
+    kernels = tr.kernels(query, (pick_label.u, pick_label.v), coarse=True)
+    keys = agent.run_batched(tr.coarse_key_net, x[place_views])
     place_scores = tr.coarse_scores(kernels, keys, agent.config.view_batch).amax(1)
     return top(pick_views, pick_scores), top(place_views, place_scores)
 
@@ -205,7 +220,8 @@ def example_losses(
     pl, ql = ex.pick_label, ex.place_label
     l_pick = pick_loss(agent.pick_net(pick_in), pl.view_index, pl.u, pl.v, multiview_negatives)
     tr = agent.transport
-    query = tr.query(ex.pick_view_input.to(device).contiguous(memory_format=fmt))
+    pick_view = ex.pick_view_input.to(device).contiguous(memory_format=fmt)
+    query = tr.query(pick_view)
     keys = tr.key(place_in)
     fine_negatives = multiview_negatives and fine_place_negatives
     fine_keys = keys if fine_negatives else keys[ql.view_index : ql.view_index + 1]
@@ -220,6 +236,8 @@ def example_losses(
     l_place = place_loss(logits, ql.view_index if fine_negatives else 0, ql.u, ql.v, label_bin, fine_negatives)
     if coarse_place_weight > 0.0:
         s = tr.config.coarse_factor
+        if tr.coarse_query is not None:  # the coarse pass's own networks (models/transport.py)
+            query, keys = tr.coarse_query(pick_view), tr.coarse_key(place_in)
         coarse = fft_correlate(tr.coarse_keys(keys), tr.kernels(query, ex.pick_uv, coarse=True))
         l_coarse = place_loss(coarse, ql.view_index, ql.u // s, ql.v // s, ql.rotation_bin, multiview_negatives)
         l_place = l_place + coarse_place_weight * l_coarse
@@ -242,7 +260,7 @@ def train(
     if ckpt is not None and ckpt.exists():
         step = resumed = load_checkpoint(ckpt, agent, optimizer, rng, dataset)
     elif config.init_from is not None:
-        load_checkpoint(config.init_from, agent)
+        load_checkpoint(config.init_from, agent, add_coarse_networks=True)
     t0 = time.perf_counter()
     last = float("nan")
     while step < config.steps:

@@ -122,3 +122,25 @@ def test_init_from_starts_a_new_run_from_another_runs_weights(tmp_path, capsys):
     assert main([*base, "--out", str(tmp_path / "d"), *other]) == 1
     assert "another configuration" in capsys.readouterr().err
     assert main([*base, "--out", str(tmp_path / "e"), "--init-from", str(tmp_path / "nothing.pt")]) == 1
+
+
+def test_a_run_may_give_trained_weights_coarse_networks_but_not_take_them_away(tmp_path, capsys):
+    data = tmp_path / "demos"
+    for seed in (0, 2):
+        write_episode(data, tiny_episode(seed, with_capture=False))
+    base = ["--data", str(data), "--steps", "1", "--negatives", "1"]
+    plain = tmp_path / "plain" / "last.pt"
+    assert main([*base, "--out", str(tmp_path / "plain"), "--lr", "1e-2"]) == 0
+    # lr 0: the new run holds the plain weights, its coarse networks copies of the query and key
+    new = ["--out", str(tmp_path / "coarse"), "--lr", "0", "--coarse-networks", "--init-from", str(plain)]
+    assert main([*base, *new]) == 0
+    a = Policy.from_checkpoint(plain).agent.state_dict()
+    b = Policy.from_checkpoint(tmp_path / "coarse" / "last.pt").agent
+    assert b.config.transport.coarse_networks
+    assert all(torch.equal(a[k], b.state_dict()[k]) for k in a)
+    for name, value in b.transport.coarse_key.state_dict().items():
+        assert torch.equal(value, a[f"transport.key.{name}"])
+    capsys.readouterr()
+    dropped = ["--out", str(tmp_path / "dropped"), "--init-from", str(tmp_path / "coarse" / "last.pt")]
+    assert main([*base, *dropped]) == 1
+    assert "coarse Transport networks" in capsys.readouterr().err

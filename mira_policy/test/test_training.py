@@ -1,3 +1,4 @@
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -187,3 +188,26 @@ def test_learning_rate_decays_linearly_to_the_final_rate():
     train(small_agent(0), ds, cfg, progress=lambda p: rates.append(p.learning_rate))
     assert np.allclose(rates, [1e-3, 8e-4, 6e-4, 4e-4, 2e-4])
     assert training.learning_rate_at(TrainConfig(steps=5, learning_rate=1e-3), 3) == 1e-3
+
+
+def test_with_coarse_networks_each_place_loss_trains_only_its_own_networks():
+    torch.manual_seed(0)
+    base = small_agent(0).config
+    agent = MiraAgent(AgentConfig(base.pick, dataclasses.replace(base.transport, coarse_networks=True), base.inputs))
+    ds = DemoDataset(InMemoryEpisodes(demos(1)), n_negatives=2)
+    ex = ds.example(0, np.random.default_rng(0))
+    tr = agent.transport
+    for weight, trained, untouched in ((0.0, (tr.query, tr.key), (tr.coarse_query, tr.coarse_key)), (1.0, (), ())):
+        agent.zero_grad(set_to_none=True)
+        training.example_losses(agent, ex, True, weight, torch.device("cpu"))[1].backward()
+        for net in (tr.query, tr.key, *((tr.coarse_query, tr.coarse_key) if weight else ())):
+            assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in net.parameters())
+        for net in untouched:
+            assert all(p.grad is None for p in net.parameters())
+    # the coarse term alone reaches the coarse networks and nothing of the full-resolution pass
+    agent.zero_grad(set_to_none=True)
+    full = training.example_losses(agent, ex, True, 1.0, torch.device("cpu"))[1]
+    fine = training.example_losses(agent, ex, True, 0.0, torch.device("cpu"))[1]
+    (full - fine).backward()
+    assert all(p.grad is None or not p.grad.any() for p in (*tr.query.parameters(), *tr.key.parameters()))
+    assert any(p.grad is not None and p.grad.any() for p in tr.coarse_key.parameters())

@@ -1,5 +1,6 @@
 import math
 
+import pytest
 import torch
 import torch.nn.functional as F
 
@@ -42,17 +43,19 @@ def test_output_depends_on_pick_location():
     assert (a - b).abs().max() > 1e-3 * a.abs().max()
 
 
-def test_exhaustive_search_matches_argmax_and_coarse_pass_matches_pooled_logits():
+@pytest.mark.parametrize("coarse_networks", [False, True])
+def test_exhaustive_search_matches_argmax_and_coarse_pass_matches_pooled_logits(coarse_networks: bool):
     torch.manual_seed(1)
-    net = small_transport(coarse_factor=2).eval()
+    net = small_transport(coarse_factor=2, coarse_networks=coarse_networks).eval()
     pick_view = torch.randn(1, 5, 24, 40)
     place_views = torch.randn(5, 5, 24, 40)
     with torch.no_grad():
         logits = net(pick_view, (12, 9), place_views)
         q = net.query(pick_view)
-        kf, kc = net.kernels(q, (12, 9)), net.kernels(q, (12, 9), coarse=True)
+        kf, kc = net.kernels(q, (12, 9)), net.kernels(net.coarse_query_net(pick_view), (12, 9), coarse=True)
         keys = net.key(place_views)
-        choice = net.search(kf, kc, keys, fine_pairs=5 * 6, view_batch=2)
+        coarse_keys = net.coarse_key_net(place_views) if coarse_networks else None
+        choice = net.search(kf, kc, keys, fine_pairs=5 * 6, view_batch=2, coarse_key_features=coarse_keys)
         flat = int(logits.flatten().argmax())
         assert (choice.view_index, choice.rotation_bin, choice.v, choice.u) == (
             flat // (6 * 24 * 40),
@@ -66,9 +69,27 @@ def test_exhaustive_search_matches_argmax_and_coarse_pass_matches_pooled_logits(
         coarse = net(pick_view, (12, 9), place_views, coarse=True)
         assert coarse.shape == (5, 6, 12, 20)
         # searching only the best coarse pair still returns a valid choice within that pair
-        one = net.search(kf, kc, keys, fine_pairs=1)
+        one = net.search(kf, kc, keys, fine_pairs=1, coarse_key_features=coarse_keys)
         best_pair = int(coarse.flatten(-2).amax(-1).flatten().argmax())
         assert (one.view_index, one.rotation_bin) == divmod(best_pair, 6)
+        # every rotation of the best coarse view: that view's full-resolution argmax
+        in_view = net.search(kf, kc, keys, view_batch=2, coarse_key_features=coarse_keys, fine_views=1)
+        best_view = int(coarse.flatten(1).amax(1).argmax())
+        r, rest = divmod(int(logits[best_view].flatten().argmax()), 24 * 40)
+        assert (in_view.view_index, in_view.rotation_bin, in_view.v, in_view.u) == (best_view, r, rest // 40, rest % 40)
+        everywhere = net.search(kf, kc, keys, view_batch=2, coarse_key_features=coarse_keys, fine_views=5)
+        assert (everywhere.view_index, everywhere.rotation_bin, everywhere.v, everywhere.u) == (
+            choice.view_index,
+            choice.rotation_bin,
+            choice.v,
+            choice.u,
+        )
+        if coarse_networks:  # the coarse pass is the coarse networks' alone
+            shared = TransportNet(net.config)
+            shared.load_state_dict(net.state_dict())
+            shared.coarse_query, shared.coarse_key = shared.query, shared.key
+            assert not torch.allclose(shared(pick_view, (12, 9), place_views, coarse=True), coarse)
+            assert torch.equal(shared(pick_view, (12, 9), place_views), logits)
 
 
 def test_fcn_keeps_any_input_size():

@@ -9,6 +9,15 @@ Correlation runs in the Fourier domain with the channel sum done on the spectra,
 inverse FFT per (view, rotation), independent of the feature width. Inference is coarse-to-fine:
 all views x rotations at ``coarse_factor`` lower resolution (average-pooled features, pooled
 crop), then full resolution only for the best ``fine_pairs`` (view, rotation) pairs.
+
+With ``coarse_networks`` the coarse pass has query and key networks of its own. Sharing them, the
+full-resolution loss drowns the coarse one (its correlations sum ~16 times more pixels): with 10
+demonstrations the coarse values ranked the demonstrated place view ~80th of 121 even on the
+training scenes, while the same weights trained on the coarse loss alone ranked it first within
+300 steps. Weighting the coarse loss up instead (x4) ranks the views but spoils the rotation the
+full-resolution pass finds (90 and 180 deg confusions: the stand's and the fixture's square
+outlines). Separate networks let each pass learn its own job: the coarse one which view and
+roughly where, the full-resolution one the pixel and the rotation.
 """
 
 from __future__ import annotations
@@ -30,6 +39,7 @@ class TransportConfig:
     crop_radius_px: int = 32  # kernel is (2r+1)^2 at full resolution, masked to a disc
     n_rotations: int = 36
     coarse_factor: int = 4  # resolution divisor of the first, exhaustive search pass
+    coarse_networks: bool = False  # the coarse pass has its own query and key networks (module doc)
 
 
 @dataclass(frozen=True)
@@ -125,6 +135,17 @@ class TransportNet(nn.Module):
         self.config = config
         self.query = FCN(config.fcn)
         self.key = FCN(config.fcn)
+        self.coarse_query = FCN(config.fcn) if config.coarse_networks else None
+        self.coarse_key = FCN(config.fcn) if config.coarse_networks else None
+
+    @property
+    def coarse_query_net(self) -> nn.Module:
+        """The network whose features make the coarse kernels (the query's unless ``coarse_networks``)."""
+        return self.query if self.coarse_query is None else self.coarse_query
+
+    @property
+    def coarse_key_net(self) -> nn.Module:
+        return self.key if self.coarse_key is None else self.coarse_key
 
     @property
     def coarse_radius(self) -> int:
@@ -153,15 +174,15 @@ class TransportNet(nn.Module):
         self, pick_view: torch.Tensor, pick_uv: tuple[int, int], place_views: torch.Tensor, coarse: bool = False
     ) -> torch.Tensor:
         """Training/exhaustive path: (1, C, H, W), (u, v), (B, C, H, W) -> (B, R, H, W) logits (coarse: H/s, W/s)."""
-        kernels = self.kernels(self.query(pick_view), pick_uv, coarse)
-        keys = self.key(place_views)
         if coarse:
-            keys = self.coarse_keys(keys)
-        return fft_correlate(keys, kernels)
+            kernels = self.kernels(self.coarse_query_net(pick_view), pick_uv, coarse=True)
+            return fft_correlate(self.coarse_keys(self.coarse_key_net(place_views)), kernels)
+        return fft_correlate(self.key(place_views), self.kernels(self.query(pick_view), pick_uv))
 
     @torch.no_grad()
     def coarse_scores(self, kernels_coarse: torch.Tensor, key_features: torch.Tensor, view_batch: int) -> torch.Tensor:
-        """(V, R) best coarse value of each (place view, rotation) pair, on the CPU."""
+        """(V, R) best coarse value of each (place view, rotation) pair, on the CPU; ``key_features``
+        at full resolution, from ``coarse_key_net``."""
         best = torch.empty(key_features.shape[0], kernels_coarse.shape[0])
         for i in range(0, key_features.shape[0], view_batch):
             coarse = fft_correlate(self.coarse_keys(key_features[i : i + view_batch]), kernels_coarse)
@@ -177,16 +198,27 @@ class TransportNet(nn.Module):
         fine_pairs: int = 24,
         view_batch: int = 11,
         timings_s: dict[str, float] | None = None,
+        coarse_key_features: torch.Tensor | None = None,
+        fine_views: int = 0,
     ) -> PlaceChoice:
-        """Coarse-to-fine argmax over (view, pixel, rotation) given (V, C, H, W) key features.
+        """Coarse-to-fine argmax over (view, pixel, rotation) given (V, C, H, W) key features (and
+        those of ``coarse_key_net`` where it is another network).
 
-        ``fine_pairs >= V * R`` makes it exhaustive at full resolution. Stage times go to ``timings_s``.
+        The full-resolution pass searches the ``fine_pairs`` best coarse (view, rotation) pairs, or
+        with ``fine_views > 0`` every rotation of the ``fine_views`` best coarse views: the coarse
+        pass then chooses the view, the full-resolution one the pixel and rotation in it.
+        ``fine_pairs >= V * R`` (or ``fine_views >= V``) makes it exhaustive at full resolution.
+        Stage times go to ``timings_s``.
         """
         t0 = time.perf_counter()
         n_views, _, h, w = key_features.shape
         n_rot = kernels_fine.shape[0]
-        if fine_pairs < n_views * n_rot:
-            best = self.coarse_scores(kernels_coarse, key_features, view_batch)
+        coarse_keys = key_features if coarse_key_features is None else coarse_key_features
+        if 0 < fine_views < n_views:
+            best_views = torch.topk(self.coarse_scores(kernels_coarse, coarse_keys, view_batch).amax(1), fine_views)
+            pairs = (best_views.indices[:, None] * n_rot + torch.arange(n_rot)).flatten()
+        elif fine_views <= 0 and fine_pairs < n_views * n_rot:
+            best = self.coarse_scores(kernels_coarse, coarse_keys, view_batch)
             pairs = torch.topk(best.flatten(), fine_pairs).indices
         else:
             pairs = torch.arange(n_views * n_rot)
