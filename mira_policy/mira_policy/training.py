@@ -222,9 +222,12 @@ def example_losses(
     tr = agent.transport
     pick_view = ex.pick_view_input.to(device).contiguous(memory_format=fmt)
     query = tr.query(pick_view)
-    keys = tr.key(place_in)
     fine_negatives = multiview_negatives and fine_place_negatives
-    fine_keys = keys if fine_negatives else keys[ql.view_index : ql.view_index + 1]
+    if tr.coarse_key is None:  # the coarse term below needs these key features of every place view
+        keys = tr.key(place_in)
+        fine_keys = keys if fine_negatives else keys[ql.view_index : ql.view_index + 1]
+    else:
+        fine_keys = tr.key(place_in if fine_negatives else place_in[ql.view_index : ql.view_index + 1])
     kernels, label_bin = tr.kernels(query, ex.pick_uv), ql.rotation_bin
     n_rot = kernels.shape[0]
     if 0 < fine_place_rotations < n_rot - 1:

@@ -211,3 +211,11 @@ def test_with_coarse_networks_each_place_loss_trains_only_its_own_networks():
     (full - fine).backward()
     assert all(p.grad is None or not p.grad.any() for p in (*tr.query.parameters(), *tr.key.parameters()))
     assert any(p.grad is not None and p.grad.any() for p in tr.coarse_key.parameters())
+    # negatives in the coarse term only: the full-resolution one is over the positive view
+    with torch.no_grad():
+        q = ex.place_label
+        positive_only = training.example_losses(agent, ex, True, 0.0, torch.device("cpu"), fine_place_negatives=False)
+        kernels = tr.kernels(tr.query(ex.pick_view_input), ex.pick_uv)
+        logits = training.fft_correlate(tr.key(ex.place_inputs[:1]), kernels)
+        expected = training.place_loss(logits, 0, q.u, q.v, q.rotation_bin, False)
+    assert torch.allclose(positive_only[1], expected, atol=1e-5)
