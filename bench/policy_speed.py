@@ -71,6 +71,11 @@ def main(argv: list[str] | None = None) -> dict:
     tcfg = cfg.transport
     pick_s = best["pick_fcn_argmax"]
     place_s = sum(v for k, v in best.items() if k.startswith("place_"))
+    fine_searched = (
+        f"{tcfg.n_rotations} rotations of {cfg.fine_views} view(s)"
+        if tcfg.coarse_networks
+        else f"{cfg.fine_pairs} pairs"
+    )
     rows = [
         ("view inputs (normalise RGB-D)", best["inputs"], "-"),
         (f"pick FCN w{cfg.pick.fcn.base_width} L{cfg.pick.fcn.levels} + argmax, {n} views", pick_s, params["pick"]),
@@ -80,8 +85,9 @@ def main(argv: list[str] | None = None) -> dict:
             params["transport_query"] + params.get("transport_coarse_query", 0),
         ),
         (
-            f"place key FCN{' x2 (fine, coarse)' * tcfg.coarse_networks} w{tcfg.fcn.base_width} L{tcfg.fcn.levels}"
-            f" -> {tcfg.fcn.out_channels} ch, {n} views",
+            f"place key FCN{'s' * tcfg.coarse_networks} w{tcfg.fcn.base_width} L{tcfg.fcn.levels}"
+            f" -> {tcfg.fcn.out_channels} ch, "
+            + (f"coarse {n} views, fine {cfg.fine_views}" if tcfg.coarse_networks else f"{n} views"),
             best["place_key_fcn"],
             params["transport_key"] + params.get("transport_coarse_key", 0),
         ),
@@ -90,7 +96,11 @@ def main(argv: list[str] | None = None) -> dict:
             best["place_search_coarse"],
             "-",
         ),
-        (f"place fine FFT search full res, {cfg.fine_pairs} pairs", best["place_search_fine"], "-"),
+        (
+            f"place fine FFT search full res, {fine_searched}",
+            best["place_search_fine"],
+            "-",
+        ),
     ]
     print(f"{'stage':<60} {'time_s':>8} {'params':>9}")
     for name, t, p in rows:
@@ -110,6 +120,7 @@ def main(argv: list[str] | None = None) -> dict:
         "crop_px": 2 * tcfg.crop_radius_px + 1,
         "fine_pairs": cfg.fine_pairs,
         "coarse_networks": tcfg.coarse_networks,
+        "fine_views": cfg.fine_views if tcfg.coarse_networks else 0,
         "device": args.device,
         "machine": {
             "node": platform.node(),

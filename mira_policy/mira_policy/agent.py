@@ -7,6 +7,7 @@ about the view axis by the place rotation. Pick uses no in-plane turn (the cup i
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -172,12 +173,22 @@ class MiraAgent(nn.Module):
         kernels_coarse = tr.kernels(coarse_query, (pick.u, pick.v), coarse=True)
         t1 = time.perf_counter()
         candidates = x if place_views is None else x[list(place_views)]
-        keys = self.run_batched(tr.key, candidates)
-        coarse_keys = None if tr.coarse_key is None else self.run_batched(tr.coarse_key, candidates)
-        timings = {"place_query_kernels": t1 - t0, "place_key_fcn": time.perf_counter() - t1}
         cfg = self.config
-        fine_views = cfg.fine_views if tr.coarse_query is not None else 0
-        place = tr.search(
-            kernels_fine, kernels_coarse, keys, cfg.fine_pairs, cfg.view_batch, timings, coarse_keys, fine_views
-        )
-        return place, timings
+        if tr.coarse_key is None or cfg.fine_views <= 0:
+            keys = self.run_batched(tr.key, candidates)
+            coarse_keys = None if tr.coarse_key is None else self.run_batched(tr.coarse_key, candidates)
+            timings = {"place_query_kernels": t1 - t0, "place_key_fcn": time.perf_counter() - t1}
+            place = tr.search(kernels_fine, kernels_coarse, keys, cfg.fine_pairs, cfg.view_batch, timings, coarse_keys)
+            return place, timings
+        # The coarse networks choose the views: the full-resolution key network runs on those alone.
+        coarse_keys = self.run_batched(tr.coarse_key, candidates)
+        t2 = time.perf_counter()
+        best = tr.coarse_scores(kernels_coarse, coarse_keys, cfg.view_batch).amax(1)
+        chosen = torch.topk(best, min(cfg.fine_views, len(best))).indices.tolist()
+        t3 = time.perf_counter()
+        keys = self.run_batched(tr.key, candidates[chosen])
+        t4 = time.perf_counter()
+        timings = {"place_query_kernels": t1 - t0, "place_key_fcn": (t2 - t1) + (t4 - t3)}
+        place = tr.search(kernels_fine, kernels_coarse, keys, view_batch=cfg.view_batch, fine_views=len(chosen))
+        timings.update({"place_search_coarse": t3 - t2, "place_search_fine": time.perf_counter() - t4})
+        return dataclasses.replace(place, view_index=chosen[place.view_index]), timings

@@ -95,3 +95,24 @@ def test_exhaustive_search_matches_argmax_and_coarse_pass_matches_pooled_logits(
 def test_fcn_keeps_any_input_size():
     net = FCN(FCNConfig(out_channels=3, base_width=4, levels=3))
     assert net(torch.randn(2, 5, 23, 37)).shape == (2, 3, 23, 37)
+
+
+def test_agent_with_coarse_networks_places_in_the_best_coarse_view_at_its_full_resolution_argmax():
+    from mira_policy.agent import AgentConfig, MiraAgent, PickChoice
+    from mira_policy.models import PickConfig
+
+    torch.manual_seed(3)
+    fcn = FCNConfig(out_channels=4, base_width=4, levels=2)
+    transport = TransportConfig(fcn, crop_radius_px=4, n_rotations=6, coarse_factor=2, coarse_networks=True)
+    agent = MiraAgent(AgentConfig(PickConfig(FCNConfig(out_channels=1, base_width=4, levels=2)), transport)).eval()
+    x = torch.randn(6, 5, 24, 40)
+    pick = PickChoice(2, 12, 9, 0.0)
+    with torch.no_grad():
+        choice, _ = agent.choose_place(x, pick)
+        tr = agent.transport
+        coarse = tr(x[2:3], (12, 9), x, coarse=True)
+        best_view = int(coarse.flatten(1).amax(1).argmax())
+        logits = tr(x[2:3], (12, 9), x[best_view : best_view + 1])[0]
+    r, rest = divmod(int(logits.flatten().argmax()), 24 * 40)
+    assert (choice.view_index, choice.rotation_bin, choice.v, choice.u) == (best_view, r, rest // 40, rest % 40)
+    assert math.isclose(choice.value, float(logits.max()), rel_tol=1e-4)
