@@ -183,12 +183,12 @@ class MiraAgent(nn.Module):
         # The coarse networks choose the views: the full-resolution key network runs on those alone.
         coarse_keys = self.run_batched(tr.coarse_key, candidates)
         t2 = time.perf_counter()
-        best = tr.coarse_scores(kernels_coarse, coarse_keys, cfg.view_batch).amax(1)
-        chosen = torch.topk(best, min(cfg.fine_views, len(best))).indices.tolist()
+        chosen = tr.best_coarse_views(kernels_coarse, coarse_keys, cfg.fine_views, cfg.view_batch)
         t3 = time.perf_counter()
         keys = self.run_batched(tr.key, candidates[chosen])
         t4 = time.perf_counter()
         timings = {"place_query_kernels": t1 - t0, "place_key_fcn": (t2 - t1) + (t4 - t3)}
-        place = tr.search(kernels_fine, kernels_coarse, keys, view_batch=cfg.view_batch, fine_views=len(chosen))
+        every_pair = len(chosen) * tr.config.n_rotations  # exhaustive over the chosen views
+        place = tr.search(kernels_fine, kernels_coarse, keys, every_pair, cfg.view_batch)
         timings.update({"place_search_coarse": t3 - t2, "place_search_fine": time.perf_counter() - t4})
         return dataclasses.replace(place, view_index=chosen[place.view_index]), timings

@@ -75,11 +75,16 @@ def test_train_sizes_the_transport_and_refuses_to_resume_other_sizes(tmp_path, c
     assert "another configuration" in capsys.readouterr().err
 
 
-def test_init_from_starts_a_new_run_from_another_runs_weights(tmp_path, capsys):
+def one_step_on_two_demos(tmp_path) -> list[str]:
+    """``train`` arguments for one step on two tiny demonstrations written under ``tmp_path``."""
     data = tmp_path / "demos"
     for seed in (0, 2):
         write_episode(data, tiny_episode(seed, with_capture=False))
-    base = ["--data", str(data), "--steps", "1", "--negatives", "1"]
+    return ["--data", str(data), "--steps", "1", "--negatives", "1"]
+
+
+def test_init_from_starts_a_new_run_from_another_runs_weights(tmp_path, capsys):
+    base = one_step_on_two_demos(tmp_path)
     source = tmp_path / "a" / "last.pt"
     assert main([*base, "--out", str(tmp_path / "a"), "--seed", "1", "--lr", "1e-2"]) == 0
     # lr 0: the one step changes nothing, so the new run holds exactly the weights it started from
@@ -125,10 +130,7 @@ def test_init_from_starts_a_new_run_from_another_runs_weights(tmp_path, capsys):
 
 
 def test_a_run_may_give_trained_weights_coarse_networks_but_not_take_them_away(tmp_path, capsys):
-    data = tmp_path / "demos"
-    for seed in (0, 2):
-        write_episode(data, tiny_episode(seed, with_capture=False))
-    base = ["--data", str(data), "--steps", "1", "--negatives", "1"]
+    base = one_step_on_two_demos(tmp_path)
     plain = tmp_path / "plain" / "last.pt"
     assert main([*base, "--out", str(tmp_path / "plain"), "--lr", "1e-2"]) == 0
     # lr 0: the new run holds the plain weights, its coarse networks copies of the query and key

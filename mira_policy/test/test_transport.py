@@ -72,18 +72,13 @@ def test_exhaustive_search_matches_argmax_and_coarse_pass_matches_pooled_logits(
         one = net.search(kf, kc, keys, fine_pairs=1, coarse_key_features=coarse_keys)
         best_pair = int(coarse.flatten(-2).amax(-1).flatten().argmax())
         assert (one.view_index, one.rotation_bin) == divmod(best_pair, 6)
-        # every rotation of the best coarse view: that view's full-resolution argmax
-        in_view = net.search(kf, kc, keys, view_batch=2, coarse_key_features=coarse_keys, fine_views=1)
-        best_view = int(coarse.flatten(1).amax(1).argmax())
+        # the views ranked by their best coarse value: the agent searches every rotation of the first
+        ranked = net.best_coarse_views(kc, keys if coarse_keys is None else coarse_keys, 5, view_batch=2)
+        assert ranked == torch.argsort(coarse.flatten(1).amax(1), descending=True).tolist()
+        best_view = ranked[0]
+        in_view = net.search(kf, kc, keys[best_view : best_view + 1], fine_pairs=6, view_batch=2)
         r, rest = divmod(int(logits[best_view].flatten().argmax()), 24 * 40)
-        assert (in_view.view_index, in_view.rotation_bin, in_view.v, in_view.u) == (best_view, r, rest // 40, rest % 40)
-        everywhere = net.search(kf, kc, keys, view_batch=2, coarse_key_features=coarse_keys, fine_views=5)
-        assert (everywhere.view_index, everywhere.rotation_bin, everywhere.v, everywhere.u) == (
-            choice.view_index,
-            choice.rotation_bin,
-            choice.v,
-            choice.u,
-        )
+        assert (in_view.rotation_bin, in_view.v, in_view.u) == (r, rest // 40, rest % 40)
         if coarse_networks:  # the coarse pass is the coarse networks' alone
             shared = TransportNet(net.config)
             shared.load_state_dict(net.state_dict())

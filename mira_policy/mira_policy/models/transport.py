@@ -189,6 +189,13 @@ class TransportNet(nn.Module):
             best[i : i + view_batch] = coarse.flatten(-2).amax(-1).cpu()
         return best
 
+    def best_coarse_views(
+        self, kernels_coarse: torch.Tensor, coarse_key_features: torch.Tensor, k: int, view_batch: int
+    ) -> list[int]:
+        """Indices of the ``k`` views with the highest coarse value (any rotation), best first."""
+        best = self.coarse_scores(kernels_coarse, coarse_key_features, view_batch).amax(1)
+        return torch.topk(best, min(k, len(best))).indices.tolist()
+
     @torch.inference_mode()
     def search(
         self,
@@ -199,25 +206,17 @@ class TransportNet(nn.Module):
         view_batch: int = 11,
         timings_s: dict[str, float] | None = None,
         coarse_key_features: torch.Tensor | None = None,
-        fine_views: int = 0,
     ) -> PlaceChoice:
         """Coarse-to-fine argmax over (view, pixel, rotation) given (V, C, H, W) key features (and
         those of ``coarse_key_net`` where it is another network).
 
-        The full-resolution pass searches the ``fine_pairs`` best coarse (view, rotation) pairs, or
-        with ``fine_views > 0`` every rotation of the ``fine_views`` best coarse views: the coarse
-        pass then chooses the view, the full-resolution one the pixel and rotation in it.
-        ``fine_pairs >= V * R`` (or ``fine_views >= V``) makes it exhaustive at full resolution.
-        Stage times go to ``timings_s``.
+        ``fine_pairs >= V * R`` makes it exhaustive at full resolution. Stage times go to ``timings_s``.
         """
         t0 = time.perf_counter()
         n_views, _, h, w = key_features.shape
         n_rot = kernels_fine.shape[0]
-        coarse_keys = key_features if coarse_key_features is None else coarse_key_features
-        if 0 < fine_views < n_views:
-            best_views = torch.topk(self.coarse_scores(kernels_coarse, coarse_keys, view_batch).amax(1), fine_views)
-            pairs = (best_views.indices[:, None] * n_rot + torch.arange(n_rot)).flatten()
-        elif fine_views <= 0 and fine_pairs < n_views * n_rot:
+        if fine_pairs < n_views * n_rot:
+            coarse_keys = key_features if coarse_key_features is None else coarse_key_features
             best = self.coarse_scores(kernels_coarse, coarse_keys, view_batch)
             pairs = torch.topk(best.flatten(), fine_pairs).indices
         else:
