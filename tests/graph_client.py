@@ -12,7 +12,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from mira_bringup.processes import NodeSpec, ProcessGroup
-from mira_common.service_call import call_service, service_client
+from mira_common.action_call import forget_action_clients
+from mira_common.service_call import call_service, forget_service_clients, service_client
 
 
 class TopicRecorder:
@@ -54,6 +55,9 @@ def call(node: Node, srv_type: type, name: str, request=None, timeout_s: float =
 
 def start_graph(specs: list[NodeSpec], env: dict[str, str] | None = None) -> ProcessGroup:
     """Start node processes and wait until each serves; a node that does not fails the test."""
+    # Clients of earlier tests' servers would skip the discovery settle and lose a first answer.
+    forget_service_clients()
+    forget_action_clients()
     # MIRA_TEST_ECHO=1 streams every node's output to the test's stderr (for debugging a graph test).
     group = ProcessGroup(specs, env=env, echo=os.environ.get("MIRA_TEST_ECHO") == "1").start()
     try:

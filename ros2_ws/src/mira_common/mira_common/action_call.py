@@ -47,6 +47,16 @@ def action_client(node: Node, action_type: type, name: str, server_timeout_s: fl
     return client
 
 
+def forget_action_clients() -> None:
+    """Destroy every cached client (after servers were restarted: a cached client skips the
+    settle, and a new server may not have matched its readers yet)."""
+    with _clients_lock:
+        cached = [client for per_node in _clients.values() for client in per_node.values()]
+        _clients.clear()
+    for client in cached:
+        client.destroy()
+
+
 def run_action(
     node: Node,
     action_type: type,

@@ -34,6 +34,18 @@ def service_client(node: Node, srv_type: type, name: str, wait_for_service_s: fl
     return client
 
 
+def forget_service_clients() -> None:
+    """Destroy every cached client. Call it when servers were restarted: a cached client can
+    see a new server as ready before that server has matched the client's response reader, so
+    the settle above is skipped and the first answer is lost."""
+    with _clients_lock:
+        cached = [(node, list(per_node.values())) for node, per_node in _clients.items()]
+        _clients.clear()
+    for node, clients in cached:
+        for client in clients:
+            node.destroy_client(client)
+
+
 class ServiceError(RuntimeError):
     """The service is missing or did not answer in time; the message says which."""
 
