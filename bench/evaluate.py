@@ -1,7 +1,7 @@
 """Success rate of the learned policy through the whole graph: capture, NeRF, policy, suction primitive.
 
     python bench/evaluate.py --task block-insertion --distribution in-distribution --demos 10 \
-        --episodes 50 [--seed-offset 0] [--checkpoint PATH] [--fit-seconds S] [--grid-k K]
+        --episodes 50 [--seed-offset 0] [--checkpoint PATH] [--fit-seconds S | --fit-iterations N] [--grid-k K]
 
 Test scenes use odd seeds only (``mira_policy.seeds``; demonstrations use even ones): episode i has
 seed ``evaluation_seed(seed_offset + i)``. Per episode: reset the task, capture, fit, query pick,
@@ -39,6 +39,7 @@ from mira_bringup.stack import stack_with  # noqa: E402
 from mira_common.action_call import run_action  # noqa: E402
 from mira_common.arm_client import ArmClient  # noqa: E402
 from mira_common.cell_geometry import DEFAULT_T_FLANGE_TIP  # noqa: E402
+from mira_common.fit_budget import FitBudget  # noqa: E402
 from mira_common.frames import pose_error  # noqa: E402
 from mira_common.node_runner import spin_until_shutdown  # noqa: E402
 from mira_common.ros_conversions import transform_from_msg  # noqa: E402
@@ -70,7 +71,7 @@ class Evaluator(Node):
         self.query_pick = c(QueryPick, "/mira/query_pick")
         self.query_place = c(QueryPlace, "/mira/query_place")
 
-    def episode(self, task: str, distribution: str, seed: int, fit_seconds: float, grid_k: int) -> dict:
+    def episode(self, task: str, distribution: str, seed: int, budget: FitBudget, grid_k: int) -> dict:
         record: dict = {"task": task, "distribution": distribution, "seed": seed, "success": False}
         times = record.setdefault("times_s", {})
         t = t0 = time.monotonic()
@@ -88,11 +89,12 @@ class Evaluator(Node):
         if capture is None or not capture.success:
             return {**record, "stage": "capture", "message": getattr(capture, "message", "rejected")}
         lap("capture")
-        goal = FitScene.Goal(capture_set=capture.capture_set, time_budget_s=fit_seconds)
-        fit = run_action(self, FitScene, "/mira/fit_scene", goal, fit_seconds + 600.0).result
+        goal = FitScene.Goal(capture_set=capture.capture_set, **budget.goal_fields())
+        fit = run_action(self, FitScene, "/mira/fit_scene", goal, budget.wait_s(600.0)).result
         if fit is None or not fit.success:
             return {**record, "stage": "fit", "message": getattr(fit, "message", "rejected")}
         record["fit_psnr_db"] = round(fit.final_psnr_db, 2)
+        record["fit_iterations"] = fit.iterations
         lap("fit")
         pick = call_service(self.query_pick, QueryPick.Request(scene_id=fit.scene_id, view_grid_size=grid_k), 1200.0)
         record["pick"] = {
@@ -182,6 +184,12 @@ def main() -> int:
     )
     parser.add_argument("--results", type=Path, default=None, help="JSON lines file (default under data/results/)")
     parser.add_argument("--fit-seconds", type=float, default=0.0, help="NeRF fit budget (0: the node's default)")
+    parser.add_argument(
+        "--fit-iterations",
+        type=int,
+        default=0,
+        help="fit this many NeRF iterations instead (scores then do not depend on the machine's speed)",
+    )
     parser.add_argument("--grid-k", type=int, default=0, help="view grid k x k (0: the policy node's default, 11)")
     parser.add_argument("--use-running-graph", action="store_true", help="do not start the nodes")
     args = parser.parse_args()
@@ -193,6 +201,11 @@ def main() -> int:
         print(f"evaluate: no checkpoint at {checkpoint} (train one with `ros2 run mira_policy train`)", file=sys.stderr)
         return 1
     digest = file_digest(checkpoint)
+    try:
+        budget = FitBudget(args.fit_seconds, args.fit_iterations)
+    except ValueError as exc:
+        print(f"evaluate: {exc}", file=sys.stderr)
+        return 2
     # one results file per checkpoint directory, so ablations do not mix with the shipped model
     results_path = (
         args.results or data_root() / "results" / f"evaluate-{args.distribution}-{checkpoint.parent.name}.jsonl"
@@ -230,7 +243,7 @@ def main() -> int:
                 continue
             t0 = time.monotonic()
             try:
-                record = node.episode(args.task, args.distribution, seed, args.fit_seconds, args.grid_k)
+                record = node.episode(args.task, args.distribution, seed, budget, args.grid_k)
             except (ServiceError, TimeoutError) as exc:
                 record = {"task": args.task, "distribution": args.distribution, "seed": seed, "success": False,
                           "stage": "graph", "message": str(exc)}  # fmt: skip
@@ -290,6 +303,7 @@ def main() -> int:
         "checkpoint": str(checkpoint),
         "checkpoint_sha256": digest,
         "fit_seconds": args.fit_seconds,
+        "fit_iterations": args.fit_iterations,
         "grid_k": args.grid_k,
         "mean_wall_s": round(float(np.mean([r.get("wall_s", 0) for r in rows])), 1) if rows else None,
         "machine": machine(),

@@ -1,7 +1,7 @@
 """Collect demonstrations in the running sim cell (bridge + capture node + NeRF node).
 
     ros2 run mira_policy collect_demos --task block-insertion --distribution in-distribution \
-        --episodes 10 --out data/demos/block-insertion-in-distribution [--fit-seconds 30]
+        --episodes 10 --out data/demos/block-insertion-in-distribution [--fit-seconds 30 | --fit-iterations 100]
 
 Per episode (training seeds, or validation seeds with ``--split validation``; see
 ``mira_policy.seeds``): reset the task, capture, fit the NeRF, ask the oracle for the tip poses, render the views aligned with the pick and the place
@@ -24,6 +24,7 @@ from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
 from mira_common.action_call import run_action
+from mira_common.fit_budget import FitBudget
 from mira_common.node_runner import node_in_background
 from mira_common.ros_conversions import capture_set_from_msg, transform_from_msg
 from mira_common.service_call import ServiceError, call_service
@@ -64,7 +65,7 @@ class DemoCollector(Node):
         task: str,
         distribution: str,
         seed: int,
-        fit_seconds: float,
+        budget: FitBudget,
         n_negatives: int,
         grid_k: int,
         projection: str = "orthographic",
@@ -81,8 +82,8 @@ class DemoCollector(Node):
         if capture is None or not capture.success:
             raise EpisodeError(f"capture failed: {getattr(capture, 'message', 'rejected')}")
         times["capture_s"], t = time.monotonic() - t, time.monotonic()
-        goal = FitScene.Goal(capture_set=capture.capture_set, time_budget_s=fit_seconds)
-        fit = run_action(self, FitScene, "/mira/fit_scene", goal, fit_seconds + 300.0).result
+        goal = FitScene.Goal(capture_set=capture.capture_set, **budget.goal_fields())
+        fit = run_action(self, FitScene, "/mira/fit_scene", goal, budget.wait_s(300.0)).result
         if fit is None or not fit.success:
             raise EpisodeError(f"fit failed: {getattr(fit, 'message', 'rejected (another fit running?)')}")
         times["fit_s"], t = time.monotonic() - t, time.monotonic()
@@ -149,6 +150,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, required=True, help="complete episodes wanted in --out")
     parser.add_argument("--out", type=Path, required=True, help="dataset directory (one sub-directory per episode)")
     parser.add_argument("--fit-seconds", type=float, default=0.0, help="NeRF fit budget (0: the node's default)")
+    parser.add_argument(
+        "--fit-iterations",
+        type=int,
+        default=0,
+        help="fit this many NeRF iterations instead (the dataset then does not depend on the machine's speed)",
+    )
     parser.add_argument("--negatives", type=int, default=8, help="random grid views rendered for negatives")
     parser.add_argument("--grid-k", type=int, default=11, help="grid the negative views are drawn from")
     parser.add_argument(
@@ -165,6 +172,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--max-tries", type=int, default=0, help="seeds to try at most (0: 2 x episodes + 5)")
     args = parser.parse_args(args_in)
+    try:
+        budget = FitBudget(args.fit_seconds, args.fit_iterations)
+    except ValueError as exc:
+        print(f"collect_demos: {exc}", file=sys.stderr)
+        return 2
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     for stale in remove_stale_temporaries(out):
@@ -194,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
                         args.task,
                         args.distribution,
                         seed,
-                        args.fit_seconds,
+                        budget,
                         args.negatives,
                         args.grid_k,
                         args.projection,

@@ -1,0 +1,25 @@
+"""FitScene goal fields from a fit budget."""
+
+import pytest
+
+from mira_common.fit_budget import ITERATION_FIT_TIME_LIMIT_S, FitBudget
+
+
+def test_a_time_budget_leaves_the_iterations_to_the_node():
+    assert FitBudget(20.0).goal_fields() == {"time_budget_s": 20.0, "max_iterations": 0}
+    assert FitBudget().goal_fields() == {"time_budget_s": 0.0, "max_iterations": 0}  # node defaults
+    assert FitBudget(20.0).wait_s(300.0) == 320.0
+
+
+def test_an_iteration_budget_lifts_the_time_budget_unless_one_is_given():
+    fields = FitBudget(iterations=100).goal_fields()
+    assert fields == {"time_budget_s": ITERATION_FIT_TIME_LIMIT_S, "max_iterations": 100}
+    assert FitBudget(iterations=100).wait_s(60.0) == ITERATION_FIT_TIME_LIMIT_S + 60.0
+    assert FitBudget(30.0, 100).goal_fields() == {"time_budget_s": 30.0, "max_iterations": 100}
+
+
+def test_negative_budgets_are_refused():
+    with pytest.raises(ValueError, match="negative"):
+        FitBudget(-1.0)
+    with pytest.raises(ValueError, match="negative"):
+        FitBudget(iterations=-5)
