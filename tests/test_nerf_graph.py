@@ -9,6 +9,7 @@ from graph_client import call, start_graph
 from mira_bringup.executables import config_file
 from mira_bringup.processes import NodeSpec
 from mira_common.action_call import run_action
+from mira_common.fit_budget import FitBudget
 from mira_common.ros_conversions import capture_set_from_msg, capture_set_to_msg, image_from_msg, pose_to_msg
 from mira_common.views import orthographic_view
 from mira_interfaces.action import Capture, FitScene
@@ -17,10 +18,11 @@ from mira_sim_bridge.cell import SimCell
 
 pytestmark = pytest.mark.graph
 SEED = 5
-FIT_SECONDS = 20.0
-# An iteration budget too, so the test does not depend on how fast the machine is: today's field
-# gets worse with many more iterations on the plain table (issue #4 is open on it).
-FIT_ITERATIONS = 150
+# An iteration budget, so the fit (and what it is judged on) does not depend on how fast or loaded
+# the machine is: a 20 s budget gave ~100 iterations on a quiet machine but too few for the table's
+# depth on a slower one running a training job. The time limit only guards against a hung fit.
+FIT_ITERATIONS = 100
+FIT_TIME_LIMIT_S = 150.0
 
 
 @pytest.fixture(scope="module")
@@ -46,8 +48,10 @@ def fitted(client_node, cell):
         client_node,
         FitScene,
         "/mira/fit_scene",
-        FitScene.Goal(capture_set=capture.result.capture_set, time_budget_s=FIT_SECONDS, max_iterations=FIT_ITERATIONS),
-        180.0,
+        FitScene.Goal(
+            capture_set=capture.result.capture_set, **FitBudget(FIT_TIME_LIMIT_S, FIT_ITERATIONS).goal_fields()
+        ),
+        FIT_TIME_LIMIT_S + 60.0,
     )
     assert fit.result.success, fit.result.message
     assert fit.feedback and fit.feedback[-1].iteration > 0 and fit.feedback[-1].elapsed_s > 0
@@ -78,7 +82,7 @@ def psnr_db(a: np.ndarray, b: np.ndarray) -> float:
 
 def test_the_node_fits_a_capture_and_serves_renders_to_another_process(client_node, fitted):
     fit, _ = fitted
-    assert fit.fit_s <= FIT_SECONDS + 10 and 0 < fit.iterations <= FIT_ITERATIONS
+    assert fit.iterations == FIT_ITERATIONS and fit.fit_s <= FIT_TIME_LIMIT_S + 10
     response = call(client_node, RenderViews, "/mira/render_views", top_down_request(fit.scene_id), 60.0)
     assert response.success, response.message
     assert response.rgb[0].encoding == "rgb8" and response.depth[0].encoding == "32FC1"

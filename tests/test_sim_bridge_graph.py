@@ -131,15 +131,25 @@ def test_camera_image_matches_declared_intrinsics_and_true_pose(client_node, arm
     images = TopicRecorder(client_node, Image, "/wrist_camera/image_raw", depth=5)
     infos = TopicRecorder(client_node, CameraInfo, "/wrist_camera/camera_info", depth=5)
     poses = TopicRecorder(client_node, PoseStamped, "/mira_sim/true_camera_pose", depth=20)
-    assert images.wait_for(lambda m: len(m) >= 2, 15.0), "no images"
+
+    def image_and_its_pose() -> tuple | None:
+        """The latest image (after the first) whose true pose has arrived too: under load the
+        pose of the newest image can come after it."""
+        for image in reversed(images.snapshot()[1:]):
+            stamp = time_from_msg(image.header.stamp)
+            for pose in poses.snapshot():
+                if abs(time_from_msg(pose.header.stamp) - stamp) < 1e-6:
+                    return image, pose
+        return None
+
+    assert images.wait_for(lambda _: image_and_its_pose() is not None, 15.0), "no image with its true pose"
+    assert infos.wait_for(lambda m: len(m) >= 1, 5.0), "no camera info"
+    image_msg, pose_msg = image_and_its_pose()
     for r in (images, infos, poses):
         r.close()
-    image_msg = images.snapshot()[-1]
     assert image_msg.encoding == "rgb8" and (image_msg.width, image_msg.height) == (640, 480)
     k = intrinsics_from_camera_info(infos.snapshot()[-1])
     assert (k.width, k.height, k.fx, k.fy, k.cx, k.cy) == (640, 480, 450.0, 450.0, 320.0, 240.0)
-    stamp = time_from_msg(image_msg.header.stamp)
-    pose_msg = next(p for p in poses.snapshot() if abs(time_from_msg(p.header.stamp) - stamp) < 1e-6)
     T_base_camera = transform_from_msg(pose_msg.pose)
     # The bridge's true pose agrees with Pinocchio FK of the measured joints and the mount.
     q = arm.latest().positions
