@@ -206,9 +206,11 @@ def main() -> int:
     except ValueError as exc:
         print(f"evaluate: {exc}", file=sys.stderr)
         return 2
-    # one results file per checkpoint directory, so ablations do not mix with the shipped model
-    results_path = (
-        args.results or data_root() / "results" / f"evaluate-{args.distribution}-{checkpoint.parent.name}.jsonl"
+    # One results file per checkpoint directory (ablations do not mix with the shipped model) and
+    # per iteration budget (resuming must not mix fixed-iteration fits with time-budgeted ones).
+    budget_tag = f"-fit{args.fit_iterations}it" if args.fit_iterations else ""
+    results_path = args.results or (
+        data_root() / "results" / f"evaluate-{args.distribution}-{checkpoint.parent.name}{budget_tag}.jsonl"
     )
     seeds = [evaluation_seed(args.seed_offset + i) for i in range(args.episodes)]
     done = read_results(results_path, str(checkpoint), digest)
