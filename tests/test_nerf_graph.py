@@ -21,8 +21,7 @@ SEED = 5
 # An iteration budget, so the fit (and what it is judged on) does not depend on how fast or loaded
 # the machine is: a 20 s budget gave ~100 iterations on a quiet machine but too few for the table's
 # depth on a slower one running a training job. The time limit only guards against a hung fit.
-FIT_ITERATIONS = 100
-FIT_TIME_LIMIT_S = 150.0
+FIT_BUDGET = FitBudget(seconds=150.0, iterations=100)
 
 
 @pytest.fixture(scope="module")
@@ -48,10 +47,8 @@ def fitted(client_node, cell):
         client_node,
         FitScene,
         "/mira/fit_scene",
-        FitScene.Goal(
-            capture_set=capture.result.capture_set, **FitBudget(FIT_TIME_LIMIT_S, FIT_ITERATIONS).goal_fields()
-        ),
-        FIT_TIME_LIMIT_S + 60.0,
+        FitScene.Goal(capture_set=capture.result.capture_set, **FIT_BUDGET.goal_fields()),
+        FIT_BUDGET.wait_s(60.0),
     )
     assert fit.result.success, fit.result.message
     assert fit.feedback and fit.feedback[-1].iteration > 0 and fit.feedback[-1].elapsed_s > 0
@@ -82,7 +79,7 @@ def psnr_db(a: np.ndarray, b: np.ndarray) -> float:
 
 def test_the_node_fits_a_capture_and_serves_renders_to_another_process(client_node, fitted):
     fit, _ = fitted
-    assert fit.iterations == FIT_ITERATIONS and fit.fit_s <= FIT_TIME_LIMIT_S + 10
+    assert fit.iterations == FIT_BUDGET.iterations and fit.fit_s <= FIT_BUDGET.seconds + 10
     response = call(client_node, RenderViews, "/mira/render_views", top_down_request(fit.scene_id), 60.0)
     assert response.success, response.message
     assert response.rgb[0].encoding == "rgb8" and response.depth[0].encoding == "32FC1"
