@@ -39,7 +39,7 @@ from mira_bringup.stack import stack_with  # noqa: E402
 from mira_common.action_call import run_action  # noqa: E402
 from mira_common.arm_client import ArmClient  # noqa: E402
 from mira_common.cell_geometry import DEFAULT_T_FLANGE_TIP  # noqa: E402
-from mira_common.fit_budget import FitBudget  # noqa: E402
+from mira_common.fit_budget import FitBudget, add_fit_budget_arguments, fit_budget_from_arguments  # noqa: E402
 from mira_common.frames import pose_error  # noqa: E402
 from mira_common.node_runner import spin_until_shutdown  # noqa: E402
 from mira_common.ros_conversions import transform_from_msg  # noqa: E402
@@ -183,16 +183,11 @@ def main() -> int:
         help="default: the shipped checkpoints/<task>-<demos>demos/last.pt, else data/checkpoints/...",
     )
     parser.add_argument("--results", type=Path, default=None, help="JSON lines file (default under data/results/)")
-    parser.add_argument("--fit-seconds", type=float, default=0.0, help="NeRF fit budget (0: the node's default)")
-    parser.add_argument(
-        "--fit-iterations",
-        type=int,
-        default=0,
-        help="fit this many NeRF iterations instead (scores then do not depend on the machine's speed)",
-    )
+    add_fit_budget_arguments(parser, "scores then do not depend on the machine's speed")
     parser.add_argument("--grid-k", type=int, default=0, help="view grid k x k (0: the policy node's default, 11)")
     parser.add_argument("--use-running-graph", action="store_true", help="do not start the nodes")
     args = parser.parse_args()
+    budget = fit_budget_from_arguments(parser, args)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stop the node processes on kill, too
     shipped = shipped_checkpoint(args.task, args.demos)
     fallback = shipped if shipped.is_file() else default_checkpoint(args.task, args.demos)
@@ -201,11 +196,6 @@ def main() -> int:
         print(f"evaluate: no checkpoint at {checkpoint} (train one with `ros2 run mira_policy train`)", file=sys.stderr)
         return 1
     digest = file_digest(checkpoint)
-    try:
-        budget = FitBudget(args.fit_seconds, args.fit_iterations)
-    except ValueError as exc:
-        print(f"evaluate: {exc}", file=sys.stderr)
-        return 2
     # One results file per checkpoint directory (ablations do not mix with the shipped model) and
     # per iteration budget (resuming must not mix fixed-iteration fits with time-budgeted ones).
     budget_tag = f"-fit{args.fit_iterations}it" if args.fit_iterations else ""

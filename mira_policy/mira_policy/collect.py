@@ -24,7 +24,7 @@ from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
 from mira_common.action_call import run_action
-from mira_common.fit_budget import FitBudget
+from mira_common.fit_budget import FitBudget, add_fit_budget_arguments, fit_budget_from_arguments
 from mira_common.node_runner import node_in_background
 from mira_common.ros_conversions import capture_set_from_msg, transform_from_msg
 from mira_common.service_call import ServiceError, call_service
@@ -149,13 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--distribution", default="in-distribution", help="in-distribution | out-of-distribution")
     parser.add_argument("--episodes", type=int, required=True, help="complete episodes wanted in --out")
     parser.add_argument("--out", type=Path, required=True, help="dataset directory (one sub-directory per episode)")
-    parser.add_argument("--fit-seconds", type=float, default=0.0, help="NeRF fit budget (0: the node's default)")
-    parser.add_argument(
-        "--fit-iterations",
-        type=int,
-        default=0,
-        help="fit this many NeRF iterations instead (the dataset then does not depend on the machine's speed)",
-    )
+    add_fit_budget_arguments(parser, "the dataset then does not depend on the machine's speed")
     parser.add_argument("--negatives", type=int, default=8, help="random grid views rendered for negatives")
     parser.add_argument("--grid-k", type=int, default=11, help="grid the negative views are drawn from")
     parser.add_argument(
@@ -172,11 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--max-tries", type=int, default=0, help="seeds to try at most (0: 2 x episodes + 5)")
     args = parser.parse_args(args_in)
-    try:
-        budget = FitBudget(args.fit_seconds, args.fit_iterations)
-    except ValueError as exc:
-        print(f"collect_demos: {exc}", file=sys.stderr)
-        return 2
+    budget = fit_budget_from_arguments(parser, args)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     for stale in remove_stale_temporaries(out):

@@ -10,6 +10,7 @@ fit on any machine, only slower or faster.
 
 from __future__ import annotations
 
+import argparse
 from dataclasses import dataclass
 
 # With an iteration budget the time budget only guards against a fit that never ends.
@@ -34,3 +35,23 @@ class FitBudget:
     def wait_s(self, margin_s: float) -> float:
         """How long a caller waits for the fit's result."""
         return self.goal_fields()["time_budget_s"] + margin_s
+
+
+def add_fit_budget_arguments(parser: argparse.ArgumentParser, fixed_iterations_because: str) -> None:
+    """``--fit-seconds`` and ``--fit-iterations``, read back with ``fit_budget_from_arguments``."""
+    parser.add_argument("--fit-seconds", type=float, default=0.0, help="NeRF fit budget (0: the node's default)")
+    parser.add_argument(
+        "--fit-iterations",
+        type=int,
+        default=0,
+        help=f"fit this many NeRF iterations instead ({fixed_iterations_because})",
+    )
+
+
+def fit_budget_from_arguments(parser: argparse.ArgumentParser, args: argparse.Namespace) -> FitBudget:
+    """The budget the parsed arguments ask for; a bad one exits through ``parser.error`` (status 2)."""
+    try:
+        return FitBudget(args.fit_seconds, args.fit_iterations)
+    except ValueError as exc:
+        parser.error(str(exc))
+        raise  # parser.error does not return; keeps type checkers content

@@ -1,8 +1,15 @@
 """FitScene goal fields from a fit budget."""
 
+import argparse
+
 import pytest
 
-from mira_common.fit_budget import ITERATION_FIT_TIME_LIMIT_S, FitBudget
+from mira_common.fit_budget import (
+    ITERATION_FIT_TIME_LIMIT_S,
+    FitBudget,
+    add_fit_budget_arguments,
+    fit_budget_from_arguments,
+)
 
 
 def test_a_time_budget_leaves_the_iterations_to_the_node():
@@ -23,3 +30,15 @@ def test_negative_budgets_are_refused():
         FitBudget(-1.0)
     with pytest.raises(ValueError, match="negative"):
         FitBudget(iterations=-5)
+
+
+def test_the_command_line_arguments_give_the_budget_and_refuse_a_bad_one(capsys):
+    parser = argparse.ArgumentParser(prog="collect_demos")
+    add_fit_budget_arguments(parser, "the dataset then does not depend on the machine's speed")
+    assert fit_budget_from_arguments(parser, parser.parse_args([])) == FitBudget()
+    args = parser.parse_args(["--fit-iterations", "100"])
+    assert fit_budget_from_arguments(parser, args) == FitBudget(iterations=100)
+    with pytest.raises(SystemExit) as exited:
+        fit_budget_from_arguments(parser, parser.parse_args(["--fit-seconds", "-3"]))
+    assert exited.value.code == 2
+    assert "collect_demos: error: fit budget must not be negative" in capsys.readouterr().err
