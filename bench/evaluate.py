@@ -198,7 +198,7 @@ def main() -> int:
     digest = file_digest(checkpoint)
     # One results file per checkpoint directory (ablations do not mix with the shipped model) and
     # per iteration budget (resuming must not mix fixed-iteration fits with time-budgeted ones).
-    budget_tag = f"-fit{args.fit_iterations}it" if args.fit_iterations else ""
+    budget_tag = f"-fit{budget.iterations}it" if budget.iterations else ""
     results_path = args.results or (
         data_root() / "results" / f"evaluate-{args.distribution}-{checkpoint.parent.name}{budget_tag}.jsonl"
     )

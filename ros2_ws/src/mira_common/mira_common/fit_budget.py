@@ -53,5 +53,4 @@ def fit_budget_from_arguments(parser: argparse.ArgumentParser, args: argparse.Na
     try:
         return FitBudget(args.fit_seconds, args.fit_iterations)
     except ValueError as exc:
-        parser.error(str(exc))
-        raise  # parser.error does not return; keeps type checkers content
+        parser.error(str(exc))  # exits (annotated NoReturn)
