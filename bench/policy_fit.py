@@ -16,7 +16,16 @@ The place is also searched for the demonstrated pick (the aligned pick view at t
 over all grid views and in the grid view nearest the demonstrated place view alone: this separates
 the place's own errors from the pick's, and the choice of the place view from the pixel and
 rotation found in a view. Place pixel errors there are lateral: the demonstrated place point
-projected into the chosen view. Ends with one JSON line of the medians (and the machine).
+projected into the chosen view.
+
+With ``--replay`` (the default) the answer the policy node would give (``mira_policy.inference.Policy``
+on the grid views: surface depth and offsets as deployed) is executed in the episode's scene, rebuilt
+from its seed in an in-process pybullet cell, by the same suction primitive and planner as a test
+episode: ``replay_picked`` (the cup gripped the part) and ``replay_success`` (the task judged solved).
+This counts picks elsewhere on the part, which the label distance calls misses, and places that
+suit the pick made rather than the demonstrated one; it is a test episode without the capture and
+fit (the stored renders stand in for them), seconds instead of minutes.
+Ends with one JSON line of the medians and counts (and the machine).
 """
 
 from __future__ import annotations
@@ -33,7 +42,8 @@ from bench_common import machine
 
 from mira_policy.agent import PickChoice
 from mira_policy.checkpoints import load_agent, read_run_info, shipped_checkpoint
-from mira_policy.episodes import EpisodeDirectory, load_episode
+from mira_policy.episodes import EpisodeDirectory, StoredEpisode, load_episode
+from mira_policy.inference import Policy
 from mira_policy.inputs import view_inputs
 from mira_policy.seeds import seed_split
 
@@ -65,10 +75,32 @@ def place_for_demonstrated_pick(agent, ep, x: torch.Tensor, order: list[int]) ->
     return out
 
 
+def replay(policy: Policy, ep: StoredEpisode, grid: list[int], executor) -> dict:
+    """The node's answer on the episode's grid views, executed in the episode's scene rebuilt from its seed."""
+    from mira_sim_bridge.scripted_execution import run_pick_and_place
+
+    prepared = policy.prepare(ep.rgb[grid], ep.depth_m[grid], [ep.views[i] for i in grid])
+    pick = policy.pick(prepared)
+    place = policy.place(prepared, pick.view_index, pick.u, pick.v)
+    executor.cell.reset_task(ep.task, ep.seed, ep.distribution)
+    run = run_pick_and_place(executor.cell, pick.T_base_tip, place.T_base_tip, executor)
+    return {
+        "replay_picked": run.picked,
+        "replay_success": run.success,
+        "replay_message": run.evaluation.message if run.execution.success else run.execution.message,
+    }
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", type=Path, default=shipped_checkpoint("block-insertion", 10))
     parser.add_argument("--data", type=Path, default=None, help="episodes (default: the checkpoint's run.json data)")
+    parser.add_argument(
+        "--replay",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="execute the node's answer in each episode's scene rebuilt in pybullet (default: on)",
+    )
     args = parser.parse_args()
     torch.set_num_threads(min(2, torch.get_num_threads()))
     agent, step = load_agent(args.checkpoint)
@@ -79,10 +111,17 @@ def main() -> int:
         print(f"policy_fit: no episodes in {data}", file=sys.stderr)
         return 1
     agent.eval()
+    policy, executor = None, None
+    if args.replay:
+        from mira_sim_bridge.cell import SimCell  # pybullet only when replaying
+        from mira_sim_bridge.scripted_execution import WaypointExecutor
+
+        policy = Policy(agent, step, str(args.checkpoint), info.get("surface_offsets_m"))
+        executor = WaypointExecutor(SimCell())
     rows = []
     print("| seed | grid views | pick axis deg | pick mm | nearest view: pick mm | place axis deg | place mm | place yaw deg "
-          "| demonstrated pick: place axis deg / px / yaw deg | in the nearest view: px / yaw deg |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| demonstrated pick: place axis deg / px / yaw deg | in the nearest view: px / yaw deg | replay |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for path in source.paths:
         ep = load_episode(path)
         grid = [i for i, role in enumerate(ep.roles) if role == "negative"]
@@ -114,11 +153,14 @@ def main() -> int:
         row["nearest_pick_mm"] = float(np.linalg.norm(nearest_point - pick_point) * 1e3)
         given = place_for_demonstrated_pick(agent, ep, x, order)
         row.update({f"given_pick_place_{k}": val for k, val in given.items()})
+        if executor is not None:
+            row.update(replay(policy, ep, grid, executor))
         rows.append(row)
         print(f"| {row['seed']} | {len(grid)} | {row['pick_axis_deg']:.1f} | {row['pick_mm']:.1f} | "
               f"{row['nearest_pick_mm']:.1f} | {row['place_axis_deg']:.1f} | {row['place_mm']:.1f} | {row['place_yaw_deg']:.0f} | "
               f"{given['grid_axis_deg']:.1f} / {given['grid_px']:.1f} / {given['grid_yaw_deg']:.0f} | "
-              f"{given['nearest_px']:.1f} / {given['nearest_yaw_deg']:.0f} |", flush=True)  # fmt: skip
+              f"{given['nearest_px']:.1f} / {given['nearest_yaw_deg']:.0f} | {row.get('replay_message', '-')} |",
+              flush=True)  # fmt: skip
     keys = (
         "pick_axis_deg",
         "pick_mm",
@@ -145,6 +187,14 @@ def main() -> int:
         # for the demonstrated pick: the place view within 10 deg, and the rotation within 15 deg
         "given_pick_place_view_within_10deg": sum(r["given_pick_place_grid_axis_deg"] <= 10.0 for r in rows),
         "given_pick_nearest_view_yaw_within_15deg": sum(r["given_pick_place_nearest_yaw_deg"] <= 15.0 for r in rows),
+        **(
+            {
+                "replay_picked": sum(r["replay_picked"] for r in rows),
+                "replay_successes": sum(r["replay_success"] for r in rows),
+            }
+            if args.replay
+            else {}
+        ),
         "machine": machine(),
     }
     print(json.dumps(summary))

@@ -159,11 +159,22 @@ class WaypointExecutor:
 
 
 @dataclass(frozen=True)
-class OracleEpisode:
+class ScriptedEpisode:
+    """One pick-and-place executed in the cell and judged by the task."""
+
     execution: ExecutionResult
     evaluation: TaskEvaluation
     wall_time_s: float
     sim_time_s: float
+
+    @property
+    def picked(self) -> bool:
+        """The cup gripped a part (waypoint 1 is the pick: a run that failed after it had gripped)."""
+        return self.execution.success or self.execution.waypoints_done > 1
+
+    @property
+    def success(self) -> bool:
+        return self.execution.success and self.evaluation.success
 
 
 @dataclass(frozen=True)
@@ -179,22 +190,35 @@ class VerifiedOracle:
     wall_time_s: float
 
 
+def run_pick_and_place(
+    cell: SimCell,
+    T_base_tip_pick: np.ndarray,
+    T_base_tip_place: np.ndarray,
+    executor: WaypointExecutor | None = None,
+    primitive: SuctionPrimitiveConfig | None = None,
+) -> ScriptedEpisode:
+    """Execute the suction primitive between these tip poses from the present state, let it settle, judge it."""
+    executor = executor or WaypointExecutor(cell)
+    start_wall, start_sim = time.perf_counter(), cell.time_s
+    result = executor.execute(plan_suction_primitive(T_base_tip_pick, T_base_tip_place, primitive))
+    cell.step(round(executor.config.final_settle_s * cell.config.physics_hz))
+    evaluation = cell.evaluate()
+    return ScriptedEpisode(result, evaluation, time.perf_counter() - start_wall, cell.time_s - start_sim)
+
+
 def run_oracle_episode(
     cell: SimCell,
     executor: WaypointExecutor | None = None,
     primitive: SuctionPrimitiveConfig | None = None,
     max_candidates: int = 24,
     max_trials: int = 4,
-) -> OracleEpisode:
-    """Ask the cell's verified oracle for the pick and place, execute it, let it settle, judge it."""
+) -> ScriptedEpisode:
+    """Ask the cell's verified oracle for the pick and place, then run_pick_and_place them."""
     executor = executor or WaypointExecutor(cell)
     start_wall, start_sim = time.perf_counter(), cell.time_s
     oracle = cell.verified_oracle(executor, primitive, max_candidates, max_trials)
-    plan = plan_suction_primitive(oracle.poses.T_base_tip_pick, oracle.poses.T_base_tip_place, primitive)
-    result = executor.execute(plan)
-    cell.step(round(executor.config.final_settle_s * cell.config.physics_hz))
-    evaluation = cell.evaluate()
-    return OracleEpisode(result, evaluation, time.perf_counter() - start_wall, cell.time_s - start_sim)
+    run = run_pick_and_place(cell, oracle.poses.T_base_tip_pick, oracle.poses.T_base_tip_place, executor, primitive)
+    return dataclasses.replace(run, wall_time_s=time.perf_counter() - start_wall, sim_time_s=cell.time_s - start_sim)
 
 
 def verify_oracle(

@@ -12,7 +12,7 @@ import pytest
 
 from mira_sim_bridge.cell import SimCell
 from mira_sim_bridge.pose_distribution import DISTRIBUTIONS, sample_tilt
-from mira_sim_bridge.scripted_execution import WaypointExecutor, run_oracle_episode
+from mira_sim_bridge.scripted_execution import WaypointExecutor, run_oracle_episode, run_pick_and_place
 from mira_sim_bridge.tasks import TASKS, make_task
 
 ORACLE_SEEDS = int(os.environ.get("MIRA_ORACLE_SEEDS", "3"))
@@ -106,3 +106,25 @@ def test_oracle_solves_the_task(cell, task, distribution):
             failures.append(f"seed {seed}: {episode.execution.message}; {episode.evaluation.message}")
     allowed = ORACLE_SEEDS // 20  # at least 19 of 20
     assert len(failures) <= allowed, failures
+
+
+def test_pick_and_place_is_judged_by_what_happened(cell):
+    """The oracle's poses solve a scene rebuilt from its seed; a pick beside the part grips nothing
+    (policy_fit's replay counts picks and successes this way)."""
+    executor = WaypointExecutor(cell)
+    cell.reset_task("block-insertion", 4, "in-distribution")
+    poses = cell.verified_oracle(executor).poses
+    cell.reset_task("block-insertion", 4, "in-distribution")  # the same scene again, as a replay sees it
+    good = run_pick_and_place(cell, poses.T_base_tip_pick, poses.T_base_tip_place, executor)
+    assert good.picked and good.success, good
+    # 10 cm sideways, away from the slot: over the table, nothing to grip
+    away = poses.T_base_tip_pick[:2, 3] - poses.T_base_tip_place[:2, 3]
+    sideways = np.array([-away[1], away[0], 0.0]) / np.linalg.norm(away)
+    if sideways @ poses.T_base_tip_pick[:3, 3] > 0:
+        sideways = -sideways  # towards the base's x axis keeps the pick in reach
+    beside = poses.T_base_tip_pick.copy()
+    beside[:3, 3] += 0.10 * sideways
+    cell.reset_task("block-insertion", 4, "in-distribution")
+    missed = run_pick_and_place(cell, beside, poses.T_base_tip_place, executor)
+    assert not missed.picked and not missed.success, missed
+    assert "did not grip" in missed.execution.message or "touched nothing" in missed.execution.message
