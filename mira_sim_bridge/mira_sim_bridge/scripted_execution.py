@@ -170,11 +170,11 @@ class ScriptedEpisode:
     @property
     def picked(self) -> bool:
         """The cup gripped a part (waypoint 1 is the pick: a run that failed after it had gripped)."""
-        return self.execution.success or self.execution.waypoints_done > 1
+        return bool(self.execution.success or self.execution.waypoints_done > 1)
 
     @property
     def success(self) -> bool:
-        return self.execution.success and self.evaluation.success
+        return bool(self.execution.success and self.evaluation.success)
 
 
 @dataclass(frozen=True)
