@@ -27,7 +27,7 @@ from mira_bringup.processes import NodeSpec, ProcessGroup  # noqa: E402
 from mira_common.action_call import run_action  # noqa: E402
 from mira_common.frames import pose_error  # noqa: E402
 from mira_common.ros_conversions import capture_set_from_msg, time_from_msg, transform_from_msg  # noqa: E402
-from mira_common.service_call import call_service  # noqa: E402
+from mira_common.service_call import call_service, create_client  # noqa: E402
 from mira_interfaces.action import Capture  # noqa: E402
 from mira_interfaces.srv import ResetTask  # noqa: E402
 
@@ -50,7 +50,7 @@ def main() -> int:
             print(exc, file=sys.stderr)
             return 1
         node, executor = spin_in_background("bench_capture")
-        reset = node.create_client(ResetTask, "/mira_sim/reset_task")
+        reset = create_client(node, ResetTask, "/mira_sim/reset_task")
         truth: list[PoseStamped] = []
         node.create_subscription(PoseStamped, "/mira_sim/true_camera_pose", truth.append, QoSProfile(depth=1000))
         for k in range(args.repeats):

@@ -43,7 +43,7 @@ from mira_common.fit_budget import FitBudget, add_fit_budget_arguments, fit_budg
 from mira_common.frames import pose_error  # noqa: E402
 from mira_common.node_runner import spin_until_shutdown  # noqa: E402
 from mira_common.ros_conversions import transform_from_msg  # noqa: E402
-from mira_common.service_call import ServiceError, call_service  # noqa: E402
+from mira_common.service_call import ServiceError, call_service, create_client  # noqa: E402
 from mira_common.suction_primitive import SuctionPrimitiveConfig, plan_suction_primitive  # noqa: E402
 from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner  # noqa: E402
 from mira_interfaces.action import Capture, FitScene  # noqa: E402
@@ -64,7 +64,10 @@ class Evaluator(Node):
         self.arm = ArmClient(self, on_demand=True)
         self.suction = SuctionClient(self, on_demand=True)
         self.runner = SuctionPrimitiveRunner(self, self.arm, self.suction, DEFAULT_T_FLANGE_TIP)
-        c = self.create_client
+
+        def c(srv_type: type, name: str):
+            return create_client(self, srv_type, name)
+
         self.reset = c(ResetTask, "/mira_sim/reset_task")
         self.oracle = c(GetOraclePoses, "/mira_sim/oracle")
         self.evaluate = c(EvaluateTask, "/mira_sim/evaluate")

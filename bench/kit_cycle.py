@@ -20,7 +20,7 @@ private_dds_domain()
 
 from mira_bringup.processes import NodeProcess, NodeSpec, ProcessGroup  # noqa: E402
 from mira_bringup.stack import stack_with  # noqa: E402
-from mira_common.service_call import call_service  # noqa: E402
+from mira_common.service_call import call_service, create_client  # noqa: E402
 from mira_interfaces.srv import ResetTask  # noqa: E402
 from mira_policy.checkpoints import shipped_checkpoint  # noqa: E402
 
@@ -48,7 +48,7 @@ def main() -> int:
             print(exc, file=sys.stderr)
             return 1
         node, executor = spin_in_background("bench_kit_cycle")
-        reset = node.create_client(ResetTask, "/mira_sim/reset_task")
+        reset = create_client(node, ResetTask, "/mira_sim/reset_task")
         request = ResetTask.Request(task="block-insertion", seed=args.seed, distribution=args.distribution)
         response = call_service(reset, request, 30.0, 15.0)
         if not response.success:

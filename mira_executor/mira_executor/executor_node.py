@@ -21,7 +21,7 @@ from mira_common.action_call import run_action
 from mira_common.arm_client import ArmClient
 from mira_common.node_runner import finish_goal, run_node
 from mira_common.ros_conversions import pose_to_msg, transform_from_msg, transform_from_xyz_rpy
-from mira_common.service_call import ServiceError, call_service
+from mira_common.service_call import ServiceError, call_service, create_client
 from mira_common.suction_primitive import SuctionPrimitiveConfig, plan_suction_primitive
 from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner
 from mira_executor.safety import SafetyConfig, check_speeds, check_waypoints, planning_config
@@ -75,9 +75,9 @@ class ExecutorNode(Node):
             planning=planning_config(self.safety),
         )
         self.group = ReentrantCallbackGroup()
-        self.pick_client = self.create_client(QueryPick, "/mira/query_pick", callback_group=self.group)
-        self.place_client = self.create_client(QueryPlace, "/mira/query_place", callback_group=self.group)
-        self.oracle_client = self.create_client(GetOraclePoses, "/mira_sim/oracle", callback_group=self.group)
+        self.pick_client = create_client(self, QueryPick, "/mira/query_pick", callback_group=self.group)
+        self.place_client = create_client(self, QueryPlace, "/mira/query_place", callback_group=self.group)
+        self.oracle_client = create_client(self, GetOraclePoses, "/mira_sim/oracle", callback_group=self.group)
         self.busy = threading.Lock()
         self.cancelled = threading.Event()
         self.sub_goal = None  # the capture/fit goal handle in flight, to cancel it with the cycle

@@ -18,7 +18,7 @@ from rclpy.utilities import remove_ros_args
 from mira_common.action_call import run_action
 from mira_common.node_runner import node_in_background
 from mira_common.ros_conversions import transform_from_msg
-from mira_common.service_call import ServiceError, call_service
+from mira_common.service_call import ServiceError, call_service, create_client
 from mira_interfaces.action import Kit
 from mira_interfaces.srv import EvaluateTask
 
@@ -56,7 +56,7 @@ def run_cycle(node, args: argparse.Namespace) -> int:
         return 1
     r = outcome.result
     evaluation = None
-    evaluate = node.create_client(EvaluateTask, "/mira_sim/evaluate")
+    evaluate = create_client(node, EvaluateTask, "/mira_sim/evaluate")
     if r.success and not args.dry_run and evaluate.wait_for_service(timeout_sec=1.0):
         try:
             evaluation = call_service(evaluate, EvaluateTask.Request(), 10.0)

@@ -24,7 +24,7 @@ from mira_common.arm_client import ArmClient
 from mira_common.cell_geometry import DEFAULT_T_FLANGE_TIP
 from mira_common.node_runner import node_in_background
 from mira_common.ros_conversions import transform_from_msg
-from mira_common.service_call import ServiceError, call_service
+from mira_common.service_call import ServiceError, call_service, create_client
 from mira_common.suction_primitive import SuctionPrimitiveConfig, plan_suction_primitive
 from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner
 from mira_interfaces.srv import EvaluateTask, GetOraclePoses, ResetTask
@@ -36,9 +36,9 @@ class OracleEpisodes(Node):
         self.arm = ArmClient(self, on_demand=True)
         self.suction = SuctionClient(self, on_demand=True)
         self.runner = SuctionPrimitiveRunner(self, self.arm, self.suction, DEFAULT_T_FLANGE_TIP)
-        self.reset_client = self.create_client(ResetTask, "/mira_sim/reset_task")
-        self.oracle_client = self.create_client(GetOraclePoses, "/mira_sim/oracle")
-        self.evaluate_client = self.create_client(EvaluateTask, "/mira_sim/evaluate")
+        self.reset_client = create_client(self, ResetTask, "/mira_sim/reset_task")
+        self.oracle_client = create_client(self, GetOraclePoses, "/mira_sim/oracle")
+        self.evaluate_client = create_client(self, EvaluateTask, "/mira_sim/evaluate")
 
     def run_episode(self, task: str, seed: int, distribution: str) -> dict:
         record: dict = {"task": task, "seed": seed, "distribution": distribution, "success": False}

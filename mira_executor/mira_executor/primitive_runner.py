@@ -24,7 +24,7 @@ from std_srvs.srv import SetBool
 from mira_common.arm_client import ArmClient
 from mira_common.on_demand_subscription import OnDemandSubscription
 from mira_common.primitive_planning import PrimitivePlanner, PrimitivePlanningConfig, PrimitivePlanningError
-from mira_common.service_call import ServiceError, call_service
+from mira_common.service_call import ServiceError, call_service, create_client
 from mira_common.suction_primitive import Waypoint
 from mira_common.ur5 import UR5Model
 
@@ -52,7 +52,7 @@ class SuctionClient:
         on_demand: bool = False,
     ) -> None:
         self.callback_group = ReentrantCallbackGroup()
-        self._client = node.create_client(SetBool, service, callback_group=self.callback_group)
+        self._client = create_client(node, SetBool, service, callback_group=self.callback_group)
         self._grasped = False
         self._grasped_stamp = 0.0  # local monotonic time of the last signal
         self._cond = threading.Condition()

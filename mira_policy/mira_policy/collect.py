@@ -27,7 +27,7 @@ from mira_common.action_call import run_action
 from mira_common.fit_budget import FitBudget, add_fit_budget_arguments, fit_budget_from_arguments
 from mira_common.node_runner import node_in_background
 from mira_common.ros_conversions import capture_set_from_msg, transform_from_msg
-from mira_common.service_call import ServiceError, call_service
+from mira_common.service_call import ServiceError, call_service, create_client
 from mira_common.views import view_grid
 from mira_interfaces.action import Capture, FitScene
 from mira_interfaces.srv import GetOraclePoses, RenderViews, ResetTask
@@ -56,9 +56,9 @@ class UnusableSeed(EpisodeError):
 class DemoCollector(Node):
     def __init__(self) -> None:
         super().__init__("collect_demos")
-        self.reset_client = self.create_client(ResetTask, "/mira_sim/reset_task")
-        self.oracle_client = self.create_client(GetOraclePoses, "/mira_sim/oracle")
-        self.render_client = self.create_client(RenderViews, "/mira/render_views")
+        self.reset_client = create_client(self, ResetTask, "/mira_sim/reset_task")
+        self.oracle_client = create_client(self, GetOraclePoses, "/mira_sim/oracle")
+        self.render_client = create_client(self, RenderViews, "/mira/render_views")
 
     def collect(
         self,

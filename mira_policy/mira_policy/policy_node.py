@@ -22,7 +22,7 @@ from rclpy.node import Node
 from mira_common.node_runner import run_node
 from mira_common.request_errors import unexpected_failure
 from mira_common.ros_conversions import pose_to_msg, rgb_to_msg
-from mira_common.service_call import ServiceError, call_service
+from mira_common.service_call import ServiceError, call_service, create_client
 from mira_common.views import PROJECTIONS, View, view_grid
 from mira_interfaces.srv import QueryPick, QueryPlace, RenderViews
 from mira_policy.checkpoints import read_run_info, resolve_checkpoint
@@ -68,8 +68,8 @@ class PolicyNode(Node):
                 self.get_logger().error(self.load_error)
         self.cache: OrderedDict[tuple[str, int], PreparedViews] = OrderedDict()
         self.cache_lock = threading.Lock()
-        self.render_client = self.create_client(
-            RenderViews, "/mira/render_views", callback_group=ReentrantCallbackGroup()
+        self.render_client = create_client(
+            self, RenderViews, "/mira/render_views", callback_group=ReentrantCallbackGroup()
         )
         queries = MutuallyExclusiveCallbackGroup()  # one query at a time: the agent is not thread-safe
         self.create_service(QueryPick, "/mira/query_pick", self.on_query_pick, callback_group=queries)

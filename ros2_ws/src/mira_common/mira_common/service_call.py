@@ -14,6 +14,44 @@ from rclpy.node import Node
 DISCOVERY_SETTLE_S = 0.5
 _clients: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _clients_lock = threading.Lock()
+# The same race when a server restarts while a client lives: the client sees the new server as
+# ready at once. Clients made by create_client remember their node, so call_service can look at
+# the servers' request readers (GIDs) and give a new server the same moment.
+_client_nodes: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # Client -> weakref to its Node
+_seen_servers: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # Client -> frozenset of GIDs
+
+
+def create_client(node: Node, srv_type: type, name: str, **kwargs) -> Client:
+    """``node.create_client``, remembered with its node: call_service then notices a restarted server."""
+    client = node.create_client(srv_type, name, **kwargs)
+    with _clients_lock:
+        _client_nodes[client] = weakref.ref(node)
+    return client
+
+
+def server_instances(node: Node, service_name: str) -> frozenset[bytes]:
+    """GIDs of the request readers of the servers of ``service_name`` (fully qualified) as ``node``
+    sees them; a restarted server has new ones. Empty where the middleware names its request topic
+    otherwise than rmw_fastrtps and rmw_cyclonedds (``rq/<service>Request``)."""
+    try:
+        infos = node.get_subscriptions_info_by_topic(f"rq{service_name}Request", no_mangle=True)
+    except Exception:  # a node being destroyed, or a middleware without that topic
+        return frozenset()
+    return frozenset(bytes(info.endpoint_gid) for info in infos)
+
+
+def _servers_changed(client: Client) -> bool:
+    """Whether the client's servers are not those it saw at its last call (False the first time)."""
+    with _clients_lock:
+        ref = _client_nodes.get(client)
+    node = ref() if ref is not None else None
+    if node is None:
+        return False
+    servers = server_instances(node, client.srv_name)
+    with _clients_lock:
+        seen = _seen_servers.get(client)
+        _seen_servers[client] = servers
+    return seen is not None and bool(servers) and servers != seen
 
 
 def service_client(node: Node, srv_type: type, name: str, wait_for_service_s: float = 15.0) -> Client:
@@ -24,6 +62,7 @@ def service_client(node: Node, srv_type: type, name: str, wait_for_service_s: fl
         fresh = client is None
         if fresh:
             client = per_node[(srv_type, name)] = node.create_client(srv_type, name)
+            _client_nodes[client] = weakref.ref(node)
     if fresh:
         if not client.wait_for_service(timeout_sec=wait_for_service_s):
             with _clients_lock:
@@ -55,7 +94,8 @@ def call_service(client: Client, request: object, timeout_s: float = 5.0, wait_f
     just_discovered = not client.service_is_ready()
     if not client.wait_for_service(timeout_sec=timeout_s if wait_for_service_s is None else wait_for_service_s):
         raise ServiceError(f"{client.srv_name} is not available")
-    if just_discovered:
+    # (evaluated even when just discovered: it records the servers for the next call)
+    if _servers_changed(client) or just_discovered:
         time.sleep(DISCOVERY_SETTLE_S)  # let the server discover our response reader too
     future = client.call_async(request)
     deadline = time.monotonic() + timeout_s
