@@ -75,8 +75,9 @@ def service_client(node: Node, srv_type: type, name: str, wait_for_service_s: fl
 
 def forget_service_clients() -> None:
     """Destroy every cached client. Call it when servers were restarted: a cached client can
-    see a new server as ready before that server has matched the client's response reader, so
-    the settle above is skipped and the first answer is lost."""
+    see a new server as ready before that server has matched the client's response reader.
+    call_service notices that by the servers' GIDs where the middleware shows them (Fast DDS,
+    Cyclone DDS); elsewhere the settle would be skipped and the first answer lost."""
     with _clients_lock:
         cached = [(node, list(per_node.values())) for node, per_node in _clients.items()]
         _clients.clear()
