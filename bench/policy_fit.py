@@ -114,10 +114,11 @@ def main() -> int:
     policy, executor = None, None
     if args.replay:
         from mira_sim_bridge.cell import SimCell  # pybullet only when replaying
-        from mira_sim_bridge.scripted_execution import WaypointExecutor
+        from mira_sim_bridge.scripted_execution import ExecutionConfig, WaypointExecutor
 
         policy = Policy(agent, step, str(args.checkpoint), info.get("surface_offsets_m"))
-        executor = WaypointExecutor(SimCell())
+        # stopping where the graph's executor stops: a blocked place leaves the part held
+        executor = WaypointExecutor(SimCell(), config=ExecutionConfig(stop_when_blocked=True))
     rows = []
     print("| seed | grid views | pick axis deg | pick mm | nearest view: pick mm | place axis deg | place mm | place yaw deg "
           "| demonstrated pick: place axis deg / px / yaw deg | in the nearest view: px / yaw deg | replay |")  # fmt: skip

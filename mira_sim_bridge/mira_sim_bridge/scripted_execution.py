@@ -39,6 +39,12 @@ class ExecutionConfig:
     settle_steps: int = 24  # after each waypoint
     suction_steps: int = 24  # after switching suction
     final_settle_s: float = 0.5
+    # Stop, part held, when the arm cannot reach a move's end (a part pressed against the slot's
+    # wall), as the ROS executor's arm client does. Off for the oracle: its trial runs choose the
+    # layouts a seed names, which must not change.
+    stop_when_blocked: bool = False
+    reach_tolerance_rad: float = 1e-3  # the arm client's position tolerance
+    reach_timeout_s: float = 3.0  # its settle timeout after a move's duration
 
 
 @dataclass(frozen=True)
@@ -127,6 +133,15 @@ class WaypointExecutor:
             return "descended to the end of the overtravel without touching anything"
         return None
 
+    def _reached(self) -> bool:
+        """Whether the arm comes within the reach tolerance of its targets within the reach timeout."""
+        cell, cfg = self.cell, self.config
+        for _ in range(round(cfg.reach_timeout_s * cell.config.physics_hz)):
+            if np.abs(cell.joint_positions() - cell.joint_targets()).max() < cfg.reach_tolerance_rad:
+                return True
+            cell.step()
+        return False
+
     def execute_plan(self, plan: PrimitiveJointPlan) -> ExecutionResult:
         cell, cfg = self.cell, self.config
         start_steps = cell.step_count
@@ -141,6 +156,11 @@ class WaypointExecutor:
                 self._joint_move(path[-1])
             T_prev = waypoint.T_base_tip
             cell.step(cfg.settle_steps)
+            if cfg.stop_when_blocked and not waypoint.until_contact and not self._reached():
+                error = float(np.abs(cell.joint_positions() - cell.joint_targets()).max())
+                held = "; part still held" if cell.grasped_object() is not None else ""
+                message = f"{waypoint.name}: target not reached within {cfg.reach_timeout_s:.1f} s (error {error:.4f} rad){held}"
+                return ExecutionResult(False, message, k, cell.step_count - start_steps)
             if waypoint.suction is not None:
                 cell.set_suction(waypoint.suction)
                 cell.step(cfg.suction_steps)

@@ -12,7 +12,12 @@ import pytest
 
 from mira_sim_bridge.cell import SimCell
 from mira_sim_bridge.pose_distribution import DISTRIBUTIONS, sample_tilt
-from mira_sim_bridge.scripted_execution import WaypointExecutor, run_oracle_episode, run_pick_and_place
+from mira_sim_bridge.scripted_execution import (
+    ExecutionConfig,
+    WaypointExecutor,
+    run_oracle_episode,
+    run_pick_and_place,
+)
 from mira_sim_bridge.tasks import TASKS, make_task
 
 ORACLE_SEEDS = int(os.environ.get("MIRA_ORACLE_SEEDS", "3"))
@@ -128,3 +133,21 @@ def test_pick_and_place_is_judged_by_what_happened(cell):
     missed = run_pick_and_place(cell, beside, poses.T_base_tip_place, executor)
     assert not missed.picked and not missed.success, missed
     assert "did not grip" in missed.execution.message or "touched nothing" in missed.execution.message
+
+
+def test_a_blocked_place_stops_with_the_part_held(cell):
+    """With stop_when_blocked (policy_fit's replay) the executor stops where the ROS executor's arm
+    client does: a place 3 cm into the slot's floor is not reached, the part stays held."""
+    executor = WaypointExecutor(cell, config=ExecutionConfig(stop_when_blocked=True))
+    cell.reset_task("block-insertion", 4, "in-distribution")
+    poses = cell.verified_oracle(executor).poses
+    cell.reset_task("block-insertion", 4, "in-distribution")
+    good = run_pick_and_place(cell, poses.T_base_tip_pick, poses.T_base_tip_place, executor)
+    assert good.success, good  # unblocked moves are reached
+    too_deep = poses.T_base_tip_place.copy()
+    too_deep[:3, 3] += too_deep[:3, 2] * 0.03  # tip z points into the surface
+    cell.reset_task("block-insertion", 4, "in-distribution")
+    blocked = run_pick_and_place(cell, poses.T_base_tip_pick, too_deep, executor)
+    assert blocked.picked and not blocked.success, blocked
+    assert blocked.execution.message.startswith("place: target not reached"), blocked.execution.message
+    assert "part still held" in blocked.execution.message
