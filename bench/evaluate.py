@@ -16,6 +16,7 @@ successes, success_rate, machine).
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import json
 import os
@@ -64,10 +65,7 @@ class Evaluator(Node):
         self.arm = ArmClient(self, on_demand=True)
         self.suction = SuctionClient(self, on_demand=True)
         self.runner = SuctionPrimitiveRunner(self, self.arm, self.suction, DEFAULT_T_FLANGE_TIP)
-
-        def c(srv_type: type, name: str):
-            return create_client(self, srv_type, name)
-
+        c = functools.partial(create_client, self)
         self.reset = c(ResetTask, "/mira_sim/reset_task")
         self.oracle = c(GetOraclePoses, "/mira_sim/oracle")
         self.evaluate = c(EvaluateTask, "/mira_sim/evaluate")

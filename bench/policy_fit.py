@@ -43,7 +43,7 @@ from bench_common import machine
 from mira_policy.agent import PickChoice
 from mira_policy.checkpoints import load_agent, read_run_info, shipped_checkpoint
 from mira_policy.episodes import EpisodeDirectory, StoredEpisode, load_episode
-from mira_policy.inference import Policy
+from mira_policy.inference import Policy, PreparedViews
 from mira_policy.inputs import view_inputs
 from mira_policy.seeds import seed_split
 
@@ -75,11 +75,13 @@ def place_for_demonstrated_pick(agent, ep, x: torch.Tensor, order: list[int]) ->
     return out
 
 
-def replay(policy: Policy, ep: StoredEpisode, grid: list[int], executor) -> dict:
-    """The node's answer on the episode's grid views, executed in the episode's scene rebuilt from its seed."""
+def replay(policy: Policy, ep: StoredEpisode, grid: list[int], x_grid: torch.Tensor, executor) -> dict:
+    """The node's answer on the episode's grid views (``x_grid`` their inputs), executed in the
+    episode's scene rebuilt from its seed."""
     from mira_sim_bridge.scripted_execution import run_pick_and_place
 
-    prepared = policy.prepare(ep.rgb[grid], ep.depth_m[grid], [ep.views[i] for i in grid])
+    views = [ep.views[i] for i in grid]
+    prepared = PreparedViews(ep.rgb[grid], ep.depth_m[grid].astype(np.float32), views, x_grid)
     pick = policy.pick(prepared)
     place = policy.place(prepared, pick.view_index, pick.u, pick.v)
     executor.cell.reset_task(ep.task, ep.seed, ep.distribution)
@@ -155,7 +157,7 @@ def main() -> int:
         given = place_for_demonstrated_pick(agent, ep, x, order)
         row.update({f"given_pick_place_{k}": val for k, val in given.items()})
         if executor is not None:
-            row.update(replay(policy, ep, grid, executor))
+            row.update(replay(policy, ep, grid, x[1:], executor))
         rows.append(row)
         print(f"| {row['seed']} | {len(grid)} | {row['pick_axis_deg']:.1f} | {row['pick_mm']:.1f} | "
               f"{row['nearest_pick_mm']:.1f} | {row['place_axis_deg']:.1f} | {row['place_mm']:.1f} | {row['place_yaw_deg']:.0f} | "

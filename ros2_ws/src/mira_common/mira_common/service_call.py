@@ -19,12 +19,13 @@ _clients_lock = threading.Lock()
 # the servers' request readers (GIDs) and give a new server the same moment.
 _client_nodes: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # Client -> weakref to its Node
 _seen_servers: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # Client -> frozenset of GIDs
+_servers_lock = threading.Lock()  # for these two (service_client creates under _clients_lock)
 
 
 def create_client(node: Node, srv_type: type, name: str, **kwargs) -> Client:
     """``node.create_client``, remembered with its node: call_service then notices a restarted server."""
     client = node.create_client(srv_type, name, **kwargs)
-    with _clients_lock:
+    with _servers_lock:
         _client_nodes[client] = weakref.ref(node)
     return client
 
@@ -42,13 +43,13 @@ def server_instances(node: Node, service_name: str) -> frozenset[bytes]:
 
 def _servers_changed(client: Client) -> bool:
     """Whether the client's servers are not those it saw at its last call (False the first time)."""
-    with _clients_lock:
+    with _servers_lock:
         ref = _client_nodes.get(client)
     node = ref() if ref is not None else None
     if node is None:
         return False
     servers = server_instances(node, client.srv_name)
-    with _clients_lock:
+    with _servers_lock:
         seen = _seen_servers.get(client)
         _seen_servers[client] = servers
     return seen is not None and bool(servers) and servers != seen
@@ -61,8 +62,7 @@ def service_client(node: Node, srv_type: type, name: str, wait_for_service_s: fl
         client = per_node.get((srv_type, name))
         fresh = client is None
         if fresh:
-            client = per_node[(srv_type, name)] = node.create_client(srv_type, name)
-            _client_nodes[client] = weakref.ref(node)
+            client = per_node[(srv_type, name)] = create_client(node, srv_type, name)
     if fresh:
         if not client.wait_for_service(timeout_sec=wait_for_service_s):
             with _clients_lock:
