@@ -93,38 +93,41 @@ def replay(policy: Policy, ep: StoredEpisode, grid: list[int], x_grid: torch.Ten
     }
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", type=Path, default=shipped_checkpoint("block-insertion", 10))
-    parser.add_argument("--data", type=Path, default=None, help="episodes (default: the checkpoint's run.json data)")
-    parser.add_argument(
-        "--replay",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="execute the node's answer in each episode's scene rebuilt in pybullet (default: on)",
-    )
-    args = parser.parse_args()
-    torch.set_num_threads(min(2, torch.get_num_threads()))
-    agent, step = load_agent(args.checkpoint)
-    info = read_run_info(args.checkpoint) or {}
-    data = args.data or Path(info.get("data", ""))
+ROW_KEYS = (
+    "pick_axis_deg",
+    "pick_mm",
+    "nearest_pick_mm",
+    "place_axis_deg",
+    "place_mm",
+    "place_yaw_deg",
+    *(f"given_pick_place_{k}" for k in ("grid_axis_deg", "grid_px", "grid_yaw_deg", "nearest_px", "nearest_yaw_deg")),
+)
+
+
+def measure(checkpoint: Path, data: Path | None, replay_episodes: bool, show: bool = True) -> dict | None:
+    """The per-episode table (printed when ``show``) and the summary of one checkpoint on ``data``
+    (default: its run.json's); None when there are no episodes."""
+    agent, step = load_agent(checkpoint)
+    info = read_run_info(checkpoint) or {}
+    data = data or Path(info.get("data", ""))
     source = EpisodeDirectory(data, agent.config.transport.n_rotations)
     if len(source) == 0:
         print(f"policy_fit: no episodes in {data}", file=sys.stderr)
-        return 1
+        return None
     agent.eval()
     policy, executor = None, None
-    if args.replay:
+    if replay_episodes:
         from mira_sim_bridge.cell import SimCell  # pybullet only when replaying
         from mira_sim_bridge.scripted_execution import ExecutionConfig, WaypointExecutor
 
-        policy = Policy(agent, step, str(args.checkpoint), info.get("surface_offsets_m"))
+        policy = Policy(agent, step, str(checkpoint), info.get("surface_offsets_m"))
         # stopping where the graph's executor stops: a blocked place leaves the part held
         executor = WaypointExecutor(SimCell(), config=ExecutionConfig(stop_when_blocked=True))
     rows = []
-    print("| seed | grid views | pick axis deg | pick mm | nearest view: pick mm | place axis deg | place mm | place yaw deg "
-          "| demonstrated pick: place axis deg / px / yaw deg | in the nearest view: px / yaw deg | replay |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    if show:
+        print("| seed | grid views | pick axis deg | pick mm | nearest view: pick mm | place axis deg | place mm | place yaw deg "
+              "| demonstrated pick: place axis deg / px / yaw deg | in the nearest view: px / yaw deg | replay |")  # fmt: skip
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
     for path in source.paths:
         ep = load_episode(path)
         grid = [i for i, role in enumerate(ep.roles) if role == "negative"]
@@ -159,30 +162,19 @@ def main() -> int:
         if executor is not None:
             row.update(replay(policy, ep, grid, x[1:], executor))
         rows.append(row)
-        print(f"| {row['seed']} | {len(grid)} | {row['pick_axis_deg']:.1f} | {row['pick_mm']:.1f} | "
-              f"{row['nearest_pick_mm']:.1f} | {row['place_axis_deg']:.1f} | {row['place_mm']:.1f} | {row['place_yaw_deg']:.0f} | "
-              f"{given['grid_axis_deg']:.1f} / {given['grid_px']:.1f} / {given['grid_yaw_deg']:.0f} | "
-              f"{given['nearest_px']:.1f} / {given['nearest_yaw_deg']:.0f} | {row.get('replay_message', '-')} |",
-              flush=True)  # fmt: skip
-    keys = (
-        "pick_axis_deg",
-        "pick_mm",
-        "nearest_pick_mm",
-        "place_axis_deg",
-        "place_mm",
-        "place_yaw_deg",
-        *(
-            f"given_pick_place_{k}"
-            for k in ("grid_axis_deg", "grid_px", "grid_yaw_deg", "nearest_px", "nearest_yaw_deg")
-        ),
-    )
-    summary = {
+        if show:
+            print(f"| {row['seed']} | {len(grid)} | {row['pick_axis_deg']:.1f} | {row['pick_mm']:.1f} | "
+                  f"{row['nearest_pick_mm']:.1f} | {row['place_axis_deg']:.1f} | {row['place_mm']:.1f} | {row['place_yaw_deg']:.0f} | "
+                  f"{given['grid_axis_deg']:.1f} / {given['grid_px']:.1f} / {given['grid_yaw_deg']:.0f} | "
+                  f"{given['nearest_px']:.1f} / {given['nearest_yaw_deg']:.0f} | {row.get('replay_message', '-')} |",
+                  flush=True)  # fmt: skip
+    return {
         "bench": "policy_fit",
-        "checkpoint": str(args.checkpoint),
+        "checkpoint": str(checkpoint),
         "step": step,
         "episodes": len(rows),
         "splits": sorted({seed_split(r["seed"]) for r in rows}),  # train: its own demonstrations
-        **{f"median_{k}": round(float(np.median([r[k] for r in rows])), 2) for k in keys},
+        **{f"median_{k}": round(float(np.median([r[k] for r in rows])), 2) for k in ROW_KEYS},
         # within the task's tolerances (15 deg, 10 mm) for the pick axis and place position
         "pick_axis_within_15deg": sum(r["pick_axis_deg"] <= 15.0 for r in rows),
         "pick_within_10mm": sum(r["pick_mm"] <= 10.0 for r in rows),
@@ -195,12 +187,29 @@ def main() -> int:
                 "replay_picked": sum(r["replay_picked"] for r in rows),
                 "replay_successes": sum(r["replay_success"] for r in rows),
             }
-            if args.replay
+            if replay_episodes
             else {}
         ),
-        "machine": machine(),
+        "seeds": [r["seed"] for r in rows],
     }
-    print(json.dumps(summary))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", type=Path, default=shipped_checkpoint("block-insertion", 10))
+    parser.add_argument("--data", type=Path, default=None, help="episodes (default: the checkpoint's run.json data)")
+    parser.add_argument(
+        "--replay",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="execute the node's answer in each episode's scene rebuilt in pybullet (default: on)",
+    )
+    args = parser.parse_args()
+    torch.set_num_threads(min(2, torch.get_num_threads()))
+    summary = measure(args.checkpoint, args.data, args.replay)
+    if summary is None:
+        return 1
+    print(json.dumps({**summary, "machine": machine()}))
     return 0
 
 

@@ -31,6 +31,13 @@ def cell():
     sim.close()
 
 
+@pytest.fixture(scope="module")
+def seed4_oracle(cell):
+    """block-insertion seed 4's verified oracle poses, solved once for the replay-style tests."""
+    cell.reset_task("block-insertion", 4, "in-distribution")
+    return cell.verified_oracle(WaypointExecutor(cell)).poses
+
+
 def test_registry_and_invalid_names(cell):
     assert {"block-insertion", "place-red-in-green"} <= set(TASKS)
     with pytest.raises(ValueError, match="block-insertion"):
@@ -113,12 +120,10 @@ def test_oracle_solves_the_task(cell, task, distribution):
     assert len(failures) <= allowed, failures
 
 
-def test_pick_and_place_is_judged_by_what_happened(cell):
+def test_pick_and_place_is_judged_by_what_happened(cell, seed4_oracle):
     """The oracle's poses solve a scene rebuilt from its seed; a pick beside the part grips nothing
     (policy_fit's replay counts picks and successes this way)."""
-    executor = WaypointExecutor(cell)
-    cell.reset_task("block-insertion", 4, "in-distribution")
-    poses = cell.verified_oracle(executor).poses
+    executor, poses = WaypointExecutor(cell), seed4_oracle
     cell.reset_task("block-insertion", 4, "in-distribution")  # the same scene again, as a replay sees it
     good = run_pick_and_place(cell, poses.T_base_tip_pick, poses.T_base_tip_place, executor)
     assert good.picked and good.success, good
@@ -135,12 +140,10 @@ def test_pick_and_place_is_judged_by_what_happened(cell):
     assert "did not grip" in missed.execution.message or "touched nothing" in missed.execution.message
 
 
-def test_a_blocked_place_stops_with_the_part_held(cell):
+def test_a_blocked_place_stops_with_the_part_held(cell, seed4_oracle):
     """With stop_when_blocked (policy_fit's replay) the executor stops where the ROS executor's arm
     client does: a place 3 cm into the slot's floor is not reached, the part stays held."""
-    executor = WaypointExecutor(cell, config=ExecutionConfig(stop_when_blocked=True))
-    cell.reset_task("block-insertion", 4, "in-distribution")
-    poses = cell.verified_oracle(executor).poses
+    executor, poses = WaypointExecutor(cell, config=ExecutionConfig(stop_when_blocked=True)), seed4_oracle
     cell.reset_task("block-insertion", 4, "in-distribution")
     good = run_pick_and_place(cell, poses.T_base_tip_pick, poses.T_base_tip_place, executor)
     assert good.success, good  # unblocked moves are reached
