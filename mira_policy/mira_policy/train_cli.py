@@ -5,7 +5,8 @@
 
 Writes ``<out>/last.pt`` atomically every ``--checkpoint-every`` steps and at the end, and
 ``<out>/run.json`` (command, seed, data, the episodes' seeds, steps, the agent config); run the same
-command again to resume from the checkpoint. ``--init-from CKPT`` starts a new run from another
+command again to resume from the checkpoint; ``--keep-every N`` also keeps ``<out>/step-NNNNNN.pt``
+every N steps, to choose the step on held-out layouts (``bench/policy_fit.py --checkpoint``). ``--init-from CKPT`` starts a new run from another
 run's weights (fine-tuning with other loss settings). CPU by default when no GPU, CUDA when present.
 """
 
@@ -178,6 +179,12 @@ def main(argv: list[str] | None = None) -> int:
         help="half the Transport examples use a pick up to this far off the label, the place moved to match",
     )
     parser.add_argument("--checkpoint-every", type=int, default=100)
+    parser.add_argument(
+        "--keep-every",
+        type=int,
+        default=0,
+        help="also keep <out>/step-NNNNNN.pt every this many steps (to choose the step on held-out layouts)",
+    )
     parser.add_argument("--device", default="auto", help="auto (CUDA when present) | cpu | cuda")
     args = parser.parse_args(argv)
 
@@ -286,6 +293,7 @@ def main(argv: list[str] | None = None) -> int:
         multiview_negatives=not args.no_multiview_negatives,
         checkpoint_dir=str(args.out),
         checkpoint_every=args.checkpoint_every,
+        keep_every=args.keep_every,
         device=args.device,
         fine_place_negatives=not args.coarse_place_negatives_only,
         fine_place_rotations=args.fine_place_rotations,

@@ -55,6 +55,9 @@ class TrainConfig:
     hard_pool: int = 6
     checkpoint_dir: str | None = None
     checkpoint_every: int = 100
+    # Also keep a copy of the checkpoint every this many steps (``step-000400.pt`` beside
+    # ``last.pt``), so the step to ship can be chosen on held-out layouts afterwards. 0: off.
+    keep_every: int = 0
     # A new run (no checkpoint in ``checkpoint_dir`` yet) starts from these weights, with a fresh
     # optimiser and step 0: fine-tuning a trained agent on other loss settings. Ignored on resume.
     init_from: str | None = None
@@ -92,6 +95,11 @@ def resolve_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)
+
+
+def snapshot_path(last: Path, step: int) -> Path:
+    """Where ``keep_every`` keeps the checkpoint of ``step``, beside ``last`` (and its run.json)."""
+    return last.with_name(f"step-{step:06d}.pt")
 
 
 def save_checkpoint(
@@ -299,4 +307,6 @@ def train(
             progress(TrainProgress(step, config.steps, last, pick_total, place_total, time.perf_counter() - t0, lr))
         if ckpt is not None and (step % config.checkpoint_every == 0 or step == config.steps):
             save_checkpoint(ckpt, agent, optimizer, step, rng, dataset.hard_views)
+        if ckpt is not None and config.keep_every > 0 and step % config.keep_every == 0:
+            save_checkpoint(snapshot_path(ckpt, step), agent, optimizer, step, rng, dataset.hard_views)
     return TrainResult(step, resumed, last, str(ckpt) if ckpt is not None else None)

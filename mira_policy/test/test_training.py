@@ -96,6 +96,21 @@ def test_resume_from_checkpoint_reaches_the_uninterrupted_state(tmp_path: Path):
     assert any(not torch.equal(a[k], _state(small_agent(0))[k]) for k in a)  # training did move the weights
 
 
+def test_keep_every_keeps_each_steps_checkpoint_beside_the_last(tmp_path: Path):
+    ds = DemoDataset(InMemoryEpisodes(demos(2)), n_negatives=1)
+    agent = small_agent(0)
+    cfg = TrainConfig(steps=4, learning_rate=1e-3, checkpoint_dir=str(tmp_path), checkpoint_every=4, keep_every=2)
+    train(agent, ds, cfg)
+    assert sorted(p.name for p in tmp_path.glob("*.pt")) == ["last.pt", "step-000002.pt", "step-000004.pt"]
+    states = {}
+    for name, step in (("step-000002.pt", 2), ("step-000004.pt", 4), ("last.pt", 4)):
+        loaded = small_agent(99)
+        assert load_checkpoint(tmp_path / name, loaded) == step
+        states[name] = _state(loaded)
+    assert all(torch.equal(states["last.pt"][k], states["step-000004.pt"][k]) for k in states["last.pt"])
+    assert any(not torch.equal(states["step-000002.pt"][k], states["last.pt"][k]) for k in states["last.pt"])
+
+
 def test_checkpoint_write_is_atomic(tmp_path: Path, monkeypatch):
     agent = small_agent(0)
     opt = torch.optim.Adam(agent.parameters())
