@@ -38,6 +38,10 @@ DEFAULT_DATA = REPO / "data" / "demos" / "bi-it100-validation"
 _NOT_SETTINGS = {"command", "status", "steps_done", "last_loss", "wall_s_last_run", "earlier_runs", "surface_offsets_m"}
 
 
+def one_decimal(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1f}"
+
+
 def settings(info: dict) -> dict:
     return {k: v for k, v in info.items() if k not in _NOT_SETTINGS and not isinstance(v, dict)}
 
@@ -86,8 +90,8 @@ def main() -> int:
     for r in results:
         n = r["episodes"]
         print(f"| {Path(r['checkpoint']).parent.name} | {r['multiview_negatives']} | {r['projection']} | {r['step']} | "
-              f"{r['median_pick_axis_deg']:.1f} | {r['pick_axis_within_15deg']}/{n} | {r['median_pick_mm']:.1f} | "
-              f"{r['median_given_pick_place_nearest_yaw_deg']:.1f} | {r.get('replay_picked', '-')}/{n} | "
+              f"{one_decimal(r['median_pick_axis_deg'])} | {r['pick_axis_within_15deg']}/{n} | {one_decimal(r['median_pick_mm'])} | "
+              f"{one_decimal(r['median_given_pick_place_nearest_yaw_deg'])} | {r.get('replay_picked', '-')}/{n} | "
               f"{r.get('replay_successes', '-')}/{n} |")  # fmt: skip
     print(
         json.dumps({"bench": "ablation", "differing_settings": differs, "checkpoints": results, "machine": machine()})

@@ -93,6 +93,12 @@ def replay(policy: Policy, ep: StoredEpisode, grid: list[int], x_grid: torch.Ten
     }
 
 
+def finite_median(values: list[float]) -> float | None:
+    """Median of the finite values (an answer at a pixel without depth has no distance); None if none."""
+    finite = [v for v in values if math.isfinite(v)]
+    return round(float(np.median(finite)), 2) if finite else None
+
+
 ROW_KEYS = (
     "pick_axis_deg",
     "pick_mm",
@@ -154,6 +160,8 @@ def measure(checkpoint: Path, data: Path | None, replay_episodes: bool, show: bo
         }
         nearest = int(np.argmax([view.direction @ pick_view.direction for view in views]))
         logits = agent.pick_logits(x[1 + nearest : 2 + nearest])[0]
+        # pixels without rendered depth have no 3D point: out of the search, as in the node
+        logits = logits.masked_fill(~torch.from_numpy(np.isfinite(ep.depth_m[grid[nearest]])), -torch.inf)
         nv, nu = divmod(int(logits.flatten().argmax()), logits.shape[1])
         nearest_point = views[nearest].pixel_to_point(nu, nv, float(ep.depth_m[grid[nearest], nv, nu]))
         row["nearest_pick_mm"] = float(np.linalg.norm(nearest_point - pick_point) * 1e3)
@@ -174,7 +182,7 @@ def measure(checkpoint: Path, data: Path | None, replay_episodes: bool, show: bo
         "step": step,
         "episodes": len(rows),
         "splits": sorted({seed_split(r["seed"]) for r in rows}),  # train: its own demonstrations
-        **{f"median_{k}": round(float(np.median([r[k] for r in rows])), 2) for k in ROW_KEYS},
+        **{f"median_{k}": finite_median([r[k] for r in rows]) for k in ROW_KEYS},
         # within the task's tolerances (15 deg, 10 mm) for the pick axis and place position
         "pick_axis_within_15deg": sum(r["pick_axis_deg"] <= 15.0 for r in rows),
         "pick_within_10mm": sum(r["pick_mm"] <= 10.0 for r in rows),
