@@ -5,6 +5,13 @@ would see, so a handful of demonstrations teach the networks parts at every yaw.
 its negatives and the place views of one example turn by the same angle: the crop taken around
 the turned pick pixel then turns with the place, and the place's rotation bin stays right.
 
+Place turn: pick and place are seen in views of their own, so turning the place views alone by
+``k`` rotation bins is what a goal turned by ``k`` bins about the place view's axis would look like
+(orthographic views: the image turns, nothing else changes); the place pixel turns with the views
+and the demonstrated rotation becomes ``bin + k``. The shared turn above never changes the
+relative rotation, so ten demonstrations teach ten rotation bins; with the place turn every
+demonstration teaches all of them, and the Transport has to match the part's shape to the goal's.
+
 Pick offset: the Transport is asked with a pick pixel ``delta`` away from the demonstrated one, and
 the place label moves to where the tool would have to go to put the part in the same place when
 held there. The part is rigid in the cup, so the tool's offset turns with the part:
@@ -53,6 +60,25 @@ def draw_rotation(
         ):
             return angle
     return 0.0
+
+
+def draw_place_turn(
+    rng: np.random.Generator,
+    place_uv: tuple[float, float],
+    width: int,
+    height: int,
+    n_rotations: int,
+    margin_px: int = 4,
+    tries: int = 8,
+) -> int:
+    """A uniform number of rotation bins to turn the place views by, keeping the place pixel
+    ``margin_px`` inside the image (0 if none found)."""
+    for _ in range(tries):
+        k = int(rng.integers(n_rotations))
+        u, v = rotate_pixel(*place_uv, 2.0 * math.pi * k / n_rotations, width, height)
+        if margin_px <= u < width - margin_px and margin_px <= v < height - margin_px:
+            return k
+    return 0
 
 
 def offset_place_pixel(

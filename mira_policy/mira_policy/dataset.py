@@ -17,7 +17,14 @@ import numpy as np
 import torch
 
 from mira_common.views import View
-from mira_policy.augment import draw_pick_offset, draw_rotation, offset_place_pixel, rotate_images, rotate_pixel
+from mira_policy.augment import (
+    draw_pick_offset,
+    draw_place_turn,
+    draw_rotation,
+    offset_place_pixel,
+    rotate_images,
+    rotate_pixel,
+)
 from mira_policy.inputs import InputConfig, view_inputs
 from mira_policy.models.transport import rotation_angle_rad
 
@@ -90,9 +97,13 @@ class DemoDataset:
         n_rotations: int = 36,
         n_place_negatives: int | None = None,
         n_place_hard_negatives: int | None = None,
+        place_rotation_augmentation: bool = False,
     ):
         self.source = source
         self.rotation_augmentation = rotation_augmentation
+        # The place views also turn on their own by a whole number of rotation bins, the label's
+        # bin with them (augment.py): every demonstration teaches every relative rotation.
+        self.place_rotation_augmentation = place_rotation_augmentation
         self.n_negatives = n_negatives
         # The place may see more negative views than the pick (None: as many): its view choice is
         # learnt from them alone, and the Transport's key network is the cheaper one to run on them.
@@ -183,12 +194,20 @@ class DemoDataset:
                 (pu, pv), (tu, tv), (qu, qv) = (
                     tuple(round(c) for c in rotate_pixel(u, v, angle, w, h)) for u, v in ((pu, pv), (tu, tv), (qu, qv))
                 )
+        rotation_bin = place.rotation_bin
+        if self.place_rotation_augmentation:
+            k = draw_place_turn(rng, (qu, qv), w, h, self.n_rotations)
+            if k:
+                angle = rotation_angle_rad(k, self.n_rotations)
+                place_in = rotate_images(place_in, angle)
+                qu, qv = (round(c) for c in rotate_pixel(qu, qv, angle, w, h))
+                rotation_bin = (rotation_bin + k) % self.n_rotations
         return TrainingExample(
             pick_inputs=pick_in,
             pick_label=PixelLabel(0, pu, pv),
             pick_view_input=pick_in[:1],  # the positive pick view comes first (_views_with)
             pick_uv=(tu, tv),
             place_inputs=place_in,
-            place_label=PixelLabel(0, qu, qv, place.rotation_bin),
+            place_label=PixelLabel(0, qu, qv, rotation_bin),
             source_views=(pick_views, place_views),
         )

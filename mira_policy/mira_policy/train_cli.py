@@ -139,6 +139,11 @@ def main(argv: list[str] | None = None) -> int:
         "--no-rotation-augmentation", action="store_true", help="train on the rendered views as they are"
     )
     parser.add_argument(
+        "--place-rotation-augmentation",
+        action="store_true",
+        help="also turn the place views on their own by whole rotation bins, the label's bin with them",
+    )
+    parser.add_argument(
         "--fine-place-rotations",
         type=int,
         default=0,
@@ -245,6 +250,7 @@ def main(argv: list[str] | None = None) -> int:
         "place_negatives": args.negatives if args.place_negatives is None else args.place_negatives,
         "multiview_negatives": not args.no_multiview_negatives,
         "rotation_augmentation": not args.no_rotation_augmentation,
+        "place_rotation_augmentation": args.place_rotation_augmentation,
         "fine_place_negatives": not args.coarse_place_negatives_only,
         "fine_place_rotations": args.fine_place_rotations,
         "hard_negatives": args.hard_negatives,
@@ -284,6 +290,7 @@ def main(argv: list[str] | None = None) -> int:
         n_rotations=config.transport.n_rotations,
         n_place_negatives=args.place_negatives,
         n_place_hard_negatives=place_hard_negatives,
+        place_rotation_augmentation=args.place_rotation_augmentation,
     )
     train_config = TrainConfig(
         steps=args.steps,

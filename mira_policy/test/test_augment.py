@@ -1,4 +1,5 @@
-"""Rotation augmentation: images and labels turn together, and the place's rotation bin is kept."""
+"""Rotation augmentation: images and labels turn together, and the place's rotation bin is kept
+(or, with the place turn, follows the place views)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import torch
 from mira_common.views import view_grid
 from mira_policy.augment import draw_rotation, rotate_images, rotate_pixel
 from mira_policy.dataset import DemoDataset, Demonstration, InMemoryEpisodes, PixelLabel
+from mira_policy.synthetic import SyntheticConfig, synthetic_demonstration
 
 
 def test_a_marked_pixel_lands_where_rotate_pixel_says():
@@ -57,3 +59,35 @@ def test_augmented_examples_move_labels_with_the_images():
         assert torch.equal(ex.pick_view_input[0], ex.pick_inputs[0])
         turned += (ex.pick_label.u, ex.pick_label.v) != (20, 8)
     assert turned > 5
+
+
+def _tip_angle_rad(rgb: torch.Tensor, label_uv: tuple[int, int], tip_mask: torch.Tensor) -> float:
+    """Direction from the label pixel to the centroid of ``tip_mask`` pixels within 8 px of it."""
+    vv, uu = torch.meshgrid(torch.arange(rgb.shape[1]), torch.arange(rgb.shape[2]), indexing="ij")
+    near = tip_mask & ((uu - label_uv[0]) ** 2 + (vv - label_uv[1]) ** 2 <= 64)
+    assert near.sum() >= 3
+    return math.atan2(float(vv[near].float().mean()) - label_uv[1], float(uu[near].float().mean()) - label_uv[0])
+
+
+def test_a_place_turn_moves_the_rotation_bin_with_the_goal():
+    """The arrow part's tip (yellow) and the goal outline's (white) are measured in the example's
+    own images: the goal is turned from the part by the example's bin, whatever bin it became."""
+    cfg = SyntheticConfig()
+    demo = synthetic_demonstration(np.random.default_rng(5), cfg, pick_view=0, place_view=3, rotation_bin=1)
+    data = DemoDataset(
+        InMemoryEpisodes([demo]), n_negatives=1, rotation_augmentation=True, n_rotations=cfg.n_rotations,
+        place_rotation_augmentation=True,
+    )  # fmt: skip
+    rng = np.random.default_rng(0)
+    bins = set()
+    for _ in range(12):
+        ex = data.example(0, rng)
+        pick_rgb, place_rgb = ex.pick_inputs[0, :3], ex.place_inputs[0, :3]  # centred on zero
+        yellow = (pick_rgb[0] > 0.2) & (pick_rgb[1] > 0.2) & (pick_rgb[2] < -0.2)
+        white = (place_rgb > 0.2).all(0)
+        part = _tip_angle_rad(pick_rgb, (ex.pick_label.u, ex.pick_label.v), yellow)
+        goal = _tip_angle_rad(place_rgb, (ex.place_label.u, ex.place_label.v), white)
+        turn = (goal - part - 2 * math.pi * ex.place_label.rotation_bin / cfg.n_rotations + math.pi) % (2 * math.pi)
+        assert abs(turn - math.pi) < math.radians(15), (ex.place_label.rotation_bin, math.degrees(turn - math.pi))
+        bins.add(ex.place_label.rotation_bin)
+    assert len(bins) >= 4  # the label's bin did move
