@@ -42,8 +42,17 @@ def one_decimal(value: float | None) -> str:
     return "-" if value is None else f"{value:.1f}"
 
 
-def settings(info: dict) -> dict:
-    return {k: v for k, v in info.items() if k not in _NOT_SETTINGS and not isinstance(v, dict)}
+def settings(info: dict, prefix: str = "") -> dict:
+    """A run's recipe as flat ``key.subkey`` entries (the agent's network sizes included)."""
+    flat = {}
+    for k, v in info.items():
+        if k in _NOT_SETTINGS:
+            continue
+        if isinstance(v, dict):
+            flat.update(settings(v, f"{prefix}{k}."))
+        else:
+            flat[prefix + k] = v
+    return flat
 
 
 def differing_settings(infos: list[dict]) -> dict[str, list]:

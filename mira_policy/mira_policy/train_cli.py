@@ -5,9 +5,10 @@
 
 Writes ``<out>/last.pt`` atomically every ``--checkpoint-every`` steps and at the end, and
 ``<out>/run.json`` (command, seed, data, the episodes' seeds, steps, the agent config); run the same
-command again to resume from the checkpoint; ``--keep-every N`` also keeps ``<out>/step-NNNNNN.pt``
-every N steps, to choose the step on held-out layouts (``bench/policy_fit.py --checkpoint``). ``--init-from CKPT`` starts a new run from another
-run's weights (fine-tuning with other loss settings). CPU by default when no GPU, CUDA when present.
+command again to resume from the checkpoint; ``--keep-every N`` also keeps
+``<out>/step-NNNNNN.pt`` every N steps, to choose the step on held-out layouts
+(``bench/policy_fit.py --checkpoint``). ``--init-from CKPT`` starts a new run from another run's
+weights (fine-tuning with other loss settings). CPU by default when no GPU, CUDA when present.
 """
 
 from __future__ import annotations
