@@ -110,9 +110,9 @@ ROW_KEYS = (
 )
 
 
-def measure(checkpoint: Path, data: Path | None, replay_episodes: bool, show: bool = True) -> dict | None:
-    """The per-episode table (printed when ``show``) and the summary of one checkpoint on ``data``
-    (default: its run.json's); None when there are no episodes."""
+def measure(checkpoint: Path, data: Path | None, replay_episodes: bool) -> dict | None:
+    """Prints the per-episode table of one checkpoint on ``data`` (default: its run.json's) and
+    returns the summary; None when there are no episodes."""
     agent, step = load_agent(checkpoint)
     info = read_run_info(checkpoint) or {}
     data = data or Path(info.get("data", ""))
@@ -130,10 +130,9 @@ def measure(checkpoint: Path, data: Path | None, replay_episodes: bool, show: bo
         # stopping where the graph's executor stops: a blocked place leaves the part held
         executor = WaypointExecutor(SimCell(), config=ExecutionConfig(stop_when_blocked=True))
     rows = []
-    if show:
-        print("| seed | grid views | pick axis deg | pick mm | nearest view: pick mm | place axis deg | place mm | place yaw deg "
-              "| demonstrated pick: place axis deg / px / yaw deg | in the nearest view: px / yaw deg | replay |")  # fmt: skip
-        print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| seed | grid views | pick axis deg | pick mm | nearest view: pick mm | place axis deg | place mm | place yaw deg "
+          "| demonstrated pick: place axis deg / px / yaw deg | in the nearest view: px / yaw deg | replay |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for path in source.paths:
         ep = load_episode(path)
         grid = [i for i, role in enumerate(ep.roles) if role == "negative"]
@@ -170,12 +169,11 @@ def measure(checkpoint: Path, data: Path | None, replay_episodes: bool, show: bo
         if executor is not None:
             row.update(replay(policy, ep, grid, x[1:], executor))
         rows.append(row)
-        if show:
-            print(f"| {row['seed']} | {len(grid)} | {row['pick_axis_deg']:.1f} | {row['pick_mm']:.1f} | "
-                  f"{row['nearest_pick_mm']:.1f} | {row['place_axis_deg']:.1f} | {row['place_mm']:.1f} | {row['place_yaw_deg']:.0f} | "
-                  f"{given['grid_axis_deg']:.1f} / {given['grid_px']:.1f} / {given['grid_yaw_deg']:.0f} | "
-                  f"{given['nearest_px']:.1f} / {given['nearest_yaw_deg']:.0f} | {row.get('replay_message', '-')} |",
-                  flush=True)  # fmt: skip
+        print(f"| {row['seed']} | {len(grid)} | {row['pick_axis_deg']:.1f} | {row['pick_mm']:.1f} | "
+              f"{row['nearest_pick_mm']:.1f} | {row['place_axis_deg']:.1f} | {row['place_mm']:.1f} | {row['place_yaw_deg']:.0f} | "
+              f"{given['grid_axis_deg']:.1f} / {given['grid_px']:.1f} / {given['grid_yaw_deg']:.0f} | "
+              f"{given['nearest_px']:.1f} / {given['nearest_yaw_deg']:.0f} | {row.get('replay_message', '-')} |",
+              flush=True)  # fmt: skip
     return {
         "bench": "policy_fit",
         "checkpoint": str(checkpoint),
