@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import platform
 import random
-import threading
 
 
 def machine() -> dict:
@@ -35,15 +34,14 @@ def private_dds_domain() -> None:
 
 
 def spin_in_background(node_name: str):
-    """An rclpy node spun by a background executor; returns (node, executor)."""
+    """An rclpy node spun by a background executor; returns (node, spinner): ``spinner.stop()`` before exit."""
     import rclpy
     from rclpy.executors import MultiThreadedExecutor
 
-    from mira_common.node_runner import spin_until_shutdown
+    from mira_common.node_runner import BackgroundSpinner
 
     rclpy.init()
     node = rclpy.create_node(node_name)
     executor = MultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
-    threading.Thread(target=spin_until_shutdown, args=(executor,), daemon=True).start()
-    return node, executor
+    return node, BackgroundSpinner(executor)

@@ -49,7 +49,7 @@ def main() -> int:
         except RuntimeError as exc:
             print(exc, file=sys.stderr)
             return 1
-        node, executor = spin_in_background("bench_capture")
+        node, spinner = spin_in_background("bench_capture")
         reset = create_client(node, ResetTask, "/mira_sim/reset_task")
         truth: list[PoseStamped] = []
         node.create_subscription(PoseStamped, "/mira_sim/true_camera_pose", truth.append, QoSProfile(depth=1000))
@@ -82,7 +82,7 @@ def main() -> int:
                 }
             )
             print(f"capture {k + 1}/{args.repeats}: {len(capture)} views in {total:.1f} s", flush=True)
-        executor.shutdown()
+        spinner.stop()
     figures = {key: float(np.mean([r[key] for r in rows])) for key in rows[0]}
     figures["views"] = int(min(r["views"] for r in rows))
     figures["pose_error_mm_max"] = max(r["pose_error_mm_max"] for r in rows)

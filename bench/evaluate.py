@@ -22,7 +22,6 @@ import json
 import os
 import signal
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -42,7 +41,7 @@ from mira_common.arm_client import ArmClient  # noqa: E402
 from mira_common.cell_geometry import DEFAULT_T_FLANGE_TIP  # noqa: E402
 from mira_common.fit_budget import FitBudget, add_fit_budget_arguments, fit_budget_from_arguments  # noqa: E402
 from mira_common.frames import pose_error  # noqa: E402
-from mira_common.node_runner import spin_until_shutdown  # noqa: E402
+from mira_common.node_runner import BackgroundSpinner  # noqa: E402
 from mira_common.ros_conversions import transform_from_msg  # noqa: E402
 from mira_common.service_call import ServiceError, call_service, create_client  # noqa: E402
 from mira_common.suction_primitive import SuctionPrimitiveConfig, plan_suction_primitive  # noqa: E402
@@ -229,7 +228,7 @@ def main() -> int:
     node = Evaluator()
     executor = MultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
-    threading.Thread(target=spin_until_shutdown, args=(executor,), daemon=True).start()
+    spinner = BackgroundSpinner(executor)
     try:
         for i, seed in enumerate(seeds):
             if seed in done:
@@ -272,7 +271,7 @@ def main() -> int:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second kill must not cut the cleanup short
         if group is not None:
             group.stop()  # first: on SIGTERM the node processes must go before anything can hang
-        executor.shutdown(timeout_sec=5.0)
+        spinner.stop()
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()

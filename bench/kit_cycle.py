@@ -47,7 +47,7 @@ def main() -> int:
         except RuntimeError as exc:
             print(exc, file=sys.stderr)
             return 1
-        node, executor = spin_in_background("bench_kit_cycle")
+        node, spinner = spin_in_background("bench_kit_cycle")
         reset = create_client(node, ResetTask, "/mira_sim/reset_task")
         request = ResetTask.Request(task="block-insertion", seed=args.seed, distribution=args.distribution)
         response = call_service(reset, request, 30.0, 15.0)
@@ -57,7 +57,7 @@ def main() -> int:
         kit = NodeProcess(NodeSpec("mira_executor", "kit_once", arguments=["--json"]), echo=False)
         kit.process.wait()
         kit.stop()
-        executor.shutdown()
+        spinner.stop()
     lines = [line for line in kit.lines if line.startswith("{")]
     if not lines:
         print(kit.output, file=sys.stderr)

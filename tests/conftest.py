@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import random
-import threading
 from collections.abc import Iterator
 
 import pytest
@@ -22,7 +21,7 @@ from rclpy.node import Node
 
 from mira_bringup.executables import config_file
 from mira_bringup.processes import NodeSpec, ProcessGroup
-from mira_common.node_runner import spin_until_shutdown
+from mira_common.node_runner import BackgroundSpinner
 
 
 @pytest.fixture(scope="session")
@@ -32,10 +31,9 @@ def client_node() -> Iterator[Node]:
     node = rclpy.create_node("mira_test_client")
     executor = MultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
-    thread = threading.Thread(target=spin_until_shutdown, args=(executor,), daemon=True)
-    thread.start()
+    spinner = BackgroundSpinner(executor)
     yield node
-    executor.shutdown()
+    spinner.stop()
     node.destroy_node()
     rclpy.shutdown()
 

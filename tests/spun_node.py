@@ -11,7 +11,7 @@ from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 
-from mira_common.node_runner import spin_until_shutdown
+from mira_common.node_runner import BackgroundSpinner
 
 
 @contextmanager
@@ -25,12 +25,10 @@ def spun_node(name: str, num_threads: int = 2) -> Iterator[tuple[Node, threading
     node = rclpy.create_node(name, context=context)
     executor = MultiThreadedExecutor(num_threads=num_threads, context=context)
     executor.add_node(node)
-    spinner = threading.Thread(target=spin_until_shutdown, args=(executor,), daemon=True)
-    spinner.start()
+    spinner = BackgroundSpinner(executor)
     try:
-        yield node, spinner
+        yield node, spinner.thread
     finally:
-        executor.shutdown()
-        spinner.join(5.0)
+        spinner.stop()
         node.destroy_node()
         rclpy.shutdown(context=context)

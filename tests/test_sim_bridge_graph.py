@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import threading
 import time
 
 import numpy as np
@@ -19,7 +18,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from mira_common.arm_client import ArmClient
 from mira_common.cell_geometry import DEFAULT_T_FLANGE_CAMERA, DEFAULT_T_FLANGE_TIP
 from mira_common.frames import look_at_rotation, make_transform, translation
-from mira_common.node_runner import spin_until_shutdown
+from mira_common.node_runner import BackgroundSpinner
 from mira_common.ros_conversions import (
     duration_to_msg,
     image_from_msg,
@@ -76,8 +75,7 @@ def test_an_on_demand_arm_client_listens_only_inside_its_blocks(client_node, arm
     node = rclpy.create_node("mira_test_on_demand_arm")
     executor = MultiThreadedExecutor(num_threads=2)
     executor.add_node(node)
-    spinner = threading.Thread(target=spin_until_shutdown, args=(executor,), daemon=True)
-    spinner.start()
+    spinner = BackgroundSpinner(executor)
 
     def listening_here(expected: bool) -> bool:
         # rclpy defers a destruction until the executor's wait releases the handle
@@ -103,9 +101,9 @@ def test_an_on_demand_arm_client_listens_only_inside_its_blocks(client_node, arm
             quiet_since = time.monotonic()
             time.sleep(0.3)
             assert on_demand.latest().received_s < quiet_since  # nothing arrives outside a block
-        assert spinner.is_alive()
+        assert spinner.thread.is_alive()
     finally:
-        executor.shutdown()
+        spinner.stop()
         node.destroy_node()
 
 

@@ -6,6 +6,7 @@ subscriptions keep flowing, so every node spins a ``MultiThreadedExecutor``.
 
 from __future__ import annotations
 
+import atexit
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -54,6 +55,30 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None, num_t
             rclpy.shutdown()
 
 
+class BackgroundSpinner:
+    """An executor spinning in a thread of its own, stopped and joined by ``stop()``.
+
+    The thread must be joined before the interpreter exits: a daemon thread still inside
+    rclpy's wait is killed while it waits for the GIL, and the process aborts with
+    "terminate called without an active exception" (exit -6) after all its work is done.
+    An early return that skips ``stop()`` is covered too: it also runs at interpreter exit,
+    before daemon threads are killed.
+    """
+
+    def __init__(self, executor: Executor) -> None:
+        self.executor = executor
+        self.thread = threading.Thread(target=spin_until_shutdown, args=(executor,), name="spin", daemon=True)
+        self.thread.start()
+        atexit.register(self.stop)
+
+    def stop(self, timeout_s: float = 5.0) -> bool:
+        """Shut the executor down and wait for its thread; False if it is still running."""
+        atexit.unregister(self.stop)
+        self.executor.shutdown(timeout_sec=timeout_s)
+        self.thread.join(timeout_s)
+        return not self.thread.is_alive()
+
+
 @contextmanager
 def node_in_background(
     make_node: Callable[[], Node], args: list[str] | None = None, num_threads: int = 3
@@ -64,11 +89,11 @@ def node_in_background(
     node = make_node()
     executor = MultiThreadedExecutor(num_threads=num_threads)
     executor.add_node(node)
-    threading.Thread(target=spin_until_shutdown, args=(executor,), daemon=True).start()
+    spinner = BackgroundSpinner(executor)
     try:
         yield node
     finally:
-        executor.shutdown()
+        spinner.stop()
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
