@@ -36,16 +36,27 @@ def rotate_pixel(u: float, v: float, angle_rad: float, width: int, height: int) 
     return cx + c * du - s * dv, cy + s * du + c * dv
 
 
-def rotate_images(x: torch.Tensor, angle_rad: float) -> torch.Tensor:
+ROTATION_FILLS = ("zeros", "reflection")
+
+
+def rotate_images(x: torch.Tensor, angle_rad: float, fill: str = "zeros") -> torch.Tensor:
     """(N, C, H, W) images turned by ``angle_rad`` about their centre, as ``rotate_pixel`` moves pixels.
-    Pixels turned in from outside read zero (mid-grey, table-level depth)."""
+
+    ``fill`` is what the pixels turned in from outside read: "zeros" (a flat mid-grey table) or
+    "reflection" (the image mirrored at its border). With zeros, the image corners of nearly every
+    training view read the flat fill, so a network never learns what to score at the corners of a
+    real view, where it meets real content next to its own padding; mirrored content is
+    real-looking there.
+    """
+    if fill not in ROTATION_FILLS:
+        raise ValueError(f"rotation fill must be one of {ROTATION_FILLS}, not {fill!r}")
     n, _, h, w = x.shape
     # output pixel p -> input pixel R(-a) (p - c) + c, in align_corners=True normalised coordinates
     sx, sy = (w - 1) / 2.0, (h - 1) / 2.0
     c, s = math.cos(angle_rad), math.sin(angle_rad)
     theta = torch.tensor([[c, s * sy / sx, 0.0], [-s * sx / sy, c, 0.0]], dtype=x.dtype, device=x.device)
     grid = F.affine_grid(theta.expand(n, 2, 3), list(x.shape), align_corners=True)
-    return F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+    return F.grid_sample(x, grid, mode="bilinear", padding_mode=fill, align_corners=True)
 
 
 def draw_rotation(

@@ -18,6 +18,7 @@ import torch
 
 from mira_common.views import View
 from mira_policy.augment import (
+    ROTATION_FILLS,
     draw_pick_offset,
     draw_place_turn,
     draw_rotation,
@@ -98,12 +99,16 @@ class DemoDataset:
         n_place_negatives: int | None = None,
         n_place_hard_negatives: int | None = None,
         place_rotation_augmentation: bool = False,
+        rotation_fill: str = "zeros",
     ):
         self.source = source
         self.rotation_augmentation = rotation_augmentation
         # The place views also turn on their own by a whole number of rotation bins, the label's
         # bin with them (augment.py): every demonstration teaches every relative rotation.
         self.place_rotation_augmentation = place_rotation_augmentation
+        if rotation_fill not in ROTATION_FILLS:
+            raise ValueError(f"rotation fill must be one of {ROTATION_FILLS}, not {rotation_fill!r}")
+        self.rotation_fill = rotation_fill  # what turned-in pixels read (augment.rotate_images)
         self.n_negatives = n_negatives
         # The place may see more negative views than the pick (None: as many): its view choice is
         # learnt from them alone, and the Transport's key network is the cheaper one to run on them.
@@ -190,7 +195,8 @@ class DemoDataset:
         if self.rotation_augmentation:
             angle = draw_rotation(rng, [(pu, pv), (tu, tv), (qu, qv)], w, h)
             if angle != 0.0:
-                pick_in, place_in = rotate_images(pick_in, angle), rotate_images(place_in, angle)
+                fill = self.rotation_fill
+                pick_in, place_in = rotate_images(pick_in, angle, fill), rotate_images(place_in, angle, fill)
                 (pu, pv), (tu, tv), (qu, qv) = (
                     tuple(round(c) for c in rotate_pixel(u, v, angle, w, h)) for u, v in ((pu, pv), (tu, tv), (qu, qv))
                 )
@@ -199,7 +205,7 @@ class DemoDataset:
             k = draw_place_turn(rng, (qu, qv), w, h, self.n_rotations)
             if k:
                 angle = rotation_angle_rad(k, self.n_rotations)
-                place_in = rotate_images(place_in, angle)
+                place_in = rotate_images(place_in, angle, self.rotation_fill)
                 qu, qv = (round(c) for c in rotate_pixel(qu, qv, angle, w, h))
                 rotation_bin = (rotation_bin + k) % self.n_rotations
         return TrainingExample(

@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from mira_policy.agent import AgentConfig, MiraAgent
+from mira_policy.augment import ROTATION_FILLS
 from mira_policy.checkpoints import agent_config_from_dict, read_run_info, write_run_info
 from mira_policy.dataset import DemoDataset
 from mira_policy.episodes import EpisodeDirectory, load_episode, seeds_of_other_splits, surface_offset_m
@@ -145,6 +146,13 @@ def main(argv: list[str] | None = None) -> int:
         help="also turn the place views on their own by whole rotation bins, the label's bin with them",
     )
     parser.add_argument(
+        "--rotation-fill",
+        choices=ROTATION_FILLS,
+        default="zeros",
+        help="what the pixels turned in from outside a view read: a flat grey table, or the view mirrored "
+        "at its border (the corners of real views then look like something seen in training)",
+    )
+    parser.add_argument(
         "--fine-place-rotations",
         type=int,
         default=0,
@@ -252,6 +260,7 @@ def main(argv: list[str] | None = None) -> int:
         "multiview_negatives": not args.no_multiview_negatives,
         "rotation_augmentation": not args.no_rotation_augmentation,
         "place_rotation_augmentation": args.place_rotation_augmentation,
+        "rotation_fill": args.rotation_fill,
         "fine_place_negatives": not args.coarse_place_negatives_only,
         "fine_place_rotations": args.fine_place_rotations,
         "hard_negatives": args.hard_negatives,
@@ -292,6 +301,7 @@ def main(argv: list[str] | None = None) -> int:
         n_place_negatives=args.place_negatives,
         n_place_hard_negatives=place_hard_negatives,
         place_rotation_augmentation=args.place_rotation_augmentation,
+        rotation_fill=args.rotation_fill,
     )
     train_config = TrainConfig(
         steps=args.steps,

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 import torch
 
 from mira_common.views import view_grid
@@ -23,6 +24,40 @@ def test_a_marked_pixel_lands_where_rotate_pixel_says():
         v, u = divmod(int(out.argmax()), w)
         eu, ev = rotate_pixel(50, 25, angle, w, h)
         assert abs(u - eu) <= 1 and abs(v - ev) <= 1, (angle, (u, v), (eu, ev))
+
+
+def test_the_reflection_fill_shows_image_content_in_the_corners():
+    # A 45 deg turn brings in from outside ~a sixth of the image, the corners among them.
+    h = w = 33
+    x = 1.0 + torch.rand(1, 5, h, w)  # every input pixel reads 1..2
+    zeros = rotate_images(x, math.pi / 4)
+    mirrored = rotate_images(x, math.pi / 4, fill="reflection")
+    assert float(zeros[0, :, 0, 0].abs().max()) == 0.0  # the flat fill a network never meets in a real view
+    assert float((zeros == 0).float().mean()) > 0.1
+    assert float(mirrored.min()) >= 1.0 and float(mirrored.max()) <= 2.0  # every pixel is image content
+    inside = rotate_pixel(16, 10, math.pi / 4, w, h)  # the centre region reads the same either way
+    assert torch.allclose(
+        zeros[..., round(inside[1]), round(inside[0])], mirrored[..., round(inside[1]), round(inside[0])]
+    )
+    with pytest.raises(ValueError, match="rotation fill"):
+        rotate_images(x, 0.1, fill="border-ish")
+
+
+def test_the_dataset_turns_with_the_fill_it_was_given():
+    views = view_grid(3, width=32, height=32)
+    rgb = np.full((len(views), 32, 32, 3), 0.9, np.float32)  # light table: reads +0.4, not the zero fill
+    depth = np.full((len(views), 32, 32), 0.5, np.float32)
+    demo = Demonstration(rgb, depth, views, PixelLabel(2, 16, 16), PixelLabel(5, 16, 16, rotation_bin=0))
+    for fill, expect_flat_corners in (("zeros", True), ("reflection", False)):
+        data = DemoDataset(InMemoryEpisodes([demo]), n_negatives=2, rotation_augmentation=True,
+                           place_rotation_augmentation=True, rotation_fill=fill)  # fmt: skip
+        rng = np.random.default_rng(1)
+        flat = 0
+        for _ in range(10):
+            ex = data.example(0, rng)
+            for images in (ex.pick_inputs, ex.place_inputs):
+                flat += int(torch.any(images[:, 0, [0, 0, -1, -1], [0, -1, 0, -1]].abs() < 0.2))
+        assert (flat > 5) == expect_flat_corners, (fill, flat)
 
 
 def test_a_quarter_turn_maps_image_axes_as_expected():
