@@ -39,6 +39,12 @@ def rotate_pixel(u: float, v: float, angle_rad: float, width: int, height: int) 
 ROTATION_FILLS = ("zeros", "reflection")
 
 
+def check_rotation_fill(fill: str) -> str:
+    if fill not in ROTATION_FILLS:
+        raise ValueError(f"rotation fill must be one of {ROTATION_FILLS}, not {fill!r}")
+    return fill
+
+
 def rotate_images(x: torch.Tensor, angle_rad: float, fill: str = "zeros") -> torch.Tensor:
     """(N, C, H, W) images turned by ``angle_rad`` about their centre, as ``rotate_pixel`` moves pixels.
 
@@ -48,8 +54,7 @@ def rotate_images(x: torch.Tensor, angle_rad: float, fill: str = "zeros") -> tor
     real view, where it meets real content next to its own padding; mirrored content is
     real-looking there.
     """
-    if fill not in ROTATION_FILLS:
-        raise ValueError(f"rotation fill must be one of {ROTATION_FILLS}, not {fill!r}")
+    check_rotation_fill(fill)
     n, _, h, w = x.shape
     # output pixel p -> input pixel R(-a) (p - c) + c, in align_corners=True normalised coordinates
     sx, sy = (w - 1) / 2.0, (h - 1) / 2.0

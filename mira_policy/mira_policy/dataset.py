@@ -18,7 +18,7 @@ import torch
 
 from mira_common.views import View
 from mira_policy.augment import (
-    ROTATION_FILLS,
+    check_rotation_fill,
     draw_pick_offset,
     draw_place_turn,
     draw_rotation,
@@ -106,9 +106,8 @@ class DemoDataset:
         # The place views also turn on their own by a whole number of rotation bins, the label's
         # bin with them (augment.py): every demonstration teaches every relative rotation.
         self.place_rotation_augmentation = place_rotation_augmentation
-        if rotation_fill not in ROTATION_FILLS:
-            raise ValueError(f"rotation fill must be one of {ROTATION_FILLS}, not {rotation_fill!r}")
-        self.rotation_fill = rotation_fill  # what turned-in pixels read (augment.rotate_images)
+        # what turned-in pixels read (augment.rotate_images); checked here, before any step
+        self.rotation_fill = check_rotation_fill(rotation_fill)
         self.n_negatives = n_negatives
         # The place may see more negative views than the pick (None: as many): its view choice is
         # learnt from them alone, and the Transport's key network is the cheaper one to run on them.
