@@ -36,12 +36,9 @@ def private_dds_domain() -> None:
 def spin_in_background(node_name: str):
     """An rclpy node spun by a background executor; returns (node, spinner): ``spinner.stop()`` before exit."""
     import rclpy
-    from rclpy.executors import MultiThreadedExecutor
 
     from mira_common.node_runner import BackgroundSpinner
 
     rclpy.init()
     node = rclpy.create_node(node_name)
-    executor = MultiThreadedExecutor(num_threads=4)
-    executor.add_node(node)
-    return node, BackgroundSpinner(executor)
+    return node, BackgroundSpinner.for_node(node, num_threads=4)

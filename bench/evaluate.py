@@ -31,7 +31,6 @@ private_dds_domain()
 
 import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
-from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
 from mira_bringup.processes import ProcessGroup  # noqa: E402
@@ -226,9 +225,7 @@ def main() -> int:
             return 1
     rclpy.init()
     node = Evaluator()
-    executor = MultiThreadedExecutor(num_threads=4)
-    executor.add_node(node)
-    spinner = BackgroundSpinner(executor)
+    spinner = BackgroundSpinner.for_node(node, num_threads=4)
     try:
         for i, seed in enumerate(seeds):
             if seed in done:

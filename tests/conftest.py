@@ -16,7 +16,6 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import rclpy
 from graph_client import start_graph
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 
 from mira_bringup.executables import config_file
@@ -29,9 +28,7 @@ def client_node() -> Iterator[Node]:
     """An rclpy node in the test process, spun by a background executor (the 'operator GUI')."""
     rclpy.init()
     node = rclpy.create_node("mira_test_client")
-    executor = MultiThreadedExecutor(num_threads=4)
-    executor.add_node(node)
-    spinner = BackgroundSpinner(executor)
+    spinner = BackgroundSpinner.for_node(node, num_threads=4)
     yield node
     spinner.stop()
     node.destroy_node()

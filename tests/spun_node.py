@@ -8,7 +8,6 @@ from contextlib import contextmanager
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 
 from mira_common.node_runner import BackgroundSpinner
@@ -23,9 +22,7 @@ def spun_node(name: str, num_threads: int = 2) -> Iterator[tuple[Node, threading
     context = Context()
     rclpy.init(context=context)
     node = rclpy.create_node(name, context=context)
-    executor = MultiThreadedExecutor(num_threads=num_threads, context=context)
-    executor.add_node(node)
-    spinner = BackgroundSpinner(executor)
+    spinner = BackgroundSpinner.for_node(node, num_threads, context)
     try:
         yield node, spinner.thread
     finally:

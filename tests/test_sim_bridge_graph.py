@@ -9,7 +9,6 @@ import pytest
 import rclpy
 from geometry_msgs.msg import PoseStamped
 from graph_client import TopicRecorder, call
-from rclpy.executors import MultiThreadedExecutor
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Bool, String
 from std_srvs.srv import SetBool
@@ -73,9 +72,7 @@ def test_an_on_demand_arm_client_listens_only_inside_its_blocks(client_node, arm
     # The capture node and executor hold /joint_states only while they move the arm; opening
     # and closing the subscription repeatedly must not stop the node's executor.
     node = rclpy.create_node("mira_test_on_demand_arm")
-    executor = MultiThreadedExecutor(num_threads=2)
-    executor.add_node(node)
-    spinner = BackgroundSpinner(executor)
+    spinner = BackgroundSpinner.for_node(node, num_threads=2)
 
     def listening_here(expected: bool) -> bool:
         # rclpy defers a destruction until the executor's wait releases the handle

@@ -12,6 +12,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 import rclpy
+from rclpy.context import Context
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
@@ -71,6 +72,13 @@ class BackgroundSpinner:
         self.thread.start()
         atexit.register(self.stop)
 
+    @classmethod
+    def for_node(cls, node: Node, num_threads: int = 4, context: Context | None = None) -> BackgroundSpinner:
+        """``node`` in a ``MultiThreadedExecutor`` of its own (of ``context``; default: the global one), spinning."""
+        executor = MultiThreadedExecutor(num_threads=num_threads, context=context)
+        executor.add_node(node)
+        return cls(executor)
+
     def stop(self, timeout_s: float = 5.0) -> bool:
         """Shut the executor down and wait for its thread; False if it is still running."""
         atexit.unregister(self.stop)
@@ -87,9 +95,7 @@ def node_in_background(
     blocking calls from its own thread; everything is released on leaving the block."""
     rclpy.init(args=args)
     node = make_node()
-    executor = MultiThreadedExecutor(num_threads=num_threads)
-    executor.add_node(node)
-    spinner = BackgroundSpinner(executor)
+    spinner = BackgroundSpinner.for_node(node, num_threads)
     try:
         yield node
     finally:
