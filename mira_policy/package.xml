@@ -7,6 +7,7 @@
   <maintainer email="mira-cell@example.com">MIRA cell team</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>mira_common</exec_depend>
+  <exec_depend>mira_perception</exec_depend>
   <exec_depend>mira_interfaces</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <test_depend>python3-pytest</test_depend>
