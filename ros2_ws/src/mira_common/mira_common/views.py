@@ -52,7 +52,8 @@ class _ViewPose:
         return self.T_base_view[:3, 2].copy()
 
     def _to_base(self, point_view: np.ndarray) -> np.ndarray:
-        return self.T_base_view[:3, 3] + self.T_base_view[:3, :3] @ point_view
+        """(..., 3) view-frame points -> (..., 3) base_link points."""
+        return self.T_base_view[:3, 3] + np.asarray(point_view) @ self.T_base_view[:3, :3].T
 
     def _to_view(self, point_base: np.ndarray) -> np.ndarray:
         return self.T_base_view[:3, :3].T @ (np.asarray(point_base, dtype=float) - self.T_base_view[:3, 3])
@@ -66,10 +67,11 @@ class OrthographicView(_ViewPose):
     def fx(self) -> float:
         return 1.0 / self.pixel_size_m
 
-    def pixel_to_point(self, u: float, v: float, depth_m: float) -> np.ndarray:
-        """3D point (base_link) seen at pixel (u, v) at ``depth_m`` along the ray."""
+    def pixel_to_point(self, u, v, depth_m) -> np.ndarray:
+        """3D point (base_link) seen at pixel (u, v) at ``depth_m`` along the ray; arrays give (..., 3)."""
+        u, v, d = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (u, v, depth_m)))
         p = self.pixel_size_m
-        return self._to_base(np.array([(u - self.cx) * p, (v - self.cy) * p, depth_m]))
+        return self._to_base(np.stack([(u - self.cx) * p, (v - self.cy) * p, d], axis=-1))
 
     def point_to_pixel(self, point_base: np.ndarray) -> tuple[float, float, float]:
         """(u, v, depth_m) of a base_link point."""
@@ -89,10 +91,11 @@ class PerspectiveView(_ViewPose):
     def fx(self) -> float:
         return self.focal_px
 
-    def pixel_to_point(self, u: float, v: float, depth_m: float) -> np.ndarray:
-        """3D point (base_link) seen at pixel (u, v) at z-depth ``depth_m``."""
+    def pixel_to_point(self, u, v, depth_m) -> np.ndarray:
+        """3D point (base_link) seen at pixel (u, v) at z-depth ``depth_m``; arrays give (..., 3)."""
+        u, v, d = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (u, v, depth_m)))
         f = self.focal_px
-        return self._to_base(np.array([(u - self.cx) / f * depth_m, (v - self.cy) / f * depth_m, depth_m]))
+        return self._to_base(np.stack([(u - self.cx) / f * d, (v - self.cy) / f * d, d], axis=-1))
 
     def point_to_pixel(self, point_base: np.ndarray) -> tuple[float, float, float]:
         """(u, v, z-depth) of a base_link point."""
