@@ -4,7 +4,9 @@
         --episodes 50 [--seed-offset 0] [--checkpoint PATH] [--fit-seconds S | --fit-iterations N] [--grid-k K]
 
 Test scenes use odd seeds only (``mira_policy.seeds``; demonstrations use even ones): episode i has
-seed ``evaluation_seed(seed_offset + i)``. Per episode: reset the task, capture, fit, query pick,
+seed ``evaluation_seed(seed_offset + i)``. ``--split validation`` runs the validation layouts
+instead (odd seeds from 1001, those ``bench/policy_fit.py --data`` replays), to compare the graph
+with the replay on the same scenes; its summary never goes beside the checkpoint. Per episode: reset the task, capture, fit, query pick,
 query place, execute the primitive (``mira_executor.primitive_runner``), score with
 ``/mira_sim/evaluate``. Each episode's result is appended as one JSON line to ``--results`` when it
 finishes, and seeds already there (for the same checkpoint) are not run again, so an interrupted
@@ -54,7 +56,7 @@ from mira_policy.checkpoints import (  # noqa: E402
     shipped_checkpoint,
     write_json_atomic,
 )
-from mira_policy.seeds import evaluation_seed  # noqa: E402
+from mira_policy.seeds import split_seed  # noqa: E402
 
 
 class Evaluator(Node):
@@ -176,6 +178,9 @@ def main() -> int:
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--seed-offset", type=int, default=0, help="first test-seed index (seed = 2 (offset + i) + 1)")
     parser.add_argument(
+        "--split", choices=("test", "validation"), default="test", help="validation: the layouts policy_fit replays"
+    )
+    parser.add_argument(
         "--checkpoint",
         type=Path,
         default=None,
@@ -198,10 +203,11 @@ def main() -> int:
     # One results file per checkpoint directory (ablations do not mix with the shipped model) and
     # per iteration budget (resuming must not mix fixed-iteration fits with time-budgeted ones).
     budget_tag = f"-fit{budget.iterations}it" if budget.iterations else ""
+    split_tag = "" if args.split == "test" else f"-{args.split}"
     results_path = args.results or (
-        data_root() / "results" / f"evaluate-{args.distribution}-{checkpoint.parent.name}{budget_tag}.jsonl"
+        data_root() / "results" / f"evaluate-{args.distribution}-{checkpoint.parent.name}{budget_tag}{split_tag}.jsonl"
     )
-    seeds = [evaluation_seed(args.seed_offset + i) for i in range(args.episodes)]
+    seeds = [split_seed(args.split, args.seed_offset + i) for i in range(args.episodes)]
     done = read_results(results_path, str(checkpoint), digest)
 
     # the executor node is not needed: this script runs the suction primitive itself
@@ -285,6 +291,7 @@ def main() -> int:
         "task": args.task,
         "distribution": args.distribution,
         "demos": args.demos,
+        "split": args.split,
         "episodes": len(rows),
         "successes": successes,
         "success_rate": round(successes / len(rows), 4) if rows else None,
@@ -298,10 +305,13 @@ def main() -> int:
         "machine": machine(),
     }
     # The score is recorded next to the checkpoint it belongs to (with run.json: command and seed).
-    scored = evaluation_summary_path(
-        checkpoint, args.task, args.distribution, digest, len(rows), results_path.with_suffix(".summary.json")
+    beside_results = results_path.with_suffix(".summary.json")
+    scored = (
+        evaluation_summary_path(checkpoint, args.task, args.distribution, digest, len(rows), beside_results)
+        if args.split == "test"
+        else beside_results  # the scores next to a checkpoint are test scores
     )
-    if scored.parent != checkpoint.parent:
+    if args.split == "test" and scored.parent != checkpoint.parent:
         print(
             f"evaluate: {checkpoint.parent} records more episodes of these weights; this summary goes beside the results"
         )
