@@ -6,13 +6,13 @@
 Test scenes use odd seeds only (``mira_policy.seeds``; demonstrations use even ones): episode i has
 seed ``evaluation_seed(seed_offset + i)``. ``--split validation`` runs the validation layouts
 instead (odd seeds from 1001, those ``bench/policy_fit.py --data`` replays), to compare the graph
-with the replay on the same scenes; its summary never goes beside the checkpoint. Per episode: reset the task, capture, fit, query pick,
-query place, execute the primitive (``mira_executor.primitive_runner``), score with
-``/mira_sim/evaluate``. Each episode's result is appended as one JSON line to ``--results`` when it
-finishes, and seeds already there (for the same checkpoint) are not run again, so an interrupted
-evaluation resumes. Starts the bridge, capture, NeRF and policy nodes itself unless
-``--use-running-graph``. Ends with a table and one JSON line (task, distribution, demos, episodes,
-successes, success_rate, machine).
+with the replay on the same scenes; its summary never goes beside the checkpoint. Per episode:
+reset the task, capture, fit, query pick, query place, execute the primitive
+(``mira_executor.primitive_runner``), score with ``/mira_sim/evaluate``. Each episode's result is
+appended as one JSON line to ``--results`` when it finishes, and seeds already there (for the same
+checkpoint) are not run again, so an interrupted evaluation resumes. Starts the bridge, capture,
+NeRF and policy nodes itself unless ``--use-running-graph``. Ends with a table and one JSON line
+(task, distribution, demos, split, episodes, successes, success_rate, machine).
 """
 
 from __future__ import annotations
@@ -176,7 +176,9 @@ def main() -> int:
     parser.add_argument("--distribution", default="in-distribution", help="in-distribution | out-of-distribution")
     parser.add_argument("--demos", type=int, default=10, help="demonstrations behind the checkpoint (selects it)")
     parser.add_argument("--episodes", type=int, default=50)
-    parser.add_argument("--seed-offset", type=int, default=0, help="first test-seed index (seed = 2 (offset + i) + 1)")
+    parser.add_argument(
+        "--seed-offset", type=int, default=0, help="first seed index in --split (test: seed = 2 (offset + i) + 1)"
+    )
     parser.add_argument(
         "--split", choices=("test", "validation"), default="test", help="validation: the layouts policy_fit replays"
     )
@@ -305,16 +307,14 @@ def main() -> int:
         "machine": machine(),
     }
     # The score is recorded next to the checkpoint it belongs to (with run.json: command and seed).
-    beside_results = results_path.with_suffix(".summary.json")
-    scored = (
-        evaluation_summary_path(checkpoint, args.task, args.distribution, digest, len(rows), beside_results)
-        if args.split == "test"
-        else beside_results  # the scores next to a checkpoint are test scores
-    )
-    if args.split == "test" and scored.parent != checkpoint.parent:
-        print(
-            f"evaluate: {checkpoint.parent} records more episodes of these weights; this summary goes beside the results"
-        )
+    scored = results_path.with_suffix(".summary.json")  # the scores next to a checkpoint are test scores
+    if args.split == "test":
+        scored = evaluation_summary_path(checkpoint, args.task, args.distribution, digest, len(rows), scored)
+        if scored.parent != checkpoint.parent:
+            print(
+                f"evaluate: {checkpoint.parent} records more episodes of these weights; "
+                "this summary goes beside the results"
+            )
     write_json_atomic(scored, {**summary, "command": "python bench/evaluate.py " + " ".join(sys.argv[1:])})
     print(json.dumps(summary))
     return 0
