@@ -40,12 +40,14 @@ import numpy as np
 import torch
 from bench_common import machine
 
+from mira_common.frames import invert_transform, rotation_angle
 from mira_policy.agent import PickChoice
 from mira_policy.checkpoints import load_agent, read_run_info, shipped_checkpoint
 from mira_policy.episodes import EpisodeDirectory, StoredEpisode, load_episode
 from mira_policy.inference import Policy, PreparedViews
 from mira_policy.inputs import view_inputs
 from mira_policy.seeds import seed_split
+from mira_policy.surface_axis import SURFACE_AXIS_CHOICES, surface_axis_config
 
 
 def axis_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -75,6 +77,22 @@ def place_for_demonstrated_pick(agent, ep, x: torch.Tensor, order: list[int]) ->
     return out
 
 
+def rigid_transfer_error(cell, T_base_pick: np.ndarray, T_base_place: np.ndarray) -> dict[str, float]:
+    """Where the answers would put the part if it were held exactly at the pick pose, against where
+    the oracle's would (the goal): offset across and along the goal's z (mm), and the angle (deg).
+    Separates the answers' geometry from what the physics (descent, release, settling) adds."""
+    oracle = cell.oracle()
+    T_base_part = cell.object_poses()[oracle.object_name]
+    T_goal = oracle.T_base_tip_place @ invert_transform(oracle.T_base_tip_pick) @ T_base_part
+    T_pred = T_base_place @ invert_transform(T_base_pick) @ T_base_part
+    offset_goal = T_goal[:3, :3].T @ (T_pred[:3, 3] - T_goal[:3, 3])
+    return {
+        "transfer_across_mm": float(np.linalg.norm(offset_goal[:2]) * 1e3),
+        "transfer_along_mm": float(offset_goal[2] * 1e3),
+        "transfer_deg": math.degrees(rotation_angle(T_goal[:3, :3].T @ T_pred[:3, :3])),
+    }
+
+
 def replay(policy: Policy, ep: StoredEpisode, grid: list[int], x_grid: torch.Tensor, executor) -> dict:
     """The node's answer on the episode's grid views (``x_grid`` their inputs), executed in the
     episode's scene rebuilt from its seed."""
@@ -85,12 +103,30 @@ def replay(policy: Policy, ep: StoredEpisode, grid: list[int], x_grid: torch.Ten
     pick = policy.pick(prepared)
     place = policy.place(prepared, pick.view_index, pick.u, pick.v)
     executor.cell.reset_task(ep.task, ep.seed, ep.distribution)
+    transfer = rigid_transfer_error(executor.cell, pick.T_base_tip, place.T_base_tip)
     run = run_pick_and_place(executor.cell, pick.T_base_tip, place.T_base_tip, executor)
+    pick_dir = ep.views[ep.pick.view_index].direction
+    place_dir = ep.views[ep.place.view_index].direction
     return {
+        # the tool axes executed (after any turn onto the surface normal) against the demonstrated ones
+        **transfer,
+        "replay_pick_axis_deg": axis_angle_deg(pick.T_base_tip[:3, 2], pick_dir),
+        "replay_place_axis_deg": axis_angle_deg(place.T_base_tip[:3, 2], place_dir),
         "replay_picked": run.picked,
         "replay_success": run.success,
         "replay_message": run.evaluation.message if run.execution.success else run.execution.message,
     }
+
+
+def replay_cell(row: dict) -> str:
+    if "replay_message" not in row:
+        return "-"
+    axes = f"axes {row['replay_pick_axis_deg']:.1f} / {row['replay_place_axis_deg']:.1f} deg"
+    transfer = (
+        f"rigid transfer {row['transfer_across_mm']:.1f} mm across, {row['transfer_along_mm']:+.1f} along, "
+        f"{row['transfer_deg']:.1f} deg"
+    )
+    return f"{axes}; {transfer}: {row['replay_message']}"
 
 
 def finite_median(values: list[float]) -> float | None:
@@ -110,7 +146,7 @@ ROW_KEYS = (
 )
 
 
-def measure(checkpoint: Path, data: Path | None, replay_episodes: bool) -> dict | None:
+def measure(checkpoint: Path, data: Path | None, replay_episodes: bool, surface_axis: str = "both") -> dict | None:
     """Prints the per-episode table of one checkpoint on ``data`` (default: its run.json's) and
     returns the summary; None when there are no episodes."""
     agent, step = load_agent(checkpoint)
@@ -126,7 +162,7 @@ def measure(checkpoint: Path, data: Path | None, replay_episodes: bool) -> dict 
         from mira_sim_bridge.cell import SimCell  # pybullet only when replaying
         from mira_sim_bridge.scripted_execution import ExecutionConfig, WaypointExecutor
 
-        policy = Policy(agent, step, str(checkpoint), info.get("surface_offsets_m"))
+        policy = Policy(agent, step, str(checkpoint), info.get("surface_offsets_m"), surface_axis_config(surface_axis))
         # stopping where the graph's executor stops: a blocked place leaves the part held
         executor = WaypointExecutor(SimCell(), config=ExecutionConfig(stop_when_blocked=True))
     rows = []
@@ -172,7 +208,7 @@ def measure(checkpoint: Path, data: Path | None, replay_episodes: bool) -> dict 
         print(f"| {row['seed']} | {len(grid)} | {row['pick_axis_deg']:.1f} | {row['pick_mm']:.1f} | "
               f"{row['nearest_pick_mm']:.1f} | {row['place_axis_deg']:.1f} | {row['place_mm']:.1f} | {row['place_yaw_deg']:.0f} | "
               f"{given['grid_axis_deg']:.1f} / {given['grid_px']:.1f} / {given['grid_yaw_deg']:.0f} | "
-              f"{given['nearest_px']:.1f} / {given['nearest_yaw_deg']:.0f} | {row.get('replay_message', '-')} |",
+              f"{given['nearest_px']:.1f} / {given['nearest_yaw_deg']:.0f} | {replay_cell(row)} |",
               flush=True)  # fmt: skip
     return {
         "bench": "policy_fit",
@@ -190,6 +226,11 @@ def measure(checkpoint: Path, data: Path | None, replay_episodes: bool) -> dict 
         "given_pick_nearest_view_yaw_within_15deg": sum(r["given_pick_place_nearest_yaw_deg"] <= 15.0 for r in rows),
         **(
             {
+                "surface_axis": surface_axis,
+                "median_replay_pick_axis_deg": finite_median([r["replay_pick_axis_deg"] for r in rows]),
+                "median_replay_place_axis_deg": finite_median([r["replay_place_axis_deg"] for r in rows]),
+                "median_transfer_across_mm": finite_median([r["transfer_across_mm"] for r in rows]),
+                "median_transfer_deg": finite_median([r["transfer_deg"] for r in rows]),
                 "replay_picked": sum(r["replay_picked"] for r in rows),
                 "replay_successes": sum(r["replay_success"] for r in rows),
             }
@@ -210,9 +251,16 @@ def main() -> int:
         default=True,
         help="execute the node's answer in each episode's scene rebuilt in pybullet (default: on)",
     )
+    parser.add_argument(
+        "--surface-axis",
+        choices=SURFACE_AXIS_CHOICES,
+        default="both",
+        help="replay: which answers turn the tool axis onto the fitted surface normal (mira_policy.surface_axis; "
+        "the policy node's surface_axis parameter); none: the paper's view axis",
+    )
     args = parser.parse_args()
     torch.set_num_threads(min(2, torch.get_num_threads()))
-    summary = measure(args.checkpoint, args.data, args.replay)
+    summary = measure(args.checkpoint, args.data, args.replay, args.surface_axis)
     if summary is None:
         return 1
     print(json.dumps({**summary, "machine": machine()}))
