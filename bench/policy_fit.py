@@ -24,7 +24,10 @@ from its seed in an in-process pybullet cell, by the same suction primitive and 
 episode: ``replay_picked`` (the cup gripped the part) and ``replay_success`` (the task judged solved).
 This counts picks elsewhere on the part, which the label distance calls misses, and places that
 suit the pick made rather than the demonstrated one; it is a test episode without the capture and
-fit (the stored renders stand in for them), seconds instead of minutes.
+fit (the stored renders stand in for them), seconds instead of minutes. Each replay also reports
+the rigid transfer: where the pick and place answers would put the part if it were held exactly at
+the pick pose, against the goal (offset across and along the goal's axis, angle): what the
+answers' geometry gets wrong, before the descent, release and settling add or forgive anything.
 Ends with one JSON line of the medians and counts (and the machine).
 """
 
@@ -47,7 +50,6 @@ from mira_policy.episodes import EpisodeDirectory, StoredEpisode, load_episode
 from mira_policy.inference import Policy, PreparedViews
 from mira_policy.inputs import view_inputs
 from mira_policy.seeds import seed_split
-from mira_policy.surface_axis import SURFACE_AXIS_CHOICES, surface_axis_config
 
 
 def axis_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -105,13 +107,8 @@ def replay(policy: Policy, ep: StoredEpisode, grid: list[int], x_grid: torch.Ten
     executor.cell.reset_task(ep.task, ep.seed, ep.distribution)
     transfer = rigid_transfer_error(executor.cell, pick.T_base_tip, place.T_base_tip)
     run = run_pick_and_place(executor.cell, pick.T_base_tip, place.T_base_tip, executor)
-    pick_dir = ep.views[ep.pick.view_index].direction
-    place_dir = ep.views[ep.place.view_index].direction
     return {
-        # the tool axes executed (after any turn onto the surface normal) against the demonstrated ones
         **transfer,
-        "replay_pick_axis_deg": axis_angle_deg(pick.T_base_tip[:3, 2], pick_dir),
-        "replay_place_axis_deg": axis_angle_deg(place.T_base_tip[:3, 2], place_dir),
         "replay_picked": run.picked,
         "replay_success": run.success,
         "replay_message": run.evaluation.message if run.execution.success else run.execution.message,
@@ -121,12 +118,11 @@ def replay(policy: Policy, ep: StoredEpisode, grid: list[int], x_grid: torch.Ten
 def replay_cell(row: dict) -> str:
     if "replay_message" not in row:
         return "-"
-    axes = f"axes {row['replay_pick_axis_deg']:.1f} / {row['replay_place_axis_deg']:.1f} deg"
     transfer = (
         f"rigid transfer {row['transfer_across_mm']:.1f} mm across, {row['transfer_along_mm']:+.1f} along, "
         f"{row['transfer_deg']:.1f} deg"
     )
-    return f"{axes}; {transfer}: {row['replay_message']}"
+    return f"{transfer}: {row['replay_message']}"
 
 
 def finite_median(values: list[float]) -> float | None:
@@ -146,7 +142,7 @@ ROW_KEYS = (
 )
 
 
-def measure(checkpoint: Path, data: Path | None, replay_episodes: bool, surface_axis: str = "both") -> dict | None:
+def measure(checkpoint: Path, data: Path | None, replay_episodes: bool) -> dict | None:
     """Prints the per-episode table of one checkpoint on ``data`` (default: its run.json's) and
     returns the summary; None when there are no episodes."""
     agent, step = load_agent(checkpoint)
@@ -162,7 +158,7 @@ def measure(checkpoint: Path, data: Path | None, replay_episodes: bool, surface_
         from mira_sim_bridge.cell import SimCell  # pybullet only when replaying
         from mira_sim_bridge.scripted_execution import ExecutionConfig, WaypointExecutor
 
-        policy = Policy(agent, step, str(checkpoint), info.get("surface_offsets_m"), surface_axis_config(surface_axis))
+        policy = Policy(agent, step, str(checkpoint), info.get("surface_offsets_m"))
         # stopping where the graph's executor stops: a blocked place leaves the part held
         executor = WaypointExecutor(SimCell(), config=ExecutionConfig(stop_when_blocked=True))
     rows = []
@@ -226,9 +222,6 @@ def measure(checkpoint: Path, data: Path | None, replay_episodes: bool, surface_
         "given_pick_nearest_view_yaw_within_15deg": sum(r["given_pick_place_nearest_yaw_deg"] <= 15.0 for r in rows),
         **(
             {
-                "surface_axis": surface_axis,
-                "median_replay_pick_axis_deg": finite_median([r["replay_pick_axis_deg"] for r in rows]),
-                "median_replay_place_axis_deg": finite_median([r["replay_place_axis_deg"] for r in rows]),
                 "median_transfer_across_mm": finite_median([r["transfer_across_mm"] for r in rows]),
                 "median_transfer_deg": finite_median([r["transfer_deg"] for r in rows]),
                 "replay_picked": sum(r["replay_picked"] for r in rows),
@@ -251,16 +244,9 @@ def main() -> int:
         default=True,
         help="execute the node's answer in each episode's scene rebuilt in pybullet (default: on)",
     )
-    parser.add_argument(
-        "--surface-axis",
-        choices=SURFACE_AXIS_CHOICES,
-        default="both",
-        help="replay: which answers turn the tool axis onto the fitted surface normal (mira_policy.surface_axis; "
-        "the policy node's surface_axis parameter); none: the paper's view axis",
-    )
     args = parser.parse_args()
     torch.set_num_threads(min(2, torch.get_num_threads()))
-    summary = measure(args.checkpoint, args.data, args.replay, args.surface_axis)
+    summary = measure(args.checkpoint, args.data, args.replay)
     if summary is None:
         return 1
     print(json.dumps({**summary, "machine": machine()}))

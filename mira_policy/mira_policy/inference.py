@@ -29,11 +29,7 @@ from mira_common.views import View
 from mira_policy.agent import MiraAgent, PickChoice, pixel_to_pose
 from mira_policy.checkpoints import load_agent, read_run_info
 from mira_policy.inputs import view_inputs
-from mira_policy.surface_axis import SurfaceAxisConfig, axis_from_surface
 from mira_policy.surface_depth import reference_depth_m
-
-# The paper's answers: the tool's orientation from the chosen view alone.
-VIEW_AXIS_ONLY = SurfaceAxisConfig(pick=False, place=False)
 
 
 @dataclass
@@ -60,8 +56,6 @@ class PolicyAnswer:
     rotation_bin: int = 0
     angle_rad: float = 0.0
     timings_s: dict[str, float] = field(default_factory=dict)
-    # how far the tool axis was turned from the view's onto the fitted surface normal; None: not turned
-    axis_correction_rad: float | None = None
 
 
 def heat_map(values: np.ndarray, mark_uv: tuple[int, int] | None = None) -> np.ndarray:
@@ -90,15 +84,9 @@ def _masked_softmax_choice(logits: torch.Tensor, valid: torch.Tensor) -> tuple[i
 
 class Policy:
     def __init__(
-        self,
-        agent: MiraAgent,
-        step: int = 0,
-        source: str = "",
-        surface_offsets_m: dict[str, float] | None = None,
-        surface_axis: SurfaceAxisConfig = VIEW_AXIS_ONLY,
+        self, agent: MiraAgent, step: int = 0, source: str = "", surface_offsets_m: dict[str, float] | None = None
     ):
         self.agent = agent.eval()
-        self.surface_axis = surface_axis
         offsets = surface_offsets_m or {}
         self.pick_offset_m = float(offsets.get("pick", 0.0))
         self.place_offset_m = float(offsets.get("place", 0.0))
@@ -108,12 +96,10 @@ class Policy:
         self.source = source
 
     @classmethod
-    def from_checkpoint(
-        cls, path: Path | str, device: str = "cpu", surface_axis: SurfaceAxisConfig = VIEW_AXIS_ONLY
-    ) -> Policy:
+    def from_checkpoint(cls, path: Path | str, device: str = "cpu") -> Policy:
         agent, step = load_agent(path, device)
         info = read_run_info(path) or {}
-        return cls(agent, step, str(path), info.get("surface_offsets_m"), surface_axis)
+        return cls(agent, step, str(path), info.get("surface_offsets_m"))
 
     @property
     def n_rotations(self) -> int:
@@ -136,15 +122,8 @@ class Policy:
         v, u = divmod(rest, w)
         depth = reference_depth_m(prepared.depth_m[view], u, v, "pick")
         T = pixel_to_pose(prepared.views[view], u, v, depth - self.pick_offset_m)
-        correction = None
-        cfg = self.surface_axis
-        if cfg.pick:
-            T, correction = axis_from_surface(
-                T, prepared.depth_m, prepared.views, cfg.pick_radius_m, cfg.pick_inlier_m, cfg
-            )
         value_map = np.where(prepared.valid[view], logits[view].numpy(), np.nan).astype(np.float32)
-        timings = {"pick_s": time.perf_counter() - t0}
-        return PolicyAnswer(view, u, v, T, score, value, value_map, timings_s=timings, axis_correction_rad=correction)
+        return PolicyAnswer(view, u, v, T, score, value, value_map, timings_s={"pick_s": time.perf_counter() - t0})
 
     @torch.inference_mode()
     def place(self, prepared: PreparedViews, pick_view_index: int, pick_u: int, pick_v: int) -> PolicyAnswer:
@@ -170,12 +149,6 @@ class Policy:
         view = prepared.views[choice.view_index]
         depth = reference_depth_m(prepared.depth_m[choice.view_index], u, v, "place")
         T = pixel_to_pose(view, u, v, depth - self.place_offset_m, angle)
-        correction = None
-        cfg = self.surface_axis
-        if cfg.place:
-            T, correction = axis_from_surface(
-                T, prepared.depth_m, prepared.views, cfg.place_radius_m, cfg.place_inlier_m, cfg
-            )
         value_map = np.where(valid.numpy(), logits.amax(0).numpy(), np.nan).astype(np.float32)
         timings = {**timings, "place_search_s": t1 - t0, "place_view_map_s": time.perf_counter() - t1}
-        return PolicyAnswer(choice.view_index, u, v, T, score, value, value_map, rot, angle, timings, correction)
+        return PolicyAnswer(choice.view_index, u, v, T, score, value, value_map, rot, angle, timings)
