@@ -7,13 +7,6 @@ view aligned with a part's face sees that face flat (slope ~0), while the normal
 by only ~0.03 across a 2 cm face tilted by 9 degrees (one view-grid step), below the NeRF's noise
 for a network to difference out by itself. Being a magnitude it does not change when the view is
 turned about its axis, so rotation augmentation stays exact.
-
-The relief channel (optional) is the depth minus its mean over a ``relief_window_px`` square: zero
-on any plane, whatever its tilt (a linear function equals its own mean), positive in cavities and
-negative on raised parts. Block-insertion's slot is an L-shaped cavity 18 mm deep in a square
-fixture of the same colour: the normalised depth shows it as 0.18 of a unit on top of the tilt's
-ramp across the fixture, and on held-out layouts the Transport turned the L by quarter and half
-turns in 8 of 20 (the square outline matched, the cavity did not).
 """
 
 from __future__ import annotations
@@ -38,14 +31,10 @@ class InputConfig:
     depth_clip: float = 5.0  # in units of depth_scale_m: background and far-away rays saturate
     slope_channel: bool = True
     slope_clip: float = 1.5  # tan 56 deg: part edges and background jumps saturate
-    relief_channel: bool = False
-    relief_window_px: int = 15  # 47 mm at 3.125 mm: wider than the slot's 33 mm arms
-    relief_scale_m: float = 0.02
-    relief_clip: float = 3.0
 
     @property
     def channels(self) -> int:
-        return 4 + int(self.slope_channel) + int(self.relief_channel)
+        return 5 if self.slope_channel else 4
 
 
 def center_depth_m(view: View, center_base: Sequence[float]) -> float:
@@ -61,13 +50,6 @@ def depth_slope(depth_m: torch.Tensor, pixel_size_m: torch.Tensor, smooth_px: in
     du = (d[:, 1:-1, 2:] - d[:, 1:-1, :-2]) / step
     dv = (d[:, 2:, 1:-1] - d[:, :-2, 1:-1]) / step
     return torch.sqrt(du * du + dv * dv)
-
-
-def depth_relief(depth_m: torch.Tensor, window_px: int) -> torch.Tensor:
-    """(V, H, W) finite depth -> (V, H, W) depth minus its mean over a ``window_px`` square (m)."""
-    half = window_px // 2
-    mean = F.avg_pool2d(F.pad(depth_m[:, None], (half,) * 4, mode="replicate"), window_px, stride=1)[:, 0]
-    return depth_m - mean
 
 
 def view_inputs(
@@ -90,7 +72,4 @@ def view_inputs(
         depth = torch.from_numpy(d) * config.depth_scale_m  # finite, saturated where nothing was hit
         slope = depth_slope(depth, pixel_size).clamp(max=config.slope_clip)
         channels.append(slope[:, None])
-    if config.relief_channel:
-        relief = depth_relief(torch.from_numpy(d) * config.depth_scale_m, config.relief_window_px)
-        channels.append((relief / config.relief_scale_m).clamp(-config.relief_clip, config.relief_clip)[:, None])
     return torch.cat(channels, dim=1).contiguous()

@@ -31,7 +31,6 @@ from mira_policy.augment import ROTATION_FILLS
 from mira_policy.checkpoints import agent_config_from_dict, read_run_info, write_run_info
 from mira_policy.dataset import DemoDataset
 from mira_policy.episodes import EpisodeDirectory, load_episode, seeds_of_other_splits, surface_offset_m
-from mira_policy.inputs import InputConfig
 from mira_policy.training import CHECKPOINT_NAME, TrainConfig, TrainProgress, resolve_device, train
 
 # A larger median offset means the renders are wrong, not that the parts are thick: never let
@@ -55,15 +54,10 @@ def clamped_offset_m(kind: str, values: list[float]) -> float:
 
 
 def agent_config(
-    transport_width: int | None = None,
-    transport_levels: int | None = None,
-    coarse_networks: bool = False,
-    relief_channel: bool = False,
+    transport_width: int | None = None, transport_levels: int | None = None, coarse_networks: bool = False
 ) -> AgentConfig:
-    """The default agent, with the Transport's query and key networks resized and the relief input
-    channel added where asked."""
+    """The default agent, with the Transport's query and key networks resized where asked."""
     config = AgentConfig()
-    config = agent_config_with_inputs(config, dataclasses.replace(config.inputs, relief_channel=relief_channel))
     fcn = config.transport.fcn
     fcn = dataclasses.replace(
         fcn,
@@ -72,15 +66,6 @@ def agent_config(
     )
     transport = dataclasses.replace(config.transport, fcn=fcn, coarse_networks=coarse_networks)
     return dataclasses.replace(config, transport=transport)
-
-
-def agent_config_with_inputs(config: AgentConfig, inputs: InputConfig) -> AgentConfig:
-    """``config`` with other inputs, its networks' first layers as wide as those inputs."""
-    pick = dataclasses.replace(config.pick, fcn=dataclasses.replace(config.pick.fcn, in_channels=inputs.channels))
-    fcn = dataclasses.replace(config.transport.fcn, in_channels=inputs.channels)
-    return dataclasses.replace(
-        config, pick=pick, transport=dataclasses.replace(config.transport, fcn=fcn), inputs=inputs
-    )
 
 
 INIT_NAME = "init.pt"  # the copy of the --init-from checkpoint a run started from
@@ -98,12 +83,7 @@ def copy_initial_weights(path: Path, out: Path, config: AgentConfig) -> dict | s
     source_config = agent_config_from_dict(source["agent_config"])
     if source_config.transport.coarse_networks and not config.transport.coarse_networks:
         return "it has coarse Transport networks of its own (--coarse-networks)"
-    # A run may give a trained agent coarse networks (they start as copies) and the relief input
-    # channel (its first-layer weights start at zero): training.load_checkpoint.
-    if source_config.inputs.relief_channel and not config.inputs.relief_channel:
-        return "its networks read the relief channel (--relief-channel)"
-    if config.inputs.relief_channel and not source_config.inputs.relief_channel:
-        source_config = agent_config_with_inputs(source_config, config.inputs)
+    # A run may give a trained agent coarse networks: they start as copies (training.load_checkpoint).
     added = dataclasses.replace(source_config.transport, coarse_networks=config.transport.coarse_networks)
     if dataclasses.replace(source_config, transport=added) != config:
         return "its networks are of another configuration (the --transport-* sizes, or the inputs)"
@@ -148,12 +128,6 @@ def main(argv: list[str] | None = None) -> int:
         "--coarse-networks",
         action="store_true",
         help="the Transport's coarse pass (which chooses the place view) gets query and key networks of its own",
-    )
-    parser.add_argument(
-        "--relief-channel",
-        action="store_true",
-        help="one more input channel: the depth minus its local mean (mira_policy.inputs); with --init-from "
-        "a checkpoint without it, the new channel's first-layer weights start at zero",
     )
     parser.add_argument(
         "--no-multiview-negatives", action="store_true", help="ablation: softmax over the positive view"
@@ -228,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default="auto", help="auto (CUDA when present) | cpu | cuda")
     args = parser.parse_args(argv)
 
-    config = agent_config(args.transport_width, args.transport_levels, args.coarse_networks, args.relief_channel)
+    config = agent_config(args.transport_width, args.transport_levels, args.coarse_networks)
     source = EpisodeDirectory(args.data, config.transport.n_rotations, limit=args.demos or None)
     if len(source) == 0:
         print(f"train: no complete episodes in {args.data}", file=sys.stderr)

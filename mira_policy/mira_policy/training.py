@@ -132,21 +132,6 @@ def save_checkpoint(
             tmp.unlink()
 
 
-def widen_first_layers(weights: dict[str, torch.Tensor], target: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    """``weights`` with each 4-D convolution kernel narrower than ``target``'s in its input channels
-    padded with zeros there (the trailing channels: ``InputConfig`` appends optional channels)."""
-    out = dict(weights)
-    for name, value in weights.items():
-        want = target.get(name)
-        if want is None or value.ndim != 4 or value.shape == want.shape:
-            continue
-        if value.shape[0] != want.shape[0] or value.shape[2:] != want.shape[2:] or value.shape[1] > want.shape[1]:
-            raise ValueError(f"{name}: checkpoint {tuple(value.shape)} cannot widen to {tuple(want.shape)}")
-        pad = value.new_zeros((value.shape[0], want.shape[1] - value.shape[1], *value.shape[2:]))
-        out[name] = torch.cat([value, pad], dim=1)
-    return out
-
-
 def load_checkpoint(
     path: str | Path,
     agent: MiraAgent,
@@ -154,15 +139,12 @@ def load_checkpoint(
     rng: np.random.Generator | None = None,
     dataset: DemoDataset | None = None,
     add_coarse_networks: bool = False,
-    add_input_channels: bool = False,
 ) -> int:
     """Restores what ``save_checkpoint`` wrote (into the given objects); returns the step.
 
     ``add_coarse_networks``: weights of an agent without coarse Transport networks may fill an
     agent with them; they start as copies of the query and key networks (what the coarse pass
-    used): a run adding them to a trained agent (``init_from``). ``add_input_channels``: convolutions
-    that read fewer input channels than the agent's get zero weights for the added (trailing) ones,
-    so the agent starts computing what the checkpoint did."""
+    used): a run adding them to a trained agent (``init_from``)."""
     state = torch.load(path, map_location=next(agent.parameters()).device, weights_only=True)
     weights = state["agent"]
     if add_coarse_networks and agent.transport.coarse_query is not None:
@@ -173,8 +155,6 @@ def load_checkpoint(
                 if name.startswith(old):
                     copies.setdefault(new + name[len(old) :], value.clone())
         weights = {**copies, **weights}  # the checkpoint's own coarse networks, where it has them
-    if add_input_channels:
-        weights = widen_first_layers(weights, agent.state_dict())
     agent.load_state_dict(weights)
     if optimizer is not None:
         optimizer.load_state_dict(state["optimizer"])
@@ -291,7 +271,7 @@ def train(
     if ckpt is not None and ckpt.exists():
         step = resumed = load_checkpoint(ckpt, agent, optimizer, rng, dataset)
     elif config.init_from is not None:
-        load_checkpoint(config.init_from, agent, add_coarse_networks=True, add_input_channels=True)
+        load_checkpoint(config.init_from, agent, add_coarse_networks=True)
     t0 = time.perf_counter()
     last = float("nan")
     while step < config.steps:

@@ -7,7 +7,7 @@ import torch
 from mira_common.frames import rotation_angle
 from mira_common.views import view_grid
 from mira_policy.agent import AgentConfig, MiraAgent, PickChoice, pixel_to_pose, pose_to_pixel, rotation_bin
-from mira_policy.inputs import InputConfig, view_inputs
+from mira_policy.inputs import view_inputs
 from mira_policy.models import FCNConfig, PickConfig, TransportConfig
 
 
@@ -64,29 +64,6 @@ def test_slope_channel_is_the_tangent_of_the_surface_tilt_whichever_way_it_leans
     step = np.full((1, 30, 40), 0.5)
     step[0, :, 20:] = 0.3  # a part's edge: saturates instead of dominating the inputs
     assert view_inputs(rgb, step, views)[0, 4].max() == pytest.approx(1.5)
-
-
-def test_relief_channel_is_flat_on_a_tilted_plane_and_shows_a_cavity_in_it():
-    views = view_grid(k=1, width=60, height=40, pixel_size_m=0.003125)
-    u = np.arange(60)[None, :]
-    rgb = np.zeros((1, 40, 60, 3))
-    config = InputConfig(relief_channel=True)
-    depth = np.broadcast_to(0.5 + np.tan(np.radians(30.0)) * u * 0.003125, (40, 60))[
-        None
-    ].copy()  # a plane tilted 30 deg
-    x = view_inputs(rgb, depth, views, config)
-    assert x.shape == (1, 6, 40, 60)
-    inner = (slice(8, -8), slice(8, -8))  # away from the image border's replicated padding
-    assert np.abs(x[0, 5].numpy()[inner]).max() < 1e-3
-    depth[0, 15:25, 25:35] += 0.018  # an 18 mm deep, 31 mm wide cavity in it
-    relief = view_inputs(rgb, depth, views, config)[0, 5].numpy()
-    # at its centre: 18 mm less the window's mean (100 of its 225 pixels in the cavity), in 20 mm units
-    assert relief[20, 30] == pytest.approx(0.018 * (1 - 100 / 225) / 0.02, rel=1e-3)
-    assert relief[15:25, 25:35].min() >= relief[20, 30] - 1e-4  # deeper everywhere in the cavity
-    outside = np.ones((40, 60), dtype=bool)
-    outside[15:25, 25:35] = False
-    assert relief[inner][outside[inner]].max() < 1e-3  # around it the plane reads level or raised
-    assert np.abs(relief[inner][:, :8]).max() < 1e-3  # the plane further away stays flat
 
 
 def test_act_returns_poses_of_its_pixel_choices():

@@ -146,24 +146,3 @@ def test_a_run_may_give_trained_weights_coarse_networks_but_not_take_them_away(t
     dropped = ["--out", str(tmp_path / "dropped"), "--init-from", str(tmp_path / "coarse" / "last.pt")]
     assert main([*base, *dropped]) == 1
     assert "coarse Transport networks" in capsys.readouterr().err
-
-
-def test_a_run_may_give_trained_weights_the_relief_channel_starting_from_what_they_computed(tmp_path, capsys):
-    base = one_step_on_two_demos(tmp_path)
-    plain = tmp_path / "plain" / "last.pt"
-    assert main([*base, "--out", str(tmp_path / "plain"), "--lr", "1e-2"]) == 0
-    new = ["--out", str(tmp_path / "relief"), "--lr", "0", "--relief-channel", "--init-from", str(plain)]
-    assert main([*base, *new]) == 0
-    before = Policy.from_checkpoint(plain)
-    after = Policy.from_checkpoint(tmp_path / "relief" / "last.pt")
-    assert after.agent.config.inputs.relief_channel and after.agent.config.inputs.channels == 6
-    episode = tiny_episode(4, with_capture=False)
-    old = before.prepare(episode.rgb, episode.depth_m, episode.views)
-    wide = after.prepare(episode.rgb, episode.depth_m, episode.views)
-    assert wide.x.shape[1] == old.x.shape[1] + 1
-    # zero weights on the new channel: the widened agent computes what the checkpoint did
-    assert torch.allclose(after.agent.pick_logits(wide.x), before.agent.pick_logits(old.x), atol=1e-5)
-    capsys.readouterr()
-    dropped = ["--out", str(tmp_path / "dropped"), "--init-from", str(tmp_path / "relief" / "last.pt")]
-    assert main([*base, *dropped]) == 1
-    assert "relief channel" in capsys.readouterr().err
