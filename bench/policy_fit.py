@@ -26,14 +26,16 @@ This counts picks elsewhere on the part, which the label distance calls misses, 
 suit the pick made rather than the demonstrated one; it is a test episode without the capture and
 fit (the stored renders stand in for them), seconds instead of minutes. Each replay also reports
 the rigid transfer: where the pick and place answers would put the part if it were held exactly at
-the pick pose, against the goal (offset across and along the goal's axis, angle): what the
-answers' geometry gets wrong, before the descent, release and settling add or forgive anything.
+the pick pose, against the goal (offset across and along the goal's axis, angle, and the angle
+split into tilt and twist about the goal's axis): what the answers' geometry gets wrong, before the
+descent, release and settling add or forgive anything; the settled part is split the same way.
 Ends with one JSON line of the medians and counts (and the machine).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -43,7 +45,7 @@ import numpy as np
 import torch
 from bench_common import machine
 
-from mira_common.frames import invert_transform, rotation_angle
+from mira_common.frames import invert_transform, rotation_angle, tilt_and_twist
 from mira_policy.agent import PickChoice
 from mira_policy.checkpoints import load_agent, read_run_info, shipped_checkpoint
 from mira_policy.episodes import EpisodeDirectory, StoredEpisode, load_episode
@@ -79,25 +81,40 @@ def place_for_demonstrated_pick(agent, ep, x: torch.Tensor, order: list[int]) ->
     return out
 
 
-def rigid_transfer_error(cell, T_base_pick: np.ndarray, T_base_place: np.ndarray) -> dict[str, float]:
-    """Where the answers would put the part if it were held exactly at the pick pose, against where
-    the oracle's would (the goal): offset across and along the goal's z (mm), and the angle (deg).
-    Separates the answers' geometry from what the physics (descent, release, settling) adds."""
+def goal_pose(cell) -> tuple[str, np.ndarray]:
+    """The part the oracle moves and where its answers would put it (the goal), in the base frame."""
     oracle = cell.oracle()
     T_base_part = cell.object_poses()[oracle.object_name]
-    T_goal = oracle.T_base_tip_place @ invert_transform(oracle.T_base_tip_pick) @ T_base_part
-    T_pred = T_base_place @ invert_transform(T_base_pick) @ T_base_part
-    offset_goal = T_goal[:3, :3].T @ (T_pred[:3, 3] - T_goal[:3, 3])
+    return oracle.object_name, oracle.T_base_tip_place @ invert_transform(oracle.T_base_tip_pick) @ T_base_part
+
+
+def offset_from_goal(T_goal: np.ndarray, T_part: np.ndarray, prefix: str) -> dict[str, float]:
+    """A part pose against the goal: offset across and along the goal's z (mm), the angle, and its
+    split into tilt (what a slot's floor levels) and twist about the goal's z (what only its walls
+    turn), in degrees."""
+    offset_goal = T_goal[:3, :3].T @ (T_part[:3, 3] - T_goal[:3, 3])
+    R_error = T_goal[:3, :3].T @ T_part[:3, :3]
+    tilt, twist = tilt_and_twist(R_error)
     return {
-        "transfer_across_mm": float(np.linalg.norm(offset_goal[:2]) * 1e3),
-        "transfer_along_mm": float(offset_goal[2] * 1e3),
-        "transfer_deg": math.degrees(rotation_angle(T_goal[:3, :3].T @ T_pred[:3, :3])),
+        f"{prefix}_across_mm": float(np.linalg.norm(offset_goal[:2]) * 1e3),
+        f"{prefix}_along_mm": float(offset_goal[2] * 1e3),
+        f"{prefix}_deg": math.degrees(rotation_angle(R_error)),
+        f"{prefix}_tilt_deg": math.degrees(tilt),
+        f"{prefix}_twist_deg": math.degrees(twist),
     }
+
+
+def rigid_transfer_error(cell, T_base_pick: np.ndarray, T_base_place: np.ndarray) -> dict[str, float]:
+    """Where the answers would put the part if it were held exactly at the pick pose, against the
+    goal. Separates the answers' geometry from what the physics (descent, release, settling) adds."""
+    name, T_goal = goal_pose(cell)
+    T_pred = T_base_place @ invert_transform(T_base_pick) @ cell.object_poses()[name]
+    return offset_from_goal(T_goal, T_pred, "transfer")
 
 
 def replay(policy: Policy, ep: StoredEpisode, grid: list[int], x_grid: torch.Tensor, executor) -> dict:
     """The node's answer on the episode's grid views (``x_grid`` their inputs), executed in the
-    episode's scene rebuilt from its seed."""
+    episode's scene rebuilt from its seed; the settled part against the goal (``final_*``)."""
     from mira_sim_bridge.scripted_execution import run_pick_and_place
 
     views = [ep.views[i] for i in grid]
@@ -105,10 +122,13 @@ def replay(policy: Policy, ep: StoredEpisode, grid: list[int], x_grid: torch.Ten
     pick = policy.pick(prepared)
     place = policy.place(prepared, pick.view_index, pick.u, pick.v)
     executor.cell.reset_task(ep.task, ep.seed, ep.distribution)
+    name, T_goal = goal_pose(executor.cell)
     transfer = rigid_transfer_error(executor.cell, pick.T_base_tip, place.T_base_tip)
     run = run_pick_and_place(executor.cell, pick.T_base_tip, place.T_base_tip, executor)
+    final = offset_from_goal(T_goal, executor.cell.object_poses()[name], "final")
     return {
         **transfer,
+        **final,
         "replay_picked": run.picked,
         "replay_success": run.success,
         "replay_message": run.evaluation.message if run.execution.success else run.execution.message,
@@ -120,9 +140,10 @@ def replay_cell(row: dict) -> str:
         return "-"
     transfer = (
         f"rigid transfer {row['transfer_across_mm']:.1f} mm across, {row['transfer_along_mm']:+.1f} along, "
-        f"{row['transfer_deg']:.1f} deg"
+        f"tilt {row['transfer_tilt_deg']:.1f} deg, twist {row['transfer_twist_deg']:+.1f} deg"
     )
-    return f"{transfer}: {row['replay_message']}"
+    final = f"settled tilt {row['final_tilt_deg']:.1f} deg, twist {row['final_twist_deg']:+.1f} deg"
+    return f"{transfer}; {final}: {row['replay_message']}"
 
 
 def finite_median(values: list[float]) -> float | None:
@@ -142,10 +163,27 @@ ROW_KEYS = (
 )
 
 
-def measure(checkpoint: Path, data: Path | None, replay_episodes: bool) -> dict | None:
+def with_place_rotations(agent, n_rotations: int) -> None:
+    """Search ``n_rotations`` place rotations instead of the trained number: the kernels are the
+    query crop turned by any angle, so a finer set needs no retraining (only its cost grows)."""
+    transport = dataclasses.replace(agent.config.transport, n_rotations=n_rotations)
+    agent.config = dataclasses.replace(agent.config, transport=transport)
+    agent.transport.config = transport
+
+
+def measure(
+    checkpoint: Path,
+    data: Path | None,
+    replay_episodes: bool,
+    place_rotations: int | None = None,
+    refine_place: bool = False,
+    slot_clearance_mm: float | None = None,
+) -> dict | None:
     """Prints the per-episode table of one checkpoint on ``data`` (default: its run.json's) and
     returns the summary; None when there are no episodes."""
     agent, step = load_agent(checkpoint)
+    if place_rotations:
+        with_place_rotations(agent, place_rotations)
     info = read_run_info(checkpoint) or {}
     data = data or Path(info.get("data", ""))
     source = EpisodeDirectory(data, agent.config.transport.n_rotations)
@@ -155,12 +193,16 @@ def measure(checkpoint: Path, data: Path | None, replay_episodes: bool) -> dict 
     agent.eval()
     policy, executor = None, None
     if replay_episodes:
-        from mira_sim_bridge.cell import SimCell  # pybullet only when replaying
+        from mira_sim_bridge.cell import SimCell, SimCellConfig  # pybullet only when replaying
         from mira_sim_bridge.scripted_execution import ExecutionConfig, WaypointExecutor
 
-        policy = Policy(agent, step, str(checkpoint), info.get("surface_offsets_m"))
+        cell_config = SimCellConfig()
+        if slot_clearance_mm is not None:  # block-insertion's slot rebuilt wider or narrower than rendered
+            cell_config.task_options["block-insertion"] = {"slot_clearance_m": slot_clearance_mm * 1e-3}
+
+        policy = Policy(agent, step, str(checkpoint), info.get("surface_offsets_m"), refine_place)
         # stopping where the graph's executor stops: a blocked place leaves the part held
-        executor = WaypointExecutor(SimCell(), config=ExecutionConfig(stop_when_blocked=True))
+        executor = WaypointExecutor(SimCell(cell_config), config=ExecutionConfig(stop_when_blocked=True))
     rows = []
     print("| seed | grid views | pick axis deg | pick mm | nearest view: pick mm | place axis deg | place mm | place yaw deg "
           "| demonstrated pick: place axis deg / px / yaw deg | in the nearest view: px / yaw deg | replay |")  # fmt: skip
@@ -210,6 +252,9 @@ def measure(checkpoint: Path, data: Path | None, replay_episodes: bool) -> dict 
         "bench": "policy_fit",
         "checkpoint": str(checkpoint),
         "step": step,
+        "place_rotations": agent.config.transport.n_rotations,
+        "refine_place": refine_place,
+        "slot_clearance_mm": slot_clearance_mm,
         "episodes": len(rows),
         "splits": sorted({seed_split(r["seed"]) for r in rows}),  # train: its own demonstrations
         **{f"median_{k}": finite_median([r[k] for r in rows]) for k in ROW_KEYS},
@@ -224,6 +269,8 @@ def measure(checkpoint: Path, data: Path | None, replay_episodes: bool) -> dict 
             {
                 "median_transfer_across_mm": finite_median([r["transfer_across_mm"] for r in rows]),
                 "median_transfer_deg": finite_median([r["transfer_deg"] for r in rows]),
+                "median_transfer_tilt_deg": finite_median([r["transfer_tilt_deg"] for r in rows]),
+                "median_abs_transfer_twist_deg": finite_median([abs(r["transfer_twist_deg"]) for r in rows]),
                 "replay_picked": sum(r["replay_picked"] for r in rows),
                 "replay_successes": sum(r["replay_success"] for r in rows),
             }
@@ -244,9 +291,29 @@ def main() -> int:
         default=True,
         help="execute the node's answer in each episode's scene rebuilt in pybullet (default: on)",
     )
+    parser.add_argument(
+        "--place-rotations",
+        type=int,
+        default=None,
+        help="place rotations searched (default: the checkpoint's); a finer set needs no retraining",
+    )
+    parser.add_argument(
+        "--refine-place",
+        action="store_true",
+        help="the replayed place between rotation bins and pixels (mira_policy.inference.refined_place_peak)",
+    )
+    parser.add_argument(
+        "--slot-clearance-mm",
+        type=float,
+        default=None,
+        help="replay block-insertion with this slot clearance per side (default: the task's 3 mm; "
+        "the renders keep theirs): how the answers would fare in a looser fixture such as Ravens'",
+    )
     args = parser.parse_args()
     torch.set_num_threads(min(2, torch.get_num_threads()))
-    summary = measure(args.checkpoint, args.data, args.replay)
+    summary = measure(
+        args.checkpoint, args.data, args.replay, args.place_rotations, args.refine_place, args.slot_clearance_mm
+    )
     if summary is None:
         return 1
     print(json.dumps({**summary, "machine": machine()}))

@@ -41,6 +41,12 @@ def main(argv: list[str] | None = None) -> dict:
         action="store_true",
         help="the coarse place pass with networks of its own (train --coarse-networks)",
     )
+    parser.add_argument(
+        "--place-rotations",
+        type=int,
+        default=AgentConfig().transport.n_rotations,
+        help="place rotations searched (bench/policy_fit.py --place-rotations: more need no retraining)",
+    )
     parser.add_argument("--repeats", type=int, default=2, help="timed runs; the fastest is reported")
     parser.add_argument("--device", default="cpu", help="cpu or cuda")
     args = parser.parse_args(argv)
@@ -52,7 +58,9 @@ def main(argv: list[str] | None = None) -> dict:
     rgb = rng.random((n, h, w, 3), dtype=np.float32)
     depth = np.stack([np.full((h, w), v.point_to_pixel(np.array([0.5, 0.0, 0.0]))[2], np.float32) for v in views])
     base = AgentConfig()
-    transport = dataclasses.replace(base.transport, coarse_networks=args.coarse_networks)
+    transport = dataclasses.replace(
+        base.transport, coarse_networks=args.coarse_networks, n_rotations=args.place_rotations
+    )
     agent = MiraAgent(AgentConfig(transport=transport, fine_pairs=args.fine_pairs)).to(args.device)
     load_before = _loadavg()
     agent.act(rgb[:11], depth[:11], views[:11])  # warm-up: allocator, kernels
@@ -80,7 +88,7 @@ def main(argv: list[str] | None = None) -> dict:
         ("view inputs (normalise RGB-D)", best["inputs"], "-"),
         (f"pick FCN w{cfg.pick.fcn.base_width} L{cfg.pick.fcn.levels} + argmax, {n} views", pick_s, params["pick"]),
         (
-            f"place query FCN{'s' * tcfg.coarse_networks} (pick view) + 2x36 rotated crops",
+            f"place query FCN{'s' * tcfg.coarse_networks} (pick view) + 2x{tcfg.n_rotations} rotated crops",
             best["place_query_kernels"],
             params["transport_query"] + params.get("transport_coarse_query", 0),
         ),

@@ -12,10 +12,14 @@ No ROS here; ``policy_node`` only converts messages. Conventions of the answers:
   of every view; for the place over every pixel and rotation of the chosen place view (the
   coarse-to-fine search never computes the full-resolution values of the other views).
 - ``value_map`` is the chosen view's action values (place: the best rotation per pixel).
+- With ``refine_place`` the place pose lies between the samples: the rotation and the pixel where
+  a parabola through the peak's neighbours peaks (``rotation_bin``, ``u`` and ``v`` stay the
+  sampled peak; ``angle_rad`` and ``T_base_tip`` are refined).
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -73,6 +77,28 @@ def heat_map(values: np.ndarray, mark_uv: tuple[int, int] | None = None) -> np.n
     return out
 
 
+def parabolic_peak_offset(left: float, centre: float, right: float) -> float:
+    """Where the parabola through three equally spaced values peaks, in samples from the centre
+    one (in [-0.5, 0.5] when the centre is the largest; 0 where the three are not a peak)."""
+    curvature = left - 2.0 * centre + right
+    if not (math.isfinite(curvature) and curvature < 0.0):
+        return 0.0
+    return float(np.clip(0.5 * (left - right) / curvature, -0.5, 0.5))
+
+
+def refined_place_peak(logits: torch.Tensor, rot: int, v: int, u: int) -> tuple[float, float, float]:
+    """(rotation bin, v, u) of the place peak between the samples: a parabola through each axis's
+    neighbours of the (R, H, W) values at the argmax. The slot forgives only ~3 deg of twist and
+    ~2 mm across (``bench/place_tolerance.py``), about a third of a 10 deg bin and of a 3 mm pixel."""
+    n_rot, h, w = logits.shape
+    at = logits.float()
+    centre = float(at[rot, v, u])
+    d_rot = parabolic_peak_offset(float(at[(rot - 1) % n_rot, v, u]), centre, float(at[(rot + 1) % n_rot, v, u]))
+    d_v = parabolic_peak_offset(float(at[rot, v - 1, u]), centre, float(at[rot, v + 1, u])) if 0 < v < h - 1 else 0.0
+    d_u = parabolic_peak_offset(float(at[rot, v, u - 1]), centre, float(at[rot, v, u + 1])) if 0 < u < w - 1 else 0.0
+    return rot + d_rot, v + d_v, u + d_u
+
+
 def _masked_softmax_choice(logits: torch.Tensor, valid: torch.Tensor) -> tuple[int, float, float]:
     """(flat index of the best valid candidate, its probability among the valid ones, its logit)."""
     masked = torch.where(valid, logits.float(), torch.tensor(-torch.inf))
@@ -84,9 +110,15 @@ def _masked_softmax_choice(logits: torch.Tensor, valid: torch.Tensor) -> tuple[i
 
 class Policy:
     def __init__(
-        self, agent: MiraAgent, step: int = 0, source: str = "", surface_offsets_m: dict[str, float] | None = None
+        self,
+        agent: MiraAgent,
+        step: int = 0,
+        source: str = "",
+        surface_offsets_m: dict[str, float] | None = None,
+        refine_place: bool = False,
     ):
         self.agent = agent.eval()
+        self.refine_place = refine_place  # the place between rotation bins and pixels (refined_place_peak)
         offsets = surface_offsets_m or {}
         self.pick_offset_m = float(offsets.get("pick", 0.0))
         self.place_offset_m = float(offsets.get("place", 0.0))
@@ -96,10 +128,10 @@ class Policy:
         self.source = source
 
     @classmethod
-    def from_checkpoint(cls, path: Path | str, device: str = "cpu") -> Policy:
+    def from_checkpoint(cls, path: Path | str, device: str = "cpu", refine_place: bool = False) -> Policy:
         agent, step = load_agent(path, device)
         info = read_run_info(path) or {}
-        return cls(agent, step, str(path), info.get("surface_offsets_m"))
+        return cls(agent, step, str(path), info.get("surface_offsets_m"), refine_place)
 
     @property
     def n_rotations(self) -> int:
@@ -148,7 +180,12 @@ class Policy:
         angle = self.agent.transport.angle(rot)
         view = prepared.views[choice.view_index]
         depth = reference_depth_m(prepared.depth_m[choice.view_index], u, v, "place")
-        T = pixel_to_pose(view, u, v, depth - self.place_offset_m, angle)
+        if self.refine_place:
+            rot_f, v_f, u_f = refined_place_peak(torch.where(valid, logits, logits.min()), rot, v, u)
+            angle = rot_f * 2.0 * math.pi / logits.shape[0]
+            T = pixel_to_pose(view, u_f, v_f, depth - self.place_offset_m, angle)
+        else:
+            T = pixel_to_pose(view, u, v, depth - self.place_offset_m, angle)
         value_map = np.where(valid.numpy(), logits.amax(0).numpy(), np.nan).astype(np.float32)
         timings = {**timings, "place_search_s": t1 - t0, "place_view_map_s": time.perf_counter() - t1}
         return PolicyAnswer(choice.view_index, u, v, T, score, value, value_map, rot, angle, timings)

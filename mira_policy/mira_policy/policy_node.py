@@ -52,6 +52,8 @@ class PolicyNode(Node):
         self.render_timeout_s = float(p("render_timeout_s", 600.0).value)
         self.cache_size = int(p("cache_size", 2).value)
         p("confidence_floor", 0.0)
+        # the place between rotation bins and pixels (mira_policy.inference.refined_place_peak)
+        self.refine_place = bool(p("refine_place", True).value)
         self.policy: Policy | None = None
         self.load_error = "no checkpoint configured (parameter 'checkpoint' is empty)"
         if self.projection == "auto":
@@ -62,7 +64,7 @@ class PolicyNode(Node):
             self.get_logger().error(self.load_error)
         elif self.checkpoint:  # no model is loaded for a projection the node cannot render
             try:
-                self.policy = Policy.from_checkpoint(self.checkpoint, self._torch_device())
+                self.policy = Policy.from_checkpoint(self.checkpoint, self._torch_device(), self.refine_place)
             except (OSError, RuntimeError, KeyError, ValueError) as exc:
                 self.load_error = f"checkpoint {self.checkpoint!r} could not be loaded: {exc}"
                 self.get_logger().error(self.load_error)

@@ -8,7 +8,7 @@ import torch
 
 from mira_policy.agent import AgentConfig, MiraAgent
 from mira_policy.checkpoints import agent_config_from_dict, agent_config_to_dict, write_run_info
-from mira_policy.inference import Policy, heat_map
+from mira_policy.inference import Policy, heat_map, parabolic_peak_offset, refined_place_peak
 from mira_policy.models import FCNConfig, PickConfig, TransportConfig
 from mira_policy.synthetic import SyntheticConfig, synthetic_demonstration
 from mira_policy.training import save_checkpoint
@@ -77,6 +77,41 @@ def test_bad_pick_pixel_and_surfaceless_views_are_refused(policy):
         policy.place(prepared, 0, depth.shape[2], 0)
     with pytest.raises(ValueError, match="no rendered view"):
         policy.pick(policy.prepare(rgb, np.full_like(depth, np.nan), views))
+
+
+def test_place_peak_is_refined_between_rotation_bins_and_pixels():
+    # a smooth peak at rotation 2.3 of 8 (wrapping), row 4.8, column 6.25
+    r = torch.arange(8.0)[:, None, None]
+    v, u = torch.arange(10.0)[None, :, None], torch.arange(12.0)[None, None, :]
+    turn = torch.remainder(r - 2.3 + 4.0, 8.0) - 4.0
+    logits = -(turn**2) - 0.5 * (v - 4.8) ** 2 - 0.3 * (u - 6.25) ** 2
+    assert refined_place_peak(logits, 2, 5, 6) == pytest.approx((2.3, 4.8, 6.25))
+    # the peak's bin wraps: 7.6 of 8 is between the last bin and the first
+    wrapped = -((torch.remainder(r - 7.6 + 4.0, 8.0) - 4.0) ** 2) + 0.0 * v + 0.0 * u
+    assert refined_place_peak(wrapped, 0, 5, 6)[0] == pytest.approx(-0.4)
+    # no peak (flat or at the image edge): no offset
+    assert parabolic_peak_offset(1.0, 1.0, 1.0) == 0.0
+    assert refined_place_peak(logits, 2, 0, 0)[1:] == (0.0, 0.0)
+
+
+def test_refined_place_turns_the_tool_between_bins(policy):
+    rgb, depth, views = scene()
+    prepared = policy.prepare(rgb, depth, views)
+    pick = policy.pick(prepared)
+    coarse = policy.place(prepared, pick.view_index, pick.u, pick.v)
+    refining = Policy(policy.agent, refine_place=True)
+    fine = refining.place(prepared, pick.view_index, pick.u, pick.v)
+    assert (fine.view_index, fine.u, fine.v, fine.rotation_bin) == (
+        coarse.view_index,
+        coarse.u,
+        coarse.v,
+        coarse.rotation_bin,
+    )
+    half_bin = np.pi / 8
+    assert abs(fine.angle_rad - coarse.angle_rad) <= half_bin + 1e-9
+    R_view_tip = views[fine.view_index].T_base_view[:3, :3].T @ fine.T_base_tip[:3, :3]
+    assert np.arctan2(R_view_tip[1, 0], R_view_tip[0, 0]) % (2 * np.pi) == pytest.approx(fine.angle_rad % (2 * np.pi))
+    assert np.linalg.norm(fine.T_base_tip[:3, 3] - coarse.T_base_tip[:3, 3]) <= 0.75 * views[0].pixel_size_m
 
 
 def test_heat_map_colours_values_and_blacks_out_missing_ones():

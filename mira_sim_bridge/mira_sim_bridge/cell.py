@@ -57,6 +57,9 @@ class SimCellConfig:
     # A contact counts as "at the tip" within this distance of the tip plane (along the cup axis).
     tip_contact_band_m: float = 0.004
     use_egl: bool = False  # EGL plugin renderer if it loads (faster at 640x480 on CPU)
+    # Constructor options per task name, for variants of a task's geometry (benchmarks only: a
+    # seed then names the variant's scene, which the demonstrations did not see).
+    task_options: dict[str, dict] = field(default_factory=dict)
 
 
 class SimCell:
@@ -284,7 +287,8 @@ class SimCell:
     def reset_task(self, name: str, seed: int, distribution: str) -> list[str]:
         """Replace the scene by a fresh one of task ``name`` drawn with ``seed``; returns object names."""
         check_distribution(distribution)
-        task = make_task(name)
+        options = self.config.task_options.get(name, {})
+        task = make_task(name, **options)
         self._release()
         self.suction_on = False
         if self.task is not None:
@@ -296,7 +300,7 @@ class SimCell:
         # would hit a raised part on the way) is redrawn from the same generator, so a seed still
         # names one scene and every scene has a solution.
         for attempt in range(1, MAX_LAYOUT_ATTEMPTS + 1):
-            task = task if attempt == 1 else make_task(name)  # a task keeps per-layout state
+            task = task if attempt == 1 else make_task(name, **options)  # a task keeps per-layout state
             names = task.build(self.client_id, rng, distribution)
             self.task, self.task_name = task, name
             self.step(round(self.config.settle_time_s * self.config.physics_hz))

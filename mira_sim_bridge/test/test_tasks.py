@@ -10,7 +10,8 @@ import os
 import numpy as np
 import pytest
 
-from mira_sim_bridge.cell import SimCell
+from mira_common.frames import invert_transform, make_transform, rotation_about_axis, translation
+from mira_sim_bridge.cell import SimCell, SimCellConfig
 from mira_sim_bridge.pose_distribution import DISTRIBUTIONS, sample_tilt
 from mira_sim_bridge.scripted_execution import (
     ExecutionConfig,
@@ -154,3 +155,32 @@ def test_a_blocked_place_stops_with_the_part_held(cell, seed4_oracle):
     assert blocked.picked and not blocked.success, blocked
     assert blocked.execution.message.startswith("place: target not reached"), blocked.execution.message
     assert "part still held" in blocked.execution.message
+
+
+def twisted_about_goal(T_base_tip_place: np.ndarray, T_base_goal: np.ndarray, angle_rad: float) -> np.ndarray:
+    """The place tip pose turned about the goal's z axis through the tip point."""
+    about_tip = translation(T_base_tip_place[:3, 3])
+    R = rotation_about_axis(T_base_goal[:3, 2], angle_rad)
+    return about_tip @ make_transform(R, np.zeros(3)) @ invert_transform(about_tip) @ T_base_tip_place
+
+
+def test_slot_clearance_option_widens_the_slot_and_forgives_more_twist(cell):
+    """The task's 3 mm slot does not take the L turned 8 deg from the oracle's place; a 9 mm one
+    (about Ravens' fixture, bench/place_tolerance.py) does. Same seed, same layout."""
+    with pytest.raises(ValueError, match="slot_clearance_m"):
+        make_task("block-insertion", slot_clearance_m=0.0)
+    loose = SimCell(SimCellConfig(task_options={"block-insertion": {"slot_clearance_m": 0.009}}))
+    try:
+        outcomes, blocks = {}, {}
+        for name, sim in (("tight", cell), ("loose", loose)):
+            sim.reset_task("block-insertion", 4, "in-distribution")
+            blocks[name] = sim.object_poses()["block"]
+            executor = WaypointExecutor(sim, config=ExecutionConfig(stop_when_blocked=True))
+            poses = sim.verified_oracle(executor).poses
+            T_twisted = twisted_about_goal(poses.T_base_tip_place, sim.task.T_base_goal, np.radians(8.0))
+            outcomes[name] = run_pick_and_place(sim, poses.T_base_tip_pick, T_twisted, executor)
+        assert np.allclose(blocks["tight"], blocks["loose"])  # the seed names the same layout
+        assert not outcomes["tight"].success, outcomes["tight"]
+        assert outcomes["loose"].success, outcomes["loose"]
+    finally:
+        loose.close()

@@ -14,10 +14,12 @@ TASKS: dict[str, type[Task]] = {
 }
 
 
-def make_task(name: str) -> Task:
+def make_task(name: str, **options) -> Task:
+    """A fresh task of family ``name``; ``options`` go to its constructor (e.g. block-insertion's
+    ``slot_clearance_m``)."""
     if name not in TASKS:
         raise ValueError(f"unknown task {name!r}; valid tasks: {', '.join(sorted(TASKS))}")
-    return TASKS[name]()
+    return TASKS[name](**options)
 
 
 __all__ = ["TASKS", "OraclePoses", "SceneObject", "Task", "TaskEvaluation", "make_task"]

@@ -22,7 +22,7 @@ ARM_LENGTH_M = 0.06
 ARM_WIDTH_M = 0.03  # wide enough for a 12 mm-radius cup on the corner square
 BLOCK_HEIGHT_M = 0.03
 BLOCK_MASS_KG = 0.1
-SLOT_CLEARANCE_M = 0.003
+SLOT_CLEARANCE_M = 0.003  # per side; Ravens' fixture (the paper's benchmark) leaves about 9 mm
 SLOT_WALL_HEIGHT_M = 0.018
 SLOT_WALL_THICKNESS_M = 0.01
 
@@ -39,10 +39,10 @@ GRASP_POINT_BLOCK = np.array([ARM_WIDTH_M / 2, ARM_WIDTH_M / 2, BLOCK_HEIGHT_M])
 _BBOX_CENTER_BLOCK = np.array([ARM_LENGTH_M / 2, ARM_LENGTH_M / 2, BLOCK_HEIGHT_M / 2]) + _CORNER_TO_COM
 
 
-def slot_fixture_parts() -> list[BoxPart]:
+def slot_fixture_parts(clearance_m: float = SLOT_CLEARANCE_M) -> list[BoxPart]:
     """Fixture frame: origin at the slot floor's centre, z up out of the slot. The cavity is the
-    block's L grown by the clearance; the L's missing square is filled."""
-    h, c, t = ARM_LENGTH_M / 2, SLOT_CLEARANCE_M, SLOT_WALL_THICKNESS_M
+    block's L grown by the clearance (per side); the L's missing square is filled."""
+    h, c, t = ARM_LENGTH_M / 2, clearance_m, SLOT_WALL_THICKNESS_M
     hw, floor = SLOT_WALL_HEIGHT_M, 0.008
     outer = h + c + t
     return [
@@ -142,8 +142,11 @@ def place_on_stand(
 class BlockInsertion(Task):
     name = "block-insertion"
 
-    def __init__(self) -> None:
+    def __init__(self, slot_clearance_m: float = SLOT_CLEARANCE_M) -> None:
         super().__init__()
+        if not 0.0 < slot_clearance_m < ARM_WIDTH_M:
+            raise ValueError(f"slot_clearance_m must be in (0, {ARM_WIDTH_M}), got {slot_clearance_m}")
+        self.slot_clearance_m = slot_clearance_m
         self.T_base_goal: np.ndarray | None = None
 
     def build(self, client_id: int, rng: np.random.Generator, distribution: str) -> list[str]:
@@ -162,7 +165,7 @@ class BlockInsertion(Task):
         self.add_object("block", block, movable=True)
 
         _, T_fixture, fixture_bodies = create_raised_fixed_part(
-            client_id, slot_fixture_parts(), R_fixture, fixture_xy, COLOURS["fixture"]
+            client_id, slot_fixture_parts(self.slot_clearance_m), R_fixture, fixture_xy, COLOURS["fixture"]
         )
         for i, body in enumerate(fixture_bodies):
             self.add_object("fixture" if i == 0 else "fixture_post", body, movable=False)

@@ -88,3 +88,4 @@ policy_node:
     render_timeout_s: 600.0      # for /mira/render_views of the whole grid
     cache_size: 2                # rendered grids kept (per scene id and k) for /mira/query_place
     confidence_floor: 0.0        # refuse when the chosen action's softmax probability is below this
+    refine_place: true           # place between the 36 rotation bins and the pixels (parabola through the peak's neighbours)

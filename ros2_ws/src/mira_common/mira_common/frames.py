@@ -107,6 +107,14 @@ def rotation_angle(R: np.ndarray) -> float:
     return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
 
 
+def tilt_and_twist(R: np.ndarray) -> tuple[float, float]:
+    """Swing-twist split of a rotation about its frame's z axis, in radians: the tilt (the angle
+    its z axis is turned away from z, in [0, pi]) and the twist about z (in (-pi, pi]), so that a
+    part's error can be told apart into what a slot's floor levels and what only its walls turn."""
+    tilt = float(np.arccos(np.clip(R[2, 2], -1.0, 1.0)))
+    return tilt, float(np.arctan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1]))
+
+
 def pose_error(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
     """(position error in metres, rotation error in radians) between two poses."""
     return float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3])), rotation_angle(T_a[:3, :3].T @ T_b[:3, :3])

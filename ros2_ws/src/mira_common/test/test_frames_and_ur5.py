@@ -22,6 +22,18 @@ def test_quaternion_and_rpy_round_trip():
     np.testing.assert_allclose(F.invert_transform(T) @ T, np.eye(4), atol=1e-12)
 
 
+def test_tilt_and_twist_split_a_swing_after_a_turn_about_z():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        tilt, twist = rng.uniform(0.0, 1.4), rng.uniform(-3.1, 3.1)
+        heading = rng.uniform(-np.pi, np.pi)
+        swing = F.rotation_about_axis([np.cos(heading), np.sin(heading), 0.0], tilt)
+        assert F.tilt_and_twist(swing @ F.rotation_z(twist)) == pytest.approx((tilt, twist), abs=1e-9)
+    # a pure turn about z has no tilt; a pure swing no twist
+    assert F.tilt_and_twist(F.rotation_z(0.3)) == pytest.approx((0.0, 0.3))
+    assert F.tilt_and_twist(F.rotation_x(-0.4)) == pytest.approx((0.4, 0.0))
+
+
 def test_look_at_points_the_optical_axis_at_the_target():
     eye, target = np.array([0.7, 0.1, 0.4]), np.array([0.5, 0.0, 0.0])
     R = F.look_at_rotation(eye, target)
