@@ -77,7 +77,10 @@ class PolicyNode(Node):
         self.create_service(QueryPick, "/mira/query_pick", self.on_query_pick, callback_group=queries)
         self.create_service(QueryPlace, "/mira/query_place", self.on_query_place, callback_group=queries)
         model = f"model step {self.policy.step} from {self.checkpoint}" if self.policy else "NO MODEL"
-        self.get_logger().info(f"policy node ready: {model}, grid {self.grid_k}x{self.grid_k} {self.projection}")
+        refined = ", place refined between rotation bins and pixels" if self.refine_place else ""
+        self.get_logger().info(
+            f"policy node ready: {model}, grid {self.grid_k}x{self.grid_k} {self.projection}{refined}"
+        )
 
     def _torch_device(self) -> str:
         import torch
