@@ -27,6 +27,17 @@ def machine() -> dict:
     }
 
 
+def sim_cell_config(slot_clearance_mm: float | None = None):
+    """The sim cell's config, with block-insertion's slot rebuilt at ``slot_clearance_mm`` per side
+    when given (``--slot-clearance-mm`` of the benches; the task's own 3 mm otherwise)."""
+    from mira_sim_bridge.cell import SimCellConfig  # pybullet only for the benches that simulate
+
+    config = SimCellConfig()
+    if slot_clearance_mm is not None:
+        config.task_options["block-insertion"] = {"slot_clearance_m": slot_clearance_mm * 1e-3}
+    return config
+
+
 def private_dds_domain() -> None:
     """Keep DDS on this machine, on a domain of this run's own (before rclpy is imported)."""
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

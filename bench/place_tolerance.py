@@ -30,9 +30,9 @@ import sys
 import time
 
 import numpy as np
-from bench_common import machine
+from bench_common import machine, sim_cell_config
 
-from mira_common.frames import invert_transform, make_transform, rotation_about_axis, translation
+from mira_common.frames import carried_pose, rotated_about_point, rotation_about_axis, translation
 from mira_policy.seeds import validation_seed
 
 PERTURBATIONS: dict[str, tuple[float, ...]] = {
@@ -63,8 +63,7 @@ def perturbed_place(
         R = rotation_about_axis(R_goal[:, 2], math.radians(magnitude) * rng.choice([-1.0, 1.0]))
     else:
         raise ValueError(f"unknown perturbation {kind!r}")
-    about_tip = translation(T_base_tip_place[:3, 3])
-    return about_tip @ make_transform(R, np.zeros(3)) @ invert_transform(about_tip) @ T_base_tip_place
+    return rotated_about_point(T_base_tip_place, R, T_base_tip_place[:3, 3])
 
 
 def main() -> int:
@@ -80,13 +79,12 @@ def main() -> int:
     )
     args = parser.parse_args()
 
-    from mira_sim_bridge.cell import SimCell, SimCellConfig
+    from mira_sim_bridge.cell import SimCell
     from mira_sim_bridge.scripted_execution import ExecutionConfig, WaypointExecutor, run_pick_and_place
 
-    cell_config = SimCellConfig()
-    if args.slot_clearance_mm is not None:
-        cell_config.task_options["block-insertion"] = {"slot_clearance_m": args.slot_clearance_mm * 1e-3}
-    executor = WaypointExecutor(SimCell(cell_config), config=ExecutionConfig(stop_when_blocked=True))
+    executor = WaypointExecutor(
+        SimCell(sim_cell_config(args.slot_clearance_mm)), config=ExecutionConfig(stop_when_blocked=True)
+    )
     cell = executor.cell
     seeds = [validation_seed(i) for i in range(args.layouts)]
     seated: dict[tuple[str, float], list[bool]] = {}
@@ -96,16 +94,15 @@ def main() -> int:
         oracle = cell.verified_oracle(executor)
         T_pick, T_place = oracle.poses.T_base_tip_pick, oracle.poses.T_base_tip_place
         T_part = cell.object_poses()[oracle.poses.object_name]
-        T_goal = T_place @ invert_transform(T_pick) @ T_part
+        T_goal = carried_pose(T_pick, T_place, T_part)
         for kind, magnitudes in PERTURBATIONS.items():
             for magnitude in magnitudes:
                 rng = np.random.default_rng([seed, len(kind), int(magnitude * 10) % 1000])
                 T_try = perturbed_place(T_place, T_goal, kind, magnitude, rng)
                 run = cell.trial(lambda T_pick=T_pick, T_try=T_try: run_pick_and_place(cell, T_pick, T_try, executor))
                 seated.setdefault((kind, magnitude), []).append(run.success)
-                message = run.evaluation.message if run.execution.success else run.execution.message
                 print(
-                    f"seed {seed} {kind} {magnitude:g}: {'seated' if run.success else 'missed'} ({message})",
+                    f"seed {seed} {kind} {magnitude:g}: {'seated' if run.success else 'missed'} ({run.message})",
                     flush=True,
                 )
     wall_s = time.monotonic() - start

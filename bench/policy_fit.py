@@ -43,9 +43,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from bench_common import machine
+from bench_common import machine, sim_cell_config
 
-from mira_common.frames import invert_transform, rotation_angle, tilt_and_twist
+from mira_common.frames import carried_pose, rotation_angle, tilt_and_twist
 from mira_policy.agent import PickChoice
 from mira_policy.checkpoints import load_agent, read_run_info, shipped_checkpoint
 from mira_policy.episodes import EpisodeDirectory, StoredEpisode, load_episode
@@ -81,11 +81,12 @@ def place_for_demonstrated_pick(agent, ep, x: torch.Tensor, order: list[int]) ->
     return out
 
 
-def goal_pose(cell) -> tuple[str, np.ndarray]:
-    """The part the oracle moves and where its answers would put it (the goal), in the base frame."""
+def goal_pose(cell) -> tuple[str, np.ndarray, np.ndarray]:
+    """The part the oracle moves, its pose now and where the oracle's answers would put it (the
+    goal), in the base frame."""
     oracle = cell.oracle()
     T_base_part = cell.object_poses()[oracle.object_name]
-    return oracle.object_name, oracle.T_base_tip_place @ invert_transform(oracle.T_base_tip_pick) @ T_base_part
+    return oracle.object_name, T_base_part, carried_pose(oracle.T_base_tip_pick, oracle.T_base_tip_place, T_base_part)
 
 
 def offset_from_goal(T_goal: np.ndarray, T_part: np.ndarray, prefix: str) -> dict[str, float]:
@@ -104,12 +105,12 @@ def offset_from_goal(T_goal: np.ndarray, T_part: np.ndarray, prefix: str) -> dic
     }
 
 
-def rigid_transfer_error(cell, T_base_pick: np.ndarray, T_base_place: np.ndarray) -> dict[str, float]:
+def rigid_transfer_error(
+    T_goal: np.ndarray, T_base_part: np.ndarray, T_base_pick: np.ndarray, T_base_place: np.ndarray
+) -> dict[str, float]:
     """Where the answers would put the part if it were held exactly at the pick pose, against the
     goal. Separates the answers' geometry from what the physics (descent, release, settling) adds."""
-    name, T_goal = goal_pose(cell)
-    T_pred = T_base_place @ invert_transform(T_base_pick) @ cell.object_poses()[name]
-    return offset_from_goal(T_goal, T_pred, "transfer")
+    return offset_from_goal(T_goal, carried_pose(T_base_pick, T_base_place, T_base_part), "transfer")
 
 
 def replay(policy: Policy, ep: StoredEpisode, grid: list[int], x_grid: torch.Tensor, executor) -> dict:
@@ -122,8 +123,8 @@ def replay(policy: Policy, ep: StoredEpisode, grid: list[int], x_grid: torch.Ten
     pick = policy.pick(prepared)
     place = policy.place(prepared, pick.view_index, pick.u, pick.v)
     executor.cell.reset_task(ep.task, ep.seed, ep.distribution)
-    name, T_goal = goal_pose(executor.cell)
-    transfer = rigid_transfer_error(executor.cell, pick.T_base_tip, place.T_base_tip)
+    name, T_part, T_goal = goal_pose(executor.cell)
+    transfer = rigid_transfer_error(T_goal, T_part, pick.T_base_tip, place.T_base_tip)
     run = run_pick_and_place(executor.cell, pick.T_base_tip, place.T_base_tip, executor)
     final = offset_from_goal(T_goal, executor.cell.object_poses()[name], "final")
     return {
@@ -131,7 +132,7 @@ def replay(policy: Policy, ep: StoredEpisode, grid: list[int], x_grid: torch.Ten
         **final,
         "replay_picked": run.picked,
         "replay_success": run.success,
-        "replay_message": run.evaluation.message if run.execution.success else run.execution.message,
+        "replay_message": run.message,
     }
 
 
@@ -193,16 +194,14 @@ def measure(
     agent.eval()
     policy, executor = None, None
     if replay_episodes:
-        from mira_sim_bridge.cell import SimCell, SimCellConfig  # pybullet only when replaying
+        from mira_sim_bridge.cell import SimCell  # pybullet only when replaying
         from mira_sim_bridge.scripted_execution import ExecutionConfig, WaypointExecutor
-
-        cell_config = SimCellConfig()
-        if slot_clearance_mm is not None:  # block-insertion's slot rebuilt wider or narrower than rendered
-            cell_config.task_options["block-insertion"] = {"slot_clearance_m": slot_clearance_mm * 1e-3}
 
         policy = Policy(agent, step, str(checkpoint), info.get("surface_offsets_m"), refine_place)
         # stopping where the graph's executor stops: a blocked place leaves the part held
-        executor = WaypointExecutor(SimCell(cell_config), config=ExecutionConfig(stop_when_blocked=True))
+        executor = WaypointExecutor(
+            SimCell(sim_cell_config(slot_clearance_mm)), config=ExecutionConfig(stop_when_blocked=True)
+        )
     rows = []
     print("| seed | grid views | pick axis deg | pick mm | nearest view: pick mm | place axis deg | place mm | place yaw deg "
           "| demonstrated pick: place axis deg / px / yaw deg | in the nearest view: px / yaw deg | replay |")  # fmt: skip

@@ -196,6 +196,11 @@ class ScriptedEpisode:
     def success(self) -> bool:
         return bool(self.execution.success and self.evaluation.success)
 
+    @property
+    def message(self) -> str:
+        """Why the run stopped where execution failed, else the task's verdict."""
+        return self.evaluation.message if self.execution.success else self.execution.message
+
 
 @dataclass(frozen=True)
 class VerifiedOracle:

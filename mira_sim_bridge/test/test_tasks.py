@@ -10,7 +10,7 @@ import os
 import numpy as np
 import pytest
 
-from mira_common.frames import invert_transform, make_transform, rotation_about_axis, translation
+from mira_common.frames import rotated_about_point, rotation_about_axis
 from mira_sim_bridge.cell import SimCell, SimCellConfig
 from mira_sim_bridge.pose_distribution import DISTRIBUTIONS, sample_tilt
 from mira_sim_bridge.scripted_execution import (
@@ -159,9 +159,8 @@ def test_a_blocked_place_stops_with_the_part_held(cell, seed4_oracle):
 
 def twisted_about_goal(T_base_tip_place: np.ndarray, T_base_goal: np.ndarray, angle_rad: float) -> np.ndarray:
     """The place tip pose turned about the goal's z axis through the tip point."""
-    about_tip = translation(T_base_tip_place[:3, 3])
     R = rotation_about_axis(T_base_goal[:3, 2], angle_rad)
-    return about_tip @ make_transform(R, np.zeros(3)) @ invert_transform(about_tip) @ T_base_tip_place
+    return rotated_about_point(T_base_tip_place, R, T_base_tip_place[:3, 3])
 
 
 def test_slot_clearance_option_widens_the_slot_and_forgives_more_twist(cell):

@@ -115,6 +115,17 @@ def tilt_and_twist(R: np.ndarray) -> tuple[float, float]:
     return tilt, float(np.arctan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1]))
 
 
+def carried_pose(T_base_tip_pick: np.ndarray, T_base_tip_place: np.ndarray, T_base_part: np.ndarray) -> np.ndarray:
+    """Where a part at ``T_base_part``, held rigidly by a tip at the pick pose, ends with the tip at the place pose."""
+    return T_base_tip_place @ invert_transform(T_base_tip_pick) @ T_base_part
+
+
+def rotated_about_point(T: np.ndarray, R: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """``T`` turned by the base-frame rotation ``R`` about the base-frame ``point``."""
+    about = translation(point)
+    return about @ make_transform(R, np.zeros(3)) @ invert_transform(about) @ T
+
+
 def pose_error(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
     """(position error in metres, rotation error in radians) between two poses."""
     return float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3])), rotation_angle(T_a[:3, :3].T @ T_b[:3, :3])

@@ -34,6 +34,19 @@ def test_tilt_and_twist_split_a_swing_after_a_turn_about_z():
     assert F.tilt_and_twist(F.rotation_x(-0.4)) == pytest.approx((0.4, 0.0))
 
 
+def test_carried_pose_and_turn_about_a_point():
+    T_part = F.make_transform(F.rotation_from_rpy(0.2, -0.1, 0.7), [0.5, 0.1, 0.05])
+    T_pick = F.make_transform(F.rotation_from_rpy(3.0, 0.1, 0.2), [0.51, 0.12, 0.08])
+    assert np.allclose(F.carried_pose(T_pick, T_pick, T_part), T_part)  # not moved, not moving
+    T_place = F.make_transform(F.rotation_z(0.5), [0.1, 0.0, 0.2]) @ T_pick
+    carried = F.carried_pose(T_pick, T_place, T_part)
+    # the part keeps its pose relative to the tip
+    assert np.allclose(F.invert_transform(T_place) @ carried, F.invert_transform(T_pick) @ T_part)
+    R, point = F.rotation_x(0.3), T_pick[:3, 3]
+    turned = F.rotated_about_point(T_pick, R, point)
+    assert np.allclose(turned[:3, 3], point) and np.allclose(turned[:3, :3], R @ T_pick[:3, :3])
+
+
 def test_look_at_points_the_optical_axis_at_the_target():
     eye, target = np.array([0.7, 0.1, 0.4]), np.array([0.5, 0.0, 0.0])
     R = F.look_at_rotation(eye, target)
