@@ -27,9 +27,16 @@ def machine() -> dict:
     }
 
 
+def default_slot_clearance_mm() -> float:
+    """block-insertion's slot clearance per side, the task's default (as Ravens' fixture)."""
+    from mira_sim_bridge.tasks.block_insertion import SLOT_CLEARANCE_M
+
+    return round(SLOT_CLEARANCE_M * 1e3, 3)
+
+
 def sim_cell_config(slot_clearance_mm: float | None = None):
     """The sim cell's config, with block-insertion's slot rebuilt at ``slot_clearance_mm`` per side
-    when given (``--slot-clearance-mm`` of the benches; the task's own 3 mm otherwise)."""
+    when given (``--slot-clearance-mm`` of the benches; the task's default otherwise)."""
     from mira_sim_bridge.cell import SimCellConfig  # pybullet only for the benches that simulate
 
     config = SimCellConfig()

@@ -27,7 +27,7 @@ import sys
 import time
 from pathlib import Path
 
-from bench_common import machine, private_dds_domain
+from bench_common import default_slot_clearance_mm, machine, private_dds_domain
 
 private_dds_domain()
 
@@ -45,6 +45,7 @@ from mira_common.frames import pose_error  # noqa: E402
 from mira_common.node_runner import BackgroundSpinner  # noqa: E402
 from mira_common.ros_conversions import transform_from_msg  # noqa: E402
 from mira_common.service_call import ServiceError, call_service, create_client  # noqa: E402
+from mira_common.sim_scene import sim_bridge_parameters_client, slot_clearance_mm  # noqa: E402
 from mira_common.suction_primitive import SuctionPrimitiveConfig, plan_suction_primitive  # noqa: E402
 from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner  # noqa: E402
 from mira_interfaces.action import Capture, FitScene  # noqa: E402
@@ -57,6 +58,9 @@ from mira_policy.checkpoints import (  # noqa: E402
     write_json_atomic,
 )
 from mira_policy.seeds import split_seed  # noqa: E402
+
+# Every record before the slot's clearance was recorded was made with the 3 mm slot.
+UNRECORDED_SLOT_CLEARANCE_MM = 3.0
 
 
 class Evaluator(Node):
@@ -71,6 +75,7 @@ class Evaluator(Node):
         self.evaluate = c(EvaluateTask, "/mira_sim/evaluate")
         self.query_pick = c(QueryPick, "/mira/query_pick")
         self.query_place = c(QueryPlace, "/mira/query_place")
+        self.bridge_parameters = sim_bridge_parameters_client(self)
 
     def episode(self, task: str, distribution: str, seed: int, budget: FitBudget, grid_k: int) -> dict:
         record: dict = {"task": task, "distribution": distribution, "seed": seed, "success": False}
@@ -148,16 +153,18 @@ def file_digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
 
 
-def read_results(path: Path, checkpoint: str, digest: str) -> dict[int, dict]:
+def read_results(path: Path, checkpoint: str, digest: str, slot_mm: float | None) -> dict[int, dict]:
     """Episodes already recorded for this checkpoint file (same path and same contents: a retrained
-    checkpoint written over the old one starts a new evaluation)."""
+    checkpoint written over the old one starts a new evaluation) in a slot of this clearance."""
     if not path.is_file():
         return {}
     out = {}
     for line in path.read_text().splitlines():
         if line.strip():
             r = json.loads(line)
-            if r.get("checkpoint") == checkpoint and r.get("checkpoint_sha256") == digest:
+            unrecorded = UNRECORDED_SLOT_CLEARANCE_MM if r.get("task") == "block-insertion" else None
+            same_slot = r.get("slot_clearance_mm", unrecorded) == slot_mm
+            if r.get("checkpoint") == checkpoint and r.get("checkpoint_sha256") == digest and same_slot:
                 out[int(r["seed"])] = r
     return out
 
@@ -191,6 +198,13 @@ def main() -> int:
     parser.add_argument("--results", type=Path, default=None, help="JSON lines file (default under data/results/)")
     add_fit_budget_arguments(parser, "scores then do not depend on the machine's speed")
     parser.add_argument("--grid-k", type=int, default=0, help="view grid k x k (0: the policy node's default, 11)")
+    parser.add_argument(
+        "--slot-clearance-mm",
+        type=float,
+        default=default_slot_clearance_mm(),
+        help="block-insertion's slot, per side (default: the task's, as Ravens' fixture; 3: the tighter slot "
+        "of the scores before 2026-12-19)",
+    )
     parser.add_argument("--use-running-graph", action="store_true", help="do not start the nodes")
     args = parser.parse_args()
     budget = fit_budget_from_arguments(parser, args)
@@ -206,14 +220,22 @@ def main() -> int:
     # per iteration budget (resuming must not mix fixed-iteration fits with time-budgeted ones).
     budget_tag = f"-fit{budget.iterations}it" if budget.iterations else ""
     split_tag = "" if args.split == "test" else f"-{args.split}"
+    slot_mm = args.slot_clearance_mm if args.task == "block-insertion" else None
+    # a slot other than the task's default is a scene variant, scored apart
+    variant = "" if slot_mm in (None, default_slot_clearance_mm()) else f"-slot{slot_mm:g}mm"
     results_path = args.results or (
-        data_root() / "results" / f"evaluate-{args.distribution}-{checkpoint.parent.name}{budget_tag}{split_tag}.jsonl"
+        data_root()
+        / "results"
+        / f"evaluate-{args.distribution}-{checkpoint.parent.name}{budget_tag}{split_tag}{variant}.jsonl"
     )
     seeds = [split_seed(args.split, args.seed_offset + i) for i in range(args.episodes)]
-    done = read_results(results_path, str(checkpoint), digest)
+    done = read_results(results_path, str(checkpoint), digest, slot_mm)
 
     # the executor node is not needed: this script runs the suction primitive itself
-    specs = stack_with("sim-full", {"policy_node": {"checkpoint": str(checkpoint)}}, without=("executor_node",))
+    overrides: dict[str, dict[str, object]] = {"policy_node": {"checkpoint": str(checkpoint)}}
+    if slot_mm is not None:
+        overrides["sim_bridge"] = {"block_insertion.slot_clearance_m": slot_mm * 1e-3}
+    specs = stack_with("sim-full", overrides, without=("executor_node",))
     nodes_log = results_path.with_suffix(".nodes.log")
 
     def start_group() -> ProcessGroup | None:
@@ -235,6 +257,11 @@ def main() -> int:
     node = Evaluator()
     spinner = BackgroundSpinner.for_node(node, num_threads=4)
     try:
+        if slot_mm is not None and any(s not in done for s in seeds):
+            running_mm = slot_clearance_mm(node.bridge_parameters)  # the slot the episodes are scored in
+            if abs(running_mm - slot_mm) > 1e-6:
+                print(f"evaluate: the running sim_bridge's slot is {running_mm:g} mm, not {slot_mm:g}", file=sys.stderr)
+                return 1
         for i, seed in enumerate(seeds):
             if seed in done:
                 continue
@@ -248,6 +275,7 @@ def main() -> int:
                 checkpoint=str(checkpoint),
                 checkpoint_sha256=digest,
                 demos=args.demos,
+                slot_clearance_mm=slot_mm,
                 wall_s=round(time.monotonic() - t0, 1),
             )
             dead = group.failed() if group is not None else []
@@ -303,13 +331,14 @@ def main() -> int:
         "fit_seconds": args.fit_seconds,
         "fit_iterations": args.fit_iterations,
         "grid_k": args.grid_k,
+        "slot_clearance_mm": slot_mm,
         "mean_wall_s": round(float(np.mean([r.get("wall_s", 0) for r in rows])), 1) if rows else None,
         "machine": machine(),
     }
     # The score is recorded next to the checkpoint it belongs to (with run.json: command and seed).
     scored = results_path.with_suffix(".summary.json")  # the scores next to a checkpoint are test scores
     if args.split == "test":
-        scored = evaluation_summary_path(checkpoint, args.task, args.distribution, digest, len(rows), scored)
+        scored = evaluation_summary_path(checkpoint, args.task, args.distribution, digest, len(rows), scored, variant)
         if scored.parent != checkpoint.parent:
             print(
                 f"evaluate: {checkpoint.parent} records more episodes of these weights; "

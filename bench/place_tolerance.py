@@ -30,7 +30,7 @@ import sys
 import time
 
 import numpy as np
-from bench_common import machine, sim_cell_config
+from bench_common import default_slot_clearance_mm, machine, sim_cell_config
 
 from mira_common.frames import carried_pose, rotated_about_point, rotation_about_axis, translation
 from mira_policy.seeds import validation_seed
@@ -75,7 +75,8 @@ def main() -> int:
         "--slot-clearance-mm",
         type=float,
         default=None,
-        help="block-insertion's slot clearance per side (default: the task's, 3 mm; Ravens' fixture: about 9)",
+        help="block-insertion's slot clearance per side (default: the task's, 9 mm as Ravens' fixture; "
+        "3: the slot before 2026-12-19)",
     )
     args = parser.parse_args()
 
@@ -126,7 +127,9 @@ def main() -> int:
         "bench": "place_tolerance",
         "task": args.task,
         "distribution": args.distribution,
-        "slot_clearance_mm": args.slot_clearance_mm,
+        "slot_clearance_mm": args.slot_clearance_mm
+        if args.slot_clearance_mm is not None
+        else default_slot_clearance_mm(),
         "layouts": len(seeds),
         "seeds": seeds,
         "seated": {f"{kind}_{magnitude:g}": sum(r) for (kind, magnitude), r in seated.items()},

@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from bench_common import machine, sim_cell_config
+from bench_common import default_slot_clearance_mm, machine, sim_cell_config
 
 from mira_common.frames import carried_pose, rotation_angle, tilt_and_twist
 from mira_policy.agent import PickChoice
@@ -253,7 +253,7 @@ def measure(
         "step": step,
         "place_rotations": agent.config.transport.n_rotations,
         "refine_place": refine_place,
-        "slot_clearance_mm": slot_clearance_mm,
+        "slot_clearance_mm": slot_clearance_mm if slot_clearance_mm is not None else default_slot_clearance_mm(),
         "episodes": len(rows),
         "splits": sorted({seed_split(r["seed"]) for r in rows}),  # train: its own demonstrations
         **{f"median_{k}": finite_median([r[k] for r in rows]) for k in ROW_KEYS},
@@ -305,8 +305,8 @@ def main() -> int:
         "--slot-clearance-mm",
         type=float,
         default=None,
-        help="replay block-insertion with this slot clearance per side (default: the task's 3 mm; "
-        "the renders keep theirs): how the answers would fare in a looser fixture such as Ravens'",
+        help="replay block-insertion with this slot clearance per side (default: the task's, 9 mm as Ravens' "
+        "fixture; 3: the tighter slot of the scores before 2026-12-19; the renders keep theirs)",
     )
     args = parser.parse_args()
     torch.set_num_threads(min(2, torch.get_num_threads()))

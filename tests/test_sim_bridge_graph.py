@@ -26,8 +26,10 @@ from mira_common.ros_conversions import (
     transform_from_msg,
     ur5_positions_from_msg,
 )
+from mira_common.sim_scene import sim_bridge_parameters_client, slot_clearance_mm
 from mira_common.ur5 import HOME_JOINT_POSITIONS, UR5_JOINT_NAMES, UR5Model
 from mira_interfaces.srv import EvaluateTask, GetCameraPose, GetOraclePoses, ResetTask
+from mira_sim_bridge.tasks.block_insertion import SLOT_CLEARANCE_M
 from mira_sim_bridge.tasks.calibration_markers import MARKERS_BASE_M
 
 pytestmark = pytest.mark.graph
@@ -255,3 +257,8 @@ def test_invalid_requests_are_refused_and_the_bridge_keeps_running(client_node, 
     assert arm.wait_for_joint_state(1.0, newer_than_s=time.monotonic()) is not None
     events.close()
     client_node.destroy_publisher(pub)
+
+
+def test_the_slot_clearance_is_a_parameter_an_evaluation_can_read(client_node, sim_bridge):
+    """bench/evaluate.py and collect_demos record the running bridge's slot (cell.yaml's, the task's default)."""
+    assert slot_clearance_mm(sim_bridge_parameters_client(client_node)) == pytest.approx(SLOT_CLEARANCE_M * 1e3)

@@ -81,12 +81,20 @@ def write_json_atomic(path: Path | str, record: dict) -> Path:
 
 
 def evaluation_summary_path(
-    checkpoint_path: Path | str, task: str, distribution: str, sha256: str, episodes: int, fallback: Path | str
+    checkpoint_path: Path | str,
+    task: str,
+    distribution: str,
+    sha256: str,
+    episodes: int,
+    fallback: Path | str,
+    variant: str = "",
 ) -> Path:
-    """Where an evaluation's summary goes: beside the checkpoint (``evaluation-<task>-<distribution>.json``,
-    the score recorded with it), unless the one there scores these same weights on more episodes
-    (a shorter run must not replace it): then ``fallback``. A summary of other weights is stale."""
-    recorded_path = Path(checkpoint_path).parent / f"evaluation-{task}-{distribution}.json"
+    """Where an evaluation's summary goes: beside the checkpoint
+    (``evaluation-<task>-<distribution><variant>.json``, the score recorded with it; ``variant`` names
+    a scene other than the task's default, e.g. ``-slot3mm``), unless the one there scores these same
+    weights on more episodes (a shorter run must not replace it): then ``fallback``. A summary of
+    other weights is stale."""
+    recorded_path = Path(checkpoint_path).parent / f"evaluation-{task}-{distribution}{variant}.json"
     previous = json.loads(recorded_path.read_text()) if recorded_path.is_file() else {}
     recorded = previous.get("episodes", 0) if previous.get("checkpoint_sha256") == sha256 else 0
     return Path(fallback) if episodes < recorded else recorded_path

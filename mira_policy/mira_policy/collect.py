@@ -28,6 +28,7 @@ from mira_common.fit_budget import FitBudget, add_fit_budget_arguments, fit_budg
 from mira_common.node_runner import node_in_background
 from mira_common.ros_conversions import capture_set_from_msg, transform_from_msg
 from mira_common.service_call import ServiceError, call_service, create_client
+from mira_common.sim_scene import sim_bridge_parameters_client, slot_clearance_mm
 from mira_common.views import view_grid
 from mira_interfaces.action import Capture, FitScene
 from mira_interfaces.srv import GetOraclePoses, RenderViews, ResetTask
@@ -59,6 +60,7 @@ class DemoCollector(Node):
         self.reset_client = create_client(self, ResetTask, "/mira_sim/reset_task")
         self.oracle_client = create_client(self, GetOraclePoses, "/mira_sim/oracle")
         self.render_client = create_client(self, RenderViews, "/mira/render_views")
+        self.bridge_parameters = sim_bridge_parameters_client(self)
 
     def collect(
         self,
@@ -117,6 +119,8 @@ class DemoCollector(Node):
             },
             "times_s": {k: round(v, 2) for k, v in times.items()},
         }
+        if task == "block-insertion":  # the slot is part of the scene: datasets of two slots must not mix
+            info["slot_clearance_mm"] = slot_clearance_mm(self.bridge_parameters)
         return StoredEpisode(
             task=task,
             distribution=distribution,

@@ -19,3 +19,6 @@ def test_an_evaluation_summary_replaces_only_a_shorter_or_stale_record(tmp_path)
     assert evaluation_summary_path(*args, "bbbb", 10, fallback) == beside  # the record is of other weights
     other = evaluation_summary_path(ckpt, "block-insertion", "out-of-distribution", "aaaa", 10, fallback)
     assert other == ckpt.parent / "evaluation-block-insertion-out-of-distribution.json"
+    # A scene variant (the tighter slot) is recorded apart: its 50 episodes do not hide the default's.
+    tight = evaluation_summary_path(*args, "aaaa", 10, fallback, variant="-slot3mm")
+    assert tight == ckpt.parent / "evaluation-block-insertion-in-distribution-slot3mm.json"

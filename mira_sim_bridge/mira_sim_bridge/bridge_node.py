@@ -39,6 +39,7 @@ from mira_common.ros_conversions import (
 from mira_common.ur5 import UR5_JOINT_NAMES, UR5Model
 from mira_interfaces.srv import EvaluateTask, GetCameraPose, GetOraclePoses, ResetTask
 from mira_sim_bridge.cell import SimCell, SimCellConfig
+from mira_sim_bridge.tasks.block_insertion import SLOT_CLEARANCE_M
 from mira_sim_bridge.trajectory import JointLimits, TrajectoryRejected, hold_plan, plan_trajectory
 
 CAMERA_FRAME = "wrist_camera_optical"
@@ -67,13 +68,19 @@ class SimBridge(Node):
         initial_task = p("task.name", "").value
         initial_seed = p("task.seed", 0).value
         initial_distribution = p("task.distribution", "in-distribution").value
+        slot_clearance_m = p("block_insertion.slot_clearance_m", SLOT_CLEARANCE_M).value
         if self.physics_hz <= 0 or self.speed <= 0 or self.joint_state_hz <= 0 or self.camera_hz <= 0:
             raise ValueError("physics_hz, speed, joint_state_rate_hz and camera_rate_hz must be positive")
 
         self.model = UR5Model()
         self.limits = JointLimits(self.model.lower_limits, self.model.upper_limits, self.model.velocity_limits)
         self.cell = SimCell(
-            SimCellConfig(physics_hz=self.physics_hz, intrinsics=self.intrinsics, T_flange_camera=T_flange_camera)
+            SimCellConfig(
+                physics_hz=self.physics_hz,
+                intrinsics=self.intrinsics,
+                T_flange_camera=T_flange_camera,
+                task_options={"block-insertion": {"slot_clearance_m": slot_clearance_m}},
+            )
         )
         self.lock = threading.RLock()  # guards the cell and the active plan
         # Simulated time starts at the wall clock so that, at speed 1, stamps read as wall time.

@@ -163,23 +163,24 @@ def twisted_about_goal(T_base_tip_place: np.ndarray, T_base_goal: np.ndarray, an
     return rotated_about_point(T_base_tip_place, R, T_base_tip_place[:3, 3])
 
 
-def test_slot_clearance_option_widens_the_slot_and_forgives_more_twist(cell):
-    """The task's 3 mm slot does not take the L turned 8 deg from the oracle's place; a 9 mm one
-    (about Ravens' fixture, bench/place_tolerance.py) does. Same seed, same layout."""
+def test_the_default_slot_forgives_a_twist_the_tight_one_does_not(cell):
+    """The default slot (9 mm a side, as Ravens' fixture) takes the L turned 8 deg from the oracle's
+    place; the 3 mm slot of the earlier scores does not (bench/place_tolerance.py). Same seed, same
+    layout."""
     with pytest.raises(ValueError, match="slot_clearance_m"):
         make_task("block-insertion", slot_clearance_m=0.0)
-    loose = SimCell(SimCellConfig(task_options={"block-insertion": {"slot_clearance_m": 0.009}}))
+    tight = SimCell(SimCellConfig(task_options={"block-insertion": {"slot_clearance_m": 0.003}}))
     try:
         outcomes, blocks = {}, {}
-        for name, sim in (("tight", cell), ("loose", loose)):
+        for name, sim in (("default", cell), ("tight", tight)):
             sim.reset_task("block-insertion", 4, "in-distribution")
             blocks[name] = sim.object_poses()["block"]
             executor = WaypointExecutor(sim, config=ExecutionConfig(stop_when_blocked=True))
             poses = sim.verified_oracle(executor).poses
             T_twisted = twisted_about_goal(poses.T_base_tip_place, sim.task.T_base_goal, np.radians(8.0))
             outcomes[name] = run_pick_and_place(sim, poses.T_base_tip_pick, T_twisted, executor)
-        assert np.allclose(blocks["tight"], blocks["loose"])  # the seed names the same layout
+        assert np.allclose(blocks["default"], blocks["tight"])  # the seed names the same layout
+        assert outcomes["default"].success, outcomes["default"]
         assert not outcomes["tight"].success, outcomes["tight"]
-        assert outcomes["loose"].success, outcomes["loose"]
     finally:
-        loose.close()
+        tight.close()

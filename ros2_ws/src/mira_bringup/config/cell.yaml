@@ -19,6 +19,8 @@ sim_bridge:
       name: "block-insertion"   # scene built at start-up ("" for an empty table)
       seed: 0
       distribution: "in-distribution"
+    block_insertion:
+      slot_clearance_m: 0.009   # per side, as Ravens' fixture; 0.003 is the tighter slot of the scores before 2026-12-19
 
 capture_node:
   ros__parameters:
