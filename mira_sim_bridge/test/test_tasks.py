@@ -8,9 +8,10 @@ from __future__ import annotations
 import os
 
 import numpy as np
+import pybullet as pb
 import pytest
 
-from mira_common.frames import rotated_about_point, rotation_about_axis
+from mira_common.frames import quat_xyzw_from_rotation, rotated_about_point, rotation_about_axis
 from mira_sim_bridge.cell import SimCell, SimCellConfig
 from mira_sim_bridge.pose_distribution import DISTRIBUTIONS, sample_tilt
 from mira_sim_bridge.scripted_execution import (
@@ -184,3 +185,23 @@ def test_the_default_slot_forgives_a_twist_the_tight_one_does_not(cell):
         assert not outcomes["tight"].success, outcomes["tight"]
     finally:
         tight.close()
+
+
+def test_a_block_resting_anywhere_in_the_slot_is_seated(cell):
+    """A tilted 9 mm slot lets the block slide into its downhill corner, 11 mm from the goal's
+    centre: seated. The same offset lifted onto the walls, or beyond the clearance, is not."""
+    cell.reset_task("block-insertion", 4, "in-distribution")
+    T_goal, block = cell.task.T_base_goal, cell.task.body("block")
+    quaternion_xyzw = quat_xyzw_from_rotation(T_goal[:3, :3])
+    outcomes = {}
+    for name, offset_goal_m in {
+        "corner": (0.008, 0.008, 0.0),
+        "on the walls": (0.008, 0.008, 0.02),
+        "past the clearance": (0.011, 0.0, 0.0),
+    }.items():
+        position = T_goal[:3, 3] + T_goal[:3, :3] @ np.array(offset_goal_m)
+        pb.resetBasePositionAndOrientation(block, position, quaternion_xyzw, physicsClientId=cell.client_id)
+        outcomes[name] = cell.evaluate()
+    assert outcomes["corner"].success and outcomes["corner"].position_error_m > 0.011, outcomes["corner"]
+    assert not outcomes["on the walls"].success, outcomes["on the walls"]
+    assert not outcomes["past the clearance"].success, outcomes["past the clearance"]

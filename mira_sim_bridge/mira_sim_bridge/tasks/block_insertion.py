@@ -67,6 +67,10 @@ T_FIXTURE_BLOCK_GOAL = make_transform(
 STAND_MARGIN_M = 0.012
 POSITION_TOLERANCE_M = 0.01
 ROTATION_TOLERANCE_RAD = np.radians(15.0)
+# A block resting on the slot's floor anywhere the walls let it is seated too: in a tilted 9 mm slot
+# it slides into the downhill corner, up to 12.7 mm from the goal's centre.
+IN_CAVITY_MARGIN_M = 0.001
+ON_FLOOR_TOLERANCE_M = 0.003
 # Stand and fixture centres: inside the arm's comfortable reach, apart by at least this.
 REACH_X_M = (0.38, 0.62)
 REACH_Y_M = (-0.22, 0.22)
@@ -178,7 +182,8 @@ class BlockInsertion(Task):
     def evaluate(self, client_id: int) -> TaskEvaluation:
         T_block = body_pose(client_id, self.body("block"))
         position_error, rotation_error = pose_error(T_block, self.T_base_goal)  # the L has no symmetry
-        success = position_error <= POSITION_TOLERANCE_M and rotation_error <= ROTATION_TOLERANCE_RAD
+        at_goal = position_error <= POSITION_TOLERANCE_M or self.rests_in_cavity(T_block)
+        success = at_goal and rotation_error <= ROTATION_TOLERANCE_RAD
         verdict = "block seated in the slot" if success else "block not in the slot"
         return TaskEvaluation(
             success,
@@ -188,6 +193,12 @@ class BlockInsertion(Task):
             ROTATION_TOLERANCE_RAD,
             f"{verdict}: {position_error * 1e3:.1f} mm, {np.degrees(rotation_error):.1f} deg from the goal",
         )
+
+    def rests_in_cavity(self, T_base_block: np.ndarray) -> bool:
+        """Within the clearance of the goal across the slot, on its floor (goal frame = fixture axes)."""
+        offset = self.T_base_goal[:3, :3].T @ (T_base_block[:3, 3] - self.T_base_goal[:3, 3])
+        across_ok = np.all(np.abs(offset[:2]) <= self.slot_clearance_m + IN_CAVITY_MARGIN_M)
+        return bool(across_ok and abs(offset[2]) <= ON_FLOOR_TOLERANCE_M)
 
     def oracle_candidates(self, client_id: int) -> list[OraclePoses]:
         T_block = body_pose(client_id, self.body("block"))
