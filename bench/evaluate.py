@@ -1,7 +1,8 @@
 """Success rate of the learned policy through the whole graph: capture, NeRF, policy, suction primitive.
 
     python bench/evaluate.py --task block-insertion --distribution in-distribution --demos 10 \
-        --episodes 50 [--seed-offset 0] [--checkpoint PATH] [--fit-seconds S | --fit-iterations N] [--grid-k K]
+        --episodes 50 [--seed-offset 0] [--checkpoint PATH] [--fit-seconds S | --fit-iterations N] [--grid-k K] \
+        [--slot-clearance-mm MM]
 
 Test scenes use odd seeds only (``mira_policy.seeds``; demonstrations use even ones): episode i has
 seed ``evaluation_seed(seed_offset + i)``. ``--split validation`` runs the validation layouts
@@ -12,7 +13,9 @@ reset the task, capture, fit, query pick, query place, execute the primitive
 appended as one JSON line to ``--results`` when it finishes, and seeds already there (for the same
 checkpoint) are not run again, so an interrupted evaluation resumes. Starts the bridge, capture,
 NeRF and policy nodes itself unless ``--use-running-graph``. Ends with a table and one JSON line
-(task, distribution, demos, split, episodes, successes, success_rate, machine).
+(task, distribution, demos, split, episodes, successes, success_rate, slot_clearance_mm, machine).
+block-insertion's slot is the bridge's parameter ``block_insertion.slot_clearance_m``; a slot other
+than the task's default (``--slot-clearance-mm``) is scored apart (``-slot<MM>mm`` in the names).
 """
 
 from __future__ import annotations
