@@ -11,7 +11,7 @@ with the replay on the same scenes; its summary never goes beside the checkpoint
 reset the task, capture, fit, query pick, query place, execute the primitive
 (``mira_executor.primitive_runner``), score with ``/mira_sim/evaluate``. Each episode's result is
 appended as one JSON line to ``--results`` when it finishes, and seeds already there (for the same
-checkpoint) are not run again, so an interrupted evaluation resumes. Starts the bridge, capture,
+weights) are not run again, so an interrupted evaluation resumes. Starts the bridge, capture,
 NeRF and policy nodes itself unless ``--use-running-graph``. Ends with a table and one JSON line
 (task, distribution, demos, split, episodes, successes, success_rate, slot_clearance_mm, machine).
 block-insertion's slot is the bridge's parameter ``block_insertion.slot_clearance_m``; a slot other
@@ -156,9 +156,10 @@ def file_digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
 
 
-def read_results(path: Path, checkpoint: str, digest: str, slot_mm: float | None) -> dict[int, dict]:
-    """Episodes already recorded for this checkpoint file (same path and same contents: a retrained
-    checkpoint written over the old one starts a new evaluation) in a slot of this clearance."""
+def read_results(path: Path, digest: str, slot_mm: float | None) -> dict[int, dict]:
+    """Episodes already recorded for these weights (same contents, wherever the file lies: a
+    shipped copy resumes its candidate's run; a retrained checkpoint written over the old one
+    starts a new evaluation) in a slot of this clearance."""
     if not path.is_file():
         return {}
     out = {}
@@ -167,7 +168,7 @@ def read_results(path: Path, checkpoint: str, digest: str, slot_mm: float | None
             r = json.loads(line)
             unrecorded = UNRECORDED_SLOT_CLEARANCE_MM if r.get("task") == "block-insertion" else None
             same_slot = r.get("slot_clearance_mm", unrecorded) == slot_mm
-            if r.get("checkpoint") == checkpoint and r.get("checkpoint_sha256") == digest and same_slot:
+            if r.get("checkpoint_sha256") == digest and same_slot:
                 out[int(r["seed"])] = r
     return out
 
@@ -232,7 +233,7 @@ def main() -> int:
         / f"evaluate-{args.distribution}-{checkpoint.parent.name}{budget_tag}{split_tag}{variant}.jsonl"
     )
     seeds = [split_seed(args.split, args.seed_offset + i) for i in range(args.episodes)]
-    done = read_results(results_path, str(checkpoint), digest, slot_mm)
+    done = read_results(results_path, digest, slot_mm)
 
     # the executor node is not needed: this script runs the suction primitive itself
     overrides: dict[str, dict[str, object]] = {"policy_node": {"checkpoint": str(checkpoint)}}
