@@ -34,14 +34,13 @@ def default_slot_clearance_mm() -> float:
     return round(SLOT_CLEARANCE_M * 1e3, 3)
 
 
-def sim_cell_config(slot_clearance_mm: float | None = None):
-    """The sim cell's config, with block-insertion's slot rebuilt at ``slot_clearance_mm`` per side
-    when given (``--slot-clearance-mm`` of the benches; the task's default otherwise)."""
+def sim_cell_config(slot_clearance_mm: float):
+    """The sim cell's config, with block-insertion's slot built at ``slot_clearance_mm`` per side
+    (``--slot-clearance-mm`` of the benches, the task's default unless given)."""
     from mira_sim_bridge.cell import SimCellConfig  # pybullet only for the benches that simulate
 
     config = SimCellConfig()
-    if slot_clearance_mm is not None:
-        config.task_options["block-insertion"] = {"slot_clearance_m": slot_clearance_mm * 1e-3}
+    config.task_options["block-insertion"] = {"slot_clearance_m": slot_clearance_mm * 1e-3}
     return config
 
 

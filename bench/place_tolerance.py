@@ -74,7 +74,7 @@ def main() -> int:
     parser.add_argument(
         "--slot-clearance-mm",
         type=float,
-        default=None,
+        default=default_slot_clearance_mm(),
         help="block-insertion's slot clearance per side (default: the task's, 9 mm as Ravens' fixture; "
         "3: the slot before 2026-12-19)",
     )
@@ -127,9 +127,7 @@ def main() -> int:
         "bench": "place_tolerance",
         "task": args.task,
         "distribution": args.distribution,
-        "slot_clearance_mm": args.slot_clearance_mm
-        if args.slot_clearance_mm is not None
-        else default_slot_clearance_mm(),
+        "slot_clearance_mm": args.slot_clearance_mm,
         "layouts": len(seeds),
         "seeds": seeds,
         "seated": {f"{kind}_{magnitude:g}": sum(r) for (kind, magnitude), r in seated.items()},

@@ -178,7 +178,7 @@ def measure(
     replay_episodes: bool,
     place_rotations: int | None = None,
     refine_place: bool = False,
-    slot_clearance_mm: float | None = None,
+    slot_clearance_mm: float = default_slot_clearance_mm(),
 ) -> dict | None:
     """Prints the per-episode table of one checkpoint on ``data`` (default: its run.json's) and
     returns the summary; None when there are no episodes."""
@@ -253,7 +253,7 @@ def measure(
         "step": step,
         "place_rotations": agent.config.transport.n_rotations,
         "refine_place": refine_place,
-        "slot_clearance_mm": slot_clearance_mm if slot_clearance_mm is not None else default_slot_clearance_mm(),
+        "slot_clearance_mm": slot_clearance_mm,
         "episodes": len(rows),
         "splits": sorted({seed_split(r["seed"]) for r in rows}),  # train: its own demonstrations
         **{f"median_{k}": finite_median([r[k] for r in rows]) for k in ROW_KEYS},
@@ -304,7 +304,7 @@ def main() -> int:
     parser.add_argument(
         "--slot-clearance-mm",
         type=float,
-        default=None,
+        default=default_slot_clearance_mm(),
         help="replay block-insertion with this slot clearance per side (default: the task's, 9 mm as Ravens' "
         "fixture; 3: the tighter slot of the scores before 2026-12-19; the renders keep theirs)",
     )
