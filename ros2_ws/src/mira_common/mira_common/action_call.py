@@ -4,6 +4,11 @@ Clients are made once per node and action and kept: a client made just before it
 goal can be matched by the server's request reader before the server has discovered its
 result reader (Fast DDS), and then the answer is lost. A new client also waits a moment
 after discovery for the same reason.
+
+Goals are sent from a thread other than the one spinning the node, which rclpy 7.1's
+``ActionClient`` does not guard (ros2/rclpy#1123): the executor can take the server's answer
+between the request going out and its future being registered, logs "Ignoring unexpected goal
+response" and the future never completes. ``LockedActionClient`` closes that window.
 """
 
 from __future__ import annotations
@@ -26,20 +31,49 @@ class ActionOutcome:
     feedback: list = field(default_factory=list)
 
 
+class LockedActionClient(ActionClient):
+    """An ``ActionClient`` whose requests are registered before the executor may take their answers.
+
+    Sending a request and registering its future happen under one lock, and the executor takes
+    answers (``take_data``) under the same lock; an answer that arrives in between waits for the
+    registration instead of being dropped. (Service clients already do this in rclpy.)
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._request_lock = threading.RLock()
+
+    def send_goal_async(self, goal, feedback_callback=None, goal_uuid=None):
+        with self._request_lock:
+            return super().send_goal_async(goal, feedback_callback=feedback_callback, goal_uuid=goal_uuid)
+
+    def _cancel_goal_async(self, goal_handle):
+        with self._request_lock:
+            return super()._cancel_goal_async(goal_handle)
+
+    def _get_result_async(self, goal_handle):
+        with self._request_lock:
+            return super()._get_result_async(goal_handle)
+
+    def take_data(self):
+        with self._request_lock:
+            return super().take_data()
+
+
 # After the server is discovered, let discovery finish the other way before the first goal.
 DISCOVERY_SETTLE_S = 0.5
 _clients: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _clients_lock = threading.Lock()
 
 
-def action_client(node: Node, action_type: type, name: str, server_timeout_s: float) -> ActionClient:
+def action_client(node: Node, action_type: type, name: str, server_timeout_s: float) -> LockedActionClient:
     """The node's client for this action, made (and its server awaited) on first use."""
     with _clients_lock:
         per_node = _clients.setdefault(node, {})
         client = per_node.get((action_type, name))
         fresh = client is None
         if fresh:
-            client = per_node[(action_type, name)] = ActionClient(node, action_type, name)
+            client = per_node[(action_type, name)] = LockedActionClient(node, action_type, name)
     if not client.wait_for_server(timeout_sec=server_timeout_s):
         raise TimeoutError(f"action server {name} is not available")
     if fresh:

@@ -1,0 +1,98 @@
+"""Goals sent from outside the spinning thread are answered even when the answer comes at once.
+
+rclpy's ``ActionClient`` registers a goal's future only after the request is out; an executor
+thread taking the server's answer in between drops it (ros2/rclpy#1123, seen here as
+"/mira/capture did not answer the goal"). The window is widened on purpose by a client handle
+that waits after sending, so the race happens every time instead of once in hundreds of goals.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import pytest
+from rclpy.action import ActionClient, ActionServer
+from spun_node import spun_node
+
+from mira_common import action_call
+from mira_common.action_call import LockedActionClient, run_action
+from mira_interfaces.action import Capture
+
+ACTION = "/mira_test/instant_capture"
+SEND_TO_REGISTER_S = 0.3  # how long a request stays sent but unregistered
+
+
+class _SlowToRegister:
+    """A client handle that waits between sending a request and returning its sequence number."""
+
+    def __init__(self, handle) -> None:
+        self._handle = handle
+
+    def send_goal_request(self, request):
+        sequence_number = self._handle.send_goal_request(request)
+        time.sleep(SEND_TO_REGISTER_S)
+        return sequence_number
+
+    def send_result_request(self, request):
+        sequence_number = self._handle.send_result_request(request)
+        time.sleep(SEND_TO_REGISTER_S)
+        return sequence_number
+
+    def __getattr__(self, name: str):
+        return getattr(self._handle, name)
+
+
+@pytest.fixture(scope="module")
+def instant_server() -> Iterator[None]:
+    """An action server that accepts and finishes every goal straight away, in a node of its own."""
+
+    def execute(goal_handle):
+        goal_handle.succeed()
+        result = Capture.Result()
+        result.success, result.message = True, "captured nothing"
+        return result
+
+    with spun_node("mira_test_action_server") as (server_node, _):
+        server = ActionServer(server_node, Capture, ACTION, execute)
+        yield
+        server.destroy()
+
+
+def _slowed(client: ActionClient) -> ActionClient:
+    assert client.wait_for_server(timeout_sec=15.0)
+    time.sleep(action_call.DISCOVERY_SETTLE_S)
+    client._client_handle = _SlowToRegister(client._client_handle)
+    return client
+
+
+def test_plain_client_loses_an_answer_that_beats_the_registration(client_node, instant_server):
+    """The injected delay reproduces the race (else the test below would prove nothing)."""
+    client = _slowed(ActionClient(client_node, Capture, ACTION))
+    try:
+        sent = client.send_goal_async(Capture.Goal())
+        time.sleep(2.0)
+        assert not sent.done()
+    finally:
+        client.destroy()
+
+
+def test_locked_client_gets_goal_and_result_answered(client_node, instant_server, monkeypatch):
+    client = _slowed(LockedActionClient(client_node, Capture, ACTION))
+    monkeypatch.setitem(action_call._clients, client_node, {(Capture, ACTION): client})
+    try:
+        for _ in range(3):
+            outcome = run_action(client_node, Capture, ACTION, Capture.Goal(), timeout_s=10.0, server_timeout_s=5.0)
+            assert outcome.accepted
+            assert outcome.result.success and outcome.result.message == "captured nothing"
+    finally:
+        client.destroy()
+
+
+def test_run_action_uses_the_locked_client(client_node, instant_server):
+    try:
+        outcome = run_action(client_node, Capture, ACTION, Capture.Goal(), timeout_s=10.0)
+        assert outcome.accepted and outcome.result.success
+        assert isinstance(action_call.action_client(client_node, Capture, ACTION, 5.0), LockedActionClient)
+    finally:
+        action_call.forget_action_clients()
