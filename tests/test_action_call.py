@@ -72,7 +72,7 @@ def test_plain_client_loses_an_answer_that_beats_the_registration(client_node, i
     try:
         sent = client.send_goal_async(Capture.Goal())
         time.sleep(2.0)
-        assert not sent.done()
+        assert not sent.done(), "rclpy's ActionClient guards this race now: LockedActionClient may go"
     finally:
         client.destroy()
 
