@@ -7,6 +7,13 @@ view aligned with a part's face sees that face flat (slope ~0), while the normal
 by only ~0.03 across a 2 cm face tilted by 9 degrees (one view-grid step), below the NeRF's noise
 for a network to difference out by itself. Being a magnitude it does not change when the view is
 turned about its axis, so rotation augmentation stays exact.
+
+With ``table_relative`` the depth is instead the distance along each ray to the table plane (the
+cell's known ``z = table_height_m``), and the slope reads zero on the table: the table then looks
+the same from every view. Measured from the workspace centre, a view tilted by t sees the table as
+a depth ramp of slope tan t and a slope channel of tan t, a direct read-out of the view's tilt; a
+network trained on in-distribution positives (parts tilted <= 30 deg) learns that read-out, and the
+views aligned with parts tilted 40-55 deg show the table steeper than any positive it saw.
 """
 
 from __future__ import annotations
@@ -31,6 +38,9 @@ class InputConfig:
     depth_clip: float = 5.0  # in units of depth_scale_m: background and far-away rays saturate
     slope_channel: bool = True
     slope_clip: float = 1.5  # tan 56 deg: part edges and background jumps saturate
+    table_relative: bool = False
+    table_height_m: float = DEFAULT_WORKSPACE.table_height_m
+    table_band_m: float = 0.004  # points this close to the table plane are table (NeRF depth noise ~2 mm)
 
     @property
     def channels(self) -> int:
@@ -39,6 +49,22 @@ class InputConfig:
 
 def center_depth_m(view: View, center_base: Sequence[float]) -> float:
     return float(view.point_to_pixel(np.asarray(center_base, dtype=float))[2])
+
+
+def table_depth_m(view: View, height: int, width: int, table_height_m: float) -> np.ndarray:
+    """(H, W) depth along each pixel's ray at which it meets the plane ``z = table_height_m`` (base
+    frame); inf for rays parallel to it."""
+    R, t = view.T_base_view[:3, :3], view.T_base_view[:3, 3]
+    v, u = np.mgrid[0:height, 0:width].astype(np.float64)
+    p = view.pixel_size_m
+    if view.projection == "orthographic":  # parallel rays from the view plane
+        origin_z = t[2] + R[2, 0] * (u - view.cx) * p + R[2, 1] * (v - view.cy) * p
+        direction_z = np.full_like(u, R[2, 2])
+    else:  # perspective: rays from the centre, depth measured along the view axis
+        origin_z = np.full_like(u, t[2])
+        direction_z = R[2, 0] * (u - view.cx) / view.focal_px + R[2, 1] * (v - view.cy) / view.focal_px + R[2, 2]
+    with np.errstate(divide="ignore"):
+        return np.where(np.abs(direction_z) > 1e-9, (table_height_m - origin_z) / direction_z, np.inf)
 
 
 def depth_slope(depth_m: torch.Tensor, pixel_size_m: torch.Tensor, smooth_px: int = 5) -> torch.Tensor:
@@ -52,6 +78,12 @@ def depth_slope(depth_m: torch.Tensor, pixel_size_m: torch.Tensor, smooth_px: in
     return torch.sqrt(du * du + dv * dv)
 
 
+def _clipped(d: np.ndarray, config: InputConfig) -> np.ndarray:
+    """Depth in units of ``depth_scale_m``, finite: rays that hit nothing saturate."""
+    d = np.nan_to_num(d, nan=config.depth_clip, posinf=config.depth_clip, neginf=-config.depth_clip)
+    return np.clip(d, -config.depth_clip, config.depth_clip)
+
+
 def view_inputs(
     rgb: np.ndarray, depth_m: np.ndarray, views: Sequence[View], config: InputConfig = InputConfig()
 ) -> torch.Tensor:
@@ -63,13 +95,21 @@ def view_inputs(
             f"expected (V,H,W,3) rgb, (V,H,W) depth and V views; got {rgb.shape}, {depth_m.shape}, {len(views)}"
         )
     offsets = np.array([center_depth_m(view, config.center_base) for view in views], dtype=np.float32)
-    d = (depth_m - offsets[:, None, None]) / config.depth_scale_m
-    d = np.clip(np.nan_to_num(d, nan=config.depth_clip, posinf=config.depth_clip, neginf=-config.depth_clip),
-                -config.depth_clip, config.depth_clip)  # fmt: skip
+    d_center = _clipped((depth_m - offsets[:, None, None]) / config.depth_scale_m, config)
+    if config.table_relative:
+        table = np.stack([table_depth_m(view, *depth_m.shape[1:], config.table_height_m) for view in views])
+        d = _clipped((depth_m - table) / config.depth_scale_m, config).astype(np.float32)
+        # depth differences along a view's axis times its base-z component are heights
+        axis_z = np.abs([view.direction[2] for view in views])[:, None, None]
+        on_table = np.abs(depth_m - table) * axis_z < config.table_band_m  # false where nothing was hit
+    else:
+        d = d_center
     channels = [torch.from_numpy(np.ascontiguousarray(rgb.transpose(0, 3, 1, 2) - 0.5)), torch.from_numpy(d[:, None])]
     if config.slope_channel:
         pixel_size = torch.tensor([view.pixel_size_m for view in views], dtype=torch.float32)
-        depth = torch.from_numpy(d) * config.depth_scale_m  # finite, saturated where nothing was hit
-        slope = depth_slope(depth, pixel_size).clamp(max=config.slope_clip)
+        # the slope of the depth itself, whichever reference the depth channel has
+        slope = depth_slope(torch.from_numpy(d_center) * config.depth_scale_m, pixel_size).clamp(max=config.slope_clip)
+        if config.table_relative:
+            slope = slope.masked_fill(torch.from_numpy(on_table), 0.0)
         channels.append(slope[:, None])
     return torch.cat(channels, dim=1).contiguous()

@@ -54,10 +54,15 @@ def clamped_offset_m(kind: str, values: list[float]) -> float:
 
 
 def agent_config(
-    transport_width: int | None = None, transport_levels: int | None = None, coarse_networks: bool = False
+    transport_width: int | None = None,
+    transport_levels: int | None = None,
+    coarse_networks: bool = False,
+    table_relative: bool = False,
 ) -> AgentConfig:
-    """The default agent, with the Transport's query and key networks resized where asked."""
+    """The default agent, with the Transport's query and key networks resized and the inputs
+    measured from the table where asked."""
     config = AgentConfig()
+    config = dataclasses.replace(config, inputs=dataclasses.replace(config.inputs, table_relative=table_relative))
     fcn = config.transport.fcn
     fcn = dataclasses.replace(
         fcn,
@@ -83,9 +88,11 @@ def copy_initial_weights(path: Path, out: Path, config: AgentConfig) -> dict | s
     source_config = agent_config_from_dict(source["agent_config"])
     if source_config.transport.coarse_networks and not config.transport.coarse_networks:
         return "it has coarse Transport networks of its own (--coarse-networks)"
-    # A run may give a trained agent coarse networks: they start as copies (training.load_checkpoint).
+    # A run may give a trained agent coarse networks: they start as copies (training.load_checkpoint);
+    # and it may re-express the inputs (same channels) for the networks to adapt to.
     added = dataclasses.replace(source_config.transport, coarse_networks=config.transport.coarse_networks)
-    if dataclasses.replace(source_config, transport=added) != config:
+    inputs = dataclasses.replace(source_config.inputs, table_relative=config.inputs.table_relative)
+    if dataclasses.replace(source_config, transport=added, inputs=inputs) != config:
         return "its networks are of another configuration (the --transport-* sizes, or the inputs)"
     data = path.read_bytes()
     try:
@@ -128,6 +135,12 @@ def main(argv: list[str] | None = None) -> int:
         "--coarse-networks",
         action="store_true",
         help="the Transport's coarse pass (which chooses the place view) gets query and key networks of its own",
+    )
+    parser.add_argument(
+        "--table-relative-depth",
+        action="store_true",
+        help="depth inputs measured from the table plane and no slope on the table (mira_policy.inputs): "
+        "the table looks the same from every view",
     )
     parser.add_argument(
         "--no-multiview-negatives", action="store_true", help="ablation: softmax over the positive view"
@@ -202,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default="auto", help="auto (CUDA when present) | cpu | cuda")
     args = parser.parse_args(argv)
 
-    config = agent_config(args.transport_width, args.transport_levels, args.coarse_networks)
+    config = agent_config(args.transport_width, args.transport_levels, args.coarse_networks, args.table_relative_depth)
     source = EpisodeDirectory(args.data, config.transport.n_rotations, limit=args.demos or None)
     if len(source) == 0:
         print(f"train: no complete episodes in {args.data}", file=sys.stderr)

@@ -7,7 +7,7 @@ import torch
 from mira_common.frames import rotation_angle
 from mira_common.views import view_grid
 from mira_policy.agent import AgentConfig, MiraAgent, PickChoice, pixel_to_pose, pose_to_pixel, rotation_bin
-from mira_policy.inputs import view_inputs
+from mira_policy.inputs import InputConfig, table_depth_m, view_inputs
 from mira_policy.models import FCNConfig, PickConfig, TransportConfig
 
 
@@ -64,6 +64,35 @@ def test_slope_channel_is_the_tangent_of_the_surface_tilt_whichever_way_it_leans
     step = np.full((1, 30, 40), 0.5)
     step[0, :, 20:] = 0.3  # a part's edge: saturates instead of dominating the inputs
     assert view_inputs(rgb, step, views)[0, 4].max() == pytest.approx(1.5)
+
+
+def test_table_relative_inputs_show_the_table_alike_from_every_view_and_the_parts_as_they_are():
+    views = view_grid(k=3, width=40, height=30, pixel_size_m=0.005)  # tilts 0, 45 and 64 deg
+    table = np.stack([table_depth_m(view, 30, 40, 0.0) for view in views])
+    # the table's points lie on z = 0, wherever the view looks from, orthographic or perspective
+    perspective = view_grid(k=3, projection="perspective", width=40, height=30, pixel_size_m=0.005)
+    for view in [*views, *perspective]:
+        depth = table_depth_m(view, 30, 40, 0.0)
+        assert np.allclose(view.pixel_to_point(*np.meshgrid(np.arange(40), np.arange(30)), depth)[..., 2], 0.0)
+    # a 2 cm high box with a level top in the middle of every view
+    depth = table.copy()
+    top = np.stack([table_depth_m(view, 30, 40, 0.02) for view in views])
+    depth[:, 10:20, 12:28] = top[:, 10:20, 12:28]
+    rgb = np.zeros((9, 30, 40, 3))
+    centred, relative = view_inputs(rgb, depth, views), view_inputs(rgb, depth, views, InputConfig(table_relative=True))
+    tan_tilt = np.array([np.tan(np.arccos(-view.direction[2])) for view in views])
+    assert tan_tilt.max() > 1.0  # the grid's corners look at the table from steeper than 45 deg
+    # measured from the centre, the table's slope reads each view's tilt; measured from the table, nothing
+    assert np.allclose(centred[:, 4, 4:7, 4:9].numpy(), tan_tilt.clip(max=1.5)[:, None, None], atol=1e-3)
+    assert np.allclose(relative[:, 4, 4:7, 4:9].numpy(), 0.0)
+    assert np.allclose(relative[:, 3, 4:7, 4:9].numpy(), 0.0, atol=1e-5)
+    # the box top: its distance from the table along the ray, and the slope it has in the view
+    along_ray_m = 0.02 / -np.array([view.direction[2] for view in views])
+    assert np.allclose(relative[:, 3, 13:17, 16:24].numpy(), (-along_ray_m / 0.1)[:, None, None], atol=1e-4)
+    assert np.allclose(relative[:, 4, 13:17, 16:24].numpy(), tan_tilt.clip(max=1.5)[:, None, None], atol=1e-3)
+    depth[0, 0, 0] = np.nan  # a ray that hit nothing: saturated, not table
+    x = view_inputs(rgb, depth, views, InputConfig(table_relative=True))
+    assert np.isfinite(x.numpy()).all() and x[0, 3, 0, 0] == pytest.approx(5.0)
 
 
 def test_act_returns_poses_of_its_pixel_choices():

@@ -146,3 +146,18 @@ def test_a_run_may_give_trained_weights_coarse_networks_but_not_take_them_away(t
     dropped = ["--out", str(tmp_path / "dropped"), "--init-from", str(tmp_path / "coarse" / "last.pt")]
     assert main([*base, *dropped]) == 1
     assert "coarse Transport networks" in capsys.readouterr().err
+
+
+def test_a_run_may_measure_the_inputs_from_the_table_starting_from_weights_trained_otherwise(tmp_path, capsys):
+    base = one_step_on_two_demos(tmp_path)
+    centred = tmp_path / "centred" / "last.pt"
+    assert main([*base, "--out", str(tmp_path / "centred"), "--lr", "1e-2"]) == 0
+    new = ["--out", str(tmp_path / "table"), "--lr", "0", "--table-relative-depth", "--init-from", str(centred)]
+    assert main([*base, *new]) == 0
+    a = Policy.from_checkpoint(centred).agent
+    b = Policy.from_checkpoint(tmp_path / "table" / "last.pt").agent
+    assert not a.config.inputs.table_relative and b.config.inputs.table_relative  # the checkpoint says which
+    assert all(torch.equal(a.state_dict()[k], v) for k, v in b.state_dict().items())
+    capsys.readouterr()  # resuming with the other inputs is refused: its weights adapted to these
+    assert main([*base, "--out", str(tmp_path / "table")]) == 1
+    assert "another configuration" in capsys.readouterr().err
