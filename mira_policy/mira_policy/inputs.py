@@ -53,18 +53,13 @@ def center_depth_m(view: View, center_base: Sequence[float]) -> float:
 
 def table_depth_m(view: View, height: int, width: int, table_height_m: float) -> np.ndarray:
     """(H, W) depth along each pixel's ray at which it meets the plane ``z = table_height_m`` (base
-    frame); inf for rays parallel to it."""
-    R, t = view.T_base_view[:3, :3], view.T_base_view[:3, 3]
+    frame); inf for rays parallel to it. A point's base z is linear in its depth, for either
+    projection, so two points of each ray give it."""
     v, u = np.mgrid[0:height, 0:width].astype(np.float64)
-    p = view.pixel_size_m
-    if view.projection == "orthographic":  # parallel rays from the view plane
-        origin_z = t[2] + R[2, 0] * (u - view.cx) * p + R[2, 1] * (v - view.cy) * p
-        direction_z = np.full_like(u, R[2, 2])
-    else:  # perspective: rays from the centre, depth measured along the view axis
-        origin_z = np.full_like(u, t[2])
-        direction_z = R[2, 0] * (u - view.cx) / view.focal_px + R[2, 1] * (v - view.cy) / view.focal_px + R[2, 2]
+    z0, z1 = (view.pixel_to_point(u, v, np.full_like(u, d))[..., 2] for d in (0.0, 1.0))
+    dz = z1 - z0
     with np.errstate(divide="ignore"):
-        return np.where(np.abs(direction_z) > 1e-9, (table_height_m - origin_z) / direction_z, np.inf)
+        return np.where(np.abs(dz) > 1e-9, (table_height_m - z0) / dz, np.inf)
 
 
 def depth_slope(depth_m: torch.Tensor, pixel_size_m: torch.Tensor, smooth_px: int = 5) -> torch.Tensor:
