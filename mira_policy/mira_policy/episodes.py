@@ -101,6 +101,8 @@ class StoredEpisode:
             views=list(self.views),
             pick=PixelLabel(self.pick.view_index, pu, pv),
             place=PixelLabel(self.place.view_index, qu, qv, rotation_bin(self.place.angle_rad, n_rotations)),
+            pick_depth_m=float(self.pick.depth_m),
+            place_depth_m=float(self.place.depth_m),
         )
 
 

@@ -205,6 +205,13 @@ def main(argv: list[str] | None = None) -> int:
         default=0.0,
         help="half the Transport examples use a pick up to this far off the label, the place moved to match",
     )
+    parser.add_argument(
+        "--pick-view-switch-deg",
+        type=float,
+        default=0.0,
+        help="half the Transport examples ask from another rendered view within this angle of the pick view "
+        "(the same point, the cup turned as that view), the place label re-expressed for that grasp",
+    )
     parser.add_argument("--checkpoint-every", type=int, default=100)
     parser.add_argument(
         "--keep-every",
@@ -282,6 +289,7 @@ def main(argv: list[str] | None = None) -> int:
         "coarse_place_weight": args.coarse_place_weight,
         "near_positive_deg": args.near_positive_deg,
         "pick_offset_px": args.pick_offset_px,
+        "pick_view_switch_deg": args.pick_view_switch_deg,
         "projection": projections.pop(),  # of the demonstrations' views; the policy node renders the same
         "device": str(resolve_device(args.device)),
         # Median rendered surface beyond the demonstrated tip at the label pixels: the policy moves its
@@ -315,6 +323,7 @@ def main(argv: list[str] | None = None) -> int:
         n_place_hard_negatives=place_hard_negatives,
         place_rotation_augmentation=args.place_rotation_augmentation,
         rotation_fill=args.rotation_fill,
+        pick_view_switch_rad=float(np.radians(args.pick_view_switch_deg)),
     )
     train_config = TrainConfig(
         steps=args.steps,
