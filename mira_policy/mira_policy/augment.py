@@ -36,8 +36,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from mira_common.frames import rotation_z
+from mira_common.frames import make_transform, rotation_z
 from mira_common.views import View
+from mira_policy.agent import pose_to_pixel
 
 
 def rotate_pixel(u: float, v: float, angle_rad: float, width: int, height: int) -> tuple[float, float]:
@@ -155,13 +156,12 @@ def switch_pick_view(
     R_place = views[place_view_index].T_base_view[:3, :3] @ rotation_z(place_angle_rad)
     R_place_new = R_place @ R_pick.T @ R_new
     place_view = int(np.argmax([float(view.direction @ R_place_new[:, 2]) for view in views]))
-    R_view_tool = views[place_view].T_base_view[:3, :3].T @ R_place_new
+    qu, qv, _, angle = pose_to_pixel(views[place_view], make_transform(R_place_new, place_point_base))
     pu, pv, _ = views[new_pick_view_index].point_to_pixel(pick_point_base)
-    qu, qv, _ = views[place_view].point_to_pixel(place_point_base)
     return SwitchedPick(
         pick_view_index=int(new_pick_view_index),
         pick_uv=(float(pu), float(pv)),
         place_view_index=place_view,
         place_uv=(float(qu), float(qv)),
-        place_angle_rad=math.atan2(R_view_tool[1, 0], R_view_tool[0, 0]),
+        place_angle_rad=float(angle),
     )

@@ -141,8 +141,8 @@ class DemoDataset:
         self._inputs: dict[int, torch.Tensor] = {}
         # labels and views of each demonstration, kept so a step does not reload its images
         self._meta: dict[int, tuple[Sequence[View], PixelLabel, PixelLabel]] = {}
-        self._depths: dict[int, np.ndarray] = {}  # index -> (V, H, W) rendered depth, for view switches
         self._points: dict[int, tuple[np.ndarray, np.ndarray] | None] = {}  # pick and place tip points
+        self._switch_views: dict[int, list[int]] = {}  # index -> views a Transport example may ask from
         self.hard_views: dict[int, tuple[tuple[int, ...], tuple[int, ...]]] = {}  # index -> (pick, place)
 
     def __len__(self) -> int:
@@ -154,8 +154,8 @@ class DemoDataset:
             self._inputs[index] = view_inputs(demo.rgb, demo.depth_m, demo.views, self.input_config)
             self._meta[index] = (list(demo.views), demo.pick, demo.place)
             if self.pick_view_switch_rad > 0.0:
-                self._depths[index] = np.asarray(demo.depth_m, dtype=np.float32)
                 self._points[index] = _tip_points(demo)
+                self._switch_views[index] = self._visible_near_views(demo, self._points[index])
         return self._inputs[index]
 
     def views(self, index: int) -> Sequence[View]:
@@ -201,19 +201,21 @@ class DemoDataset:
         """Views a Transport example of demonstration ``index`` may be asked from instead of its
         pick view: within ``pick_view_switch_rad`` of it, seeing the pick point unhidden."""
         self.inputs(index)
-        points = self._points.get(index)
+        return self._switch_views.get(index, [])
+
+    def _visible_near_views(self, demo: Demonstration, points: tuple[np.ndarray, np.ndarray] | None) -> list[int]:
+        """``switch_candidates`` of ``demo``, found once when its inputs are made (its depth is not kept)."""
         if points is None:
             return []
-        views, pick = self.views(index), self.label(index, "pick")
-        depth = self._depths[index]
-        axis = views[pick.view_index].direction
+        axis = demo.views[demo.pick.view_index].direction
         found = []
-        for i, view in enumerate(views):
-            if i == pick.view_index or float(view.direction @ axis) < np.cos(self.pick_view_switch_rad):
+        for i, view in enumerate(demo.views):
+            if i == demo.pick.view_index or float(view.direction @ axis) < np.cos(self.pick_view_switch_rad):
                 continue
             u, v, d = view.point_to_pixel(points[0])
             iu, iv = round(float(u)), round(float(v))
-            if 0 <= iu < view.width and 0 <= iv < view.height and abs(float(depth[i, iv, iu]) - d) < _SWITCH_VISIBLE_M:
+            visible = 0 <= iu < view.width and 0 <= iv < view.height
+            if visible and abs(float(demo.depth_m[i, iv, iu]) - d) < _SWITCH_VISIBLE_M:
                 found.append(i)
         return found
 
