@@ -38,9 +38,13 @@ class AgentConfig:
     channels_last: bool = True  # about 3x faster convolutions on CPU
 
     def __post_init__(self) -> None:
-        widths = {self.pick.fcn.in_channels, self.transport.fcn.in_channels}
-        if widths != {self.inputs.channels}:
-            raise ValueError(f"networks take {sorted(widths)} input channels, the inputs have {self.inputs.channels}")
+        for name, fcn, wanted in (
+            ("pick", self.pick.fcn, self.inputs.pick_channels),
+            ("transport", self.transport.fcn, self.inputs.transport_channels),
+        ):
+            reads = tuple(range(self.inputs.channels)) if fcn.input_channels is None else tuple(fcn.input_channels)
+            if reads != wanted:
+                raise ValueError(f"the {name} network reads input channels {reads}, the inputs give it {wanted}")
 
 
 @dataclass(frozen=True)

@@ -59,10 +59,17 @@ def agent_config_to_dict(config: AgentConfig) -> dict:
     return dataclasses.asdict(config)
 
 
+def _fcn_config(d: dict) -> FCNConfig:
+    d = dict(d)
+    if d.get("input_channels") is not None:
+        d["input_channels"] = tuple(d["input_channels"])  # JSON has lists
+    return FCNConfig(**d)
+
+
 def agent_config_from_dict(d: dict) -> AgentConfig:
-    pick = PickConfig(FCNConfig(**d["pick"]["fcn"]))
+    pick = PickConfig(_fcn_config(d["pick"]["fcn"]))
     t = dict(d["transport"])
-    transport = TransportConfig(fcn=FCNConfig(**t.pop("fcn")), **t)
+    transport = TransportConfig(fcn=_fcn_config(t.pop("fcn")), **t)
     inputs = dict(d["inputs"])
     inputs["center_base"] = tuple(inputs["center_base"])
     inputs.setdefault("slope_channel", False)  # checkpoints from before the slope channel

@@ -14,6 +14,15 @@ the same from every view. Measured from the workspace centre, a view tilted by t
 a depth ramp of slope tan t and a slope channel of tan t, a direct read-out of the view's tilt; a
 network trained on in-distribution positives (parts tilted <= 30 deg) learns that read-out, and the
 views aligned with parts tilted 40-55 deg show the table steeper than any positive it saw.
+
+With ``transport_relief`` one more channel is appended for the Transport to read in place of the
+depth: the relief, the depth's mean over a ``relief_window_px`` square minus the depth itself (raised
+parts positive, the slot's cavity negative), zero on any plane whatever its tilt. Measured from the
+table, the face of a part tilted by t ramps by tan t across the part, and measured from the view
+plane the table ramps instead: either way the Transport's crop of the part and its view of the slot
+each carry a ramp whose direction is set by that part's own random tilt, not by its shape, and
+matching the two ramps turns the part (out of distribution, half and quarter turns). The relief
+keeps the shapes and drops the ramps.
 """
 
 from __future__ import annotations
@@ -41,10 +50,25 @@ class InputConfig:
     table_relative: bool = False
     table_height_m: float = DEFAULT_WORKSPACE.table_height_m
     table_band_m: float = 0.004  # points this close to the table plane are table (NeRF depth noise ~2 mm)
+    transport_relief: bool = False  # append a relief channel for the Transport (module doc)
+    relief_window_px: int = 15  # 47 mm at 3.125 mm a pixel: wider than the L's 30 mm arm
+    relief_scale_m: float = 0.02  # the 30 mm block reads ~1, NeRF depth noise ~0.1
 
     @property
     def channels(self) -> int:
-        return 5 if self.slope_channel else 4
+        return (5 if self.slope_channel else 4) + int(self.transport_relief)
+
+    @property
+    def pick_channels(self) -> tuple[int, ...]:
+        """The channels the pick network reads: RGB, depth (and slope)."""
+        return tuple(range(5 if self.slope_channel else 4))
+
+    @property
+    def transport_channels(self) -> tuple[int, ...]:
+        """The channels the Transport's networks read: the relief in the depth's place, if there is one."""
+        if not self.transport_relief:
+            return self.pick_channels
+        return (0, 1, 2, self.channels - 1, *self.pick_channels[4:])
 
 
 def center_depth_m(view: View, center_base: Sequence[float]) -> float:
@@ -71,6 +95,14 @@ def depth_slope(depth_m: torch.Tensor, pixel_size_m: torch.Tensor, smooth_px: in
     du = (d[:, 1:-1, 2:] - d[:, 1:-1, :-2]) / step
     dv = (d[:, 2:, 1:-1] - d[:, :-2, 1:-1]) / step
     return torch.sqrt(du * du + dv * dv)
+
+
+def relief(depth_m: torch.Tensor, window_px: int) -> torch.Tensor:
+    """(V, H, W) finite depth -> (V, H, W) its mean over a ``window_px`` square (replicated at the
+    border) minus itself: zero on any plane, positive on what stands out toward the view."""
+    half = window_px // 2
+    mean = F.avg_pool2d(F.pad(depth_m[:, None], (half,) * 4, mode="replicate"), window_px, stride=1)[:, 0]
+    return mean - depth_m
 
 
 def _clipped(d: np.ndarray, config: InputConfig) -> np.ndarray:
@@ -107,4 +139,10 @@ def view_inputs(
         if config.table_relative:
             slope = slope.masked_fill(torch.from_numpy(on_table), 0.0)
         channels.append(slope[:, None])
+    if config.transport_relief:
+        # from the clipped depth: rays that hit nothing read as a far plane, not as a cliff of inf
+        rel = relief(
+            torch.from_numpy(d_center) * (config.depth_scale_m / config.relief_scale_m), config.relief_window_px
+        )
+        channels.append(rel.clamp(-config.depth_clip, config.depth_clip)[:, None])
     return torch.cat(channels, dim=1).contiguous()

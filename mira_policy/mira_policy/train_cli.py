@@ -31,6 +31,7 @@ from mira_policy.augment import ROTATION_FILLS
 from mira_policy.checkpoints import agent_config_from_dict, read_run_info, write_run_info
 from mira_policy.dataset import DemoDataset
 from mira_policy.episodes import EpisodeDirectory, load_episode, seeds_of_other_splits, surface_offset_m
+from mira_policy.inputs import InputConfig
 from mira_policy.training import CHECKPOINT_NAME, TrainConfig, TrainProgress, resolve_device, train
 
 # A larger median offset means the renders are wrong, not that the parts are thick: never let
@@ -58,19 +59,40 @@ def agent_config(
     transport_levels: int | None = None,
     coarse_networks: bool = False,
     table_relative: bool = False,
+    transport_relief: bool = False,
 ) -> AgentConfig:
-    """The default agent, with the Transport's query and key networks resized and the inputs
-    measured from the table where asked."""
+    """The default agent, with the Transport's query and key networks resized, the inputs measured
+    from the table and the Transport reading the relief where asked."""
     config = AgentConfig()
-    config = dataclasses.replace(config, inputs=dataclasses.replace(config.inputs, table_relative=table_relative))
+    inputs = dataclasses.replace(config.inputs, table_relative=table_relative, transport_relief=transport_relief)
     fcn = config.transport.fcn
     fcn = dataclasses.replace(
         fcn,
         base_width=fcn.base_width if transport_width is None else transport_width,
         levels=fcn.levels if transport_levels is None else transport_levels,
     )
-    transport = dataclasses.replace(config.transport, fcn=fcn, coarse_networks=coarse_networks)
-    return dataclasses.replace(config, transport=transport)
+    return with_input_channels(
+        dataclasses.replace(
+            config, transport=dataclasses.replace(config.transport, fcn=fcn, coarse_networks=coarse_networks)
+        ),
+        inputs,
+    )
+
+
+def with_input_channels(config: AgentConfig, inputs: InputConfig) -> AgentConfig:
+    """``config`` with ``inputs``, each network reading its channels of them (all of them, unnamed,
+    where there is no relief channel: the configuration of the checkpoints from before it)."""
+    relief = inputs.transport_relief
+    pick_fcn = dataclasses.replace(config.pick.fcn, input_channels=inputs.pick_channels if relief else None)
+    transport_fcn = dataclasses.replace(
+        config.transport.fcn, input_channels=inputs.transport_channels if relief else None
+    )
+    return dataclasses.replace(
+        config,
+        inputs=inputs,
+        pick=dataclasses.replace(config.pick, fcn=pick_fcn),
+        transport=dataclasses.replace(config.transport, fcn=transport_fcn),
+    )
 
 
 INIT_NAME = "init.pt"  # the copy of the --init-from checkpoint a run started from
@@ -90,9 +112,14 @@ def copy_initial_weights(path: Path, out: Path, config: AgentConfig) -> dict | s
         return "it has coarse Transport networks of its own (--coarse-networks)"
     # A run may give a trained agent coarse networks: they start as copies (training.load_checkpoint);
     # and it may re-express the inputs (same channels) for the networks to adapt to.
+    # and the Transport may read the relief in the depth's place (same number of channels).
     added = dataclasses.replace(source_config.transport, coarse_networks=config.transport.coarse_networks)
-    inputs = dataclasses.replace(source_config.inputs, table_relative=config.inputs.table_relative)
-    if dataclasses.replace(source_config, transport=added, inputs=inputs) != config:
+    inputs = dataclasses.replace(
+        source_config.inputs,
+        table_relative=config.inputs.table_relative,
+        transport_relief=config.inputs.transport_relief,
+    )
+    if with_input_channels(dataclasses.replace(source_config, transport=added), inputs) != config:
         return "its networks are of another configuration (the --transport-* sizes, or the inputs)"
     data = path.read_bytes()
     try:
@@ -141,6 +168,17 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="depth inputs measured from the table plane and no slope on the table (mira_policy.inputs): "
         "the table looks the same from every view",
+    )
+    parser.add_argument(
+        "--transport-relief",
+        action="store_true",
+        help="the Transport's networks read the depth's relief (zero on any plane) instead of the depth "
+        "(mira_policy.inputs); the pick's inputs stay as they are",
+    )
+    parser.add_argument(
+        "--freeze-pick",
+        action="store_true",
+        help="keep the pick network's weights as --init-from has them and train the Transport alone",
     )
     parser.add_argument(
         "--no-multiview-negatives", action="store_true", help="ablation: softmax over the positive view"
@@ -222,7 +260,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default="auto", help="auto (CUDA when present) | cpu | cuda")
     args = parser.parse_args(argv)
 
-    config = agent_config(args.transport_width, args.transport_levels, args.coarse_networks, args.table_relative_depth)
+    config = agent_config(
+        args.transport_width,
+        args.transport_levels,
+        args.coarse_networks,
+        args.table_relative_depth,
+        args.transport_relief,
+    )
     source = EpisodeDirectory(args.data, config.transport.n_rotations, limit=args.demos or None)
     if len(source) == 0:
         print(f"train: no complete episodes in {args.data}", file=sys.stderr)
@@ -242,6 +286,13 @@ def main(argv: list[str] | None = None) -> int:
         and agent_config_from_dict(previous["agent_config"]) != config
     ):
         print(f"train: {args.out} holds networks of another configuration; choose another --out", file=sys.stderr)
+        return 1
+    if args.freeze_pick and args.init_from is None:
+        print("train: --freeze-pick keeps trained pick weights: it needs --init-from", file=sys.stderr)
+        return 1
+    if previous is not None and previous.get("freeze_pick", False) != args.freeze_pick:
+        print(f"train: {args.out} was trained with freeze_pick={previous.get('freeze_pick', False)}; "
+              "resume it the same way or choose another --out", file=sys.stderr)  # fmt: skip
         return 1
     init_from = None
     if args.init_from is not None and (args.out / CHECKPOINT_NAME).is_file():
@@ -290,6 +341,7 @@ def main(argv: list[str] | None = None) -> int:
         "near_positive_deg": args.near_positive_deg,
         "pick_offset_px": args.pick_offset_px,
         "pick_view_switch_deg": args.pick_view_switch_deg,
+        "freeze_pick": args.freeze_pick,
         "projection": projections.pop(),  # of the demonstrations' views; the policy node renders the same
         "device": str(resolve_device(args.device)),
         # Median rendered surface beyond the demonstrated tip at the label pixels: the policy moves its
@@ -340,6 +392,7 @@ def main(argv: list[str] | None = None) -> int:
         hard_mining_every=mining_every,
         coarse_place_weight=args.coarse_place_weight,
         init_from=str(args.out / INIT_NAME) if init_from is not None else None,
+        train_pick=not args.freeze_pick,
     )
     every = max(1, args.steps // 50)
     window: list[float] = []

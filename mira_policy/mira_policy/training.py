@@ -61,6 +61,10 @@ class TrainConfig:
     # A new run (no checkpoint in ``checkpoint_dir`` yet) starts from these weights, with a fresh
     # optimiser and step 0: fine-tuning a trained agent on other loss settings. Ignored on resume.
     init_from: str | None = None
+    # False: the pick network's weights stay as they start (init_from) and only the Transport
+    # learns, so a change to the place is measured with the very pick it is paired with; the pick
+    # loss is still computed, for the progress line, but without gradients (faster steps).
+    train_pick: bool = True
     device: str = "auto"  # "auto": CUDA when present, else CPU
 
 
@@ -215,6 +219,7 @@ def example_losses(
     fine_place_negatives: bool = True,
     fine_place_rotations: int = 0,
     rng: np.random.Generator | None = None,
+    train_pick: bool = True,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """(pick loss, place loss) of one example; without multi-view negatives only the positive view is run.
 
@@ -226,7 +231,8 @@ def example_losses(
     pick_in = ex.pick_inputs[:n].to(device).contiguous(memory_format=fmt)
     place_in = ex.place_inputs[:n].to(device).contiguous(memory_format=fmt)
     pl, ql = ex.pick_label, ex.place_label
-    l_pick = pick_loss(agent.pick_net(pick_in), pl.view_index, pl.u, pl.v, multiview_negatives)
+    with torch.set_grad_enabled(train_pick and torch.is_grad_enabled()):
+        l_pick = pick_loss(agent.pick_net(pick_in), pl.view_index, pl.u, pl.v, multiview_negatives)
     tr = agent.transport
     pick_view = ex.pick_view_input.to(device).contiguous(memory_format=fmt)
     query = tr.query(pick_view)
@@ -264,7 +270,8 @@ def train(
     device = resolve_device(config.device)
     agent.to(device=device, memory_format=_memory_format(agent, device))
     agent.train()
-    optimizer = torch.optim.Adam(agent.parameters(), lr=config.learning_rate)
+    learnt = [p for name, p in agent.named_parameters() if config.train_pick or not name.startswith("pick_net.")]
+    optimizer = torch.optim.Adam(learnt, lr=config.learning_rate)
     rng = np.random.default_rng(config.seed)
     step, resumed = 0, None
     ckpt = Path(config.checkpoint_dir) / CHECKPOINT_NAME if config.checkpoint_dir else None
@@ -296,6 +303,7 @@ def train(
                 config.fine_place_negatives,
                 config.fine_place_rotations,
                 rng,
+                config.train_pick,
             )
             ((l_pick + l_place) / config.batch_demos).backward()
             pick_total += l_pick.item() / config.batch_demos

@@ -95,6 +95,40 @@ def test_table_relative_inputs_show_the_table_alike_from_every_view_and_the_part
     assert np.isfinite(x.numpy()).all() and x[0, 3, 0, 0] == pytest.approx(5.0)
 
 
+def test_relief_drops_the_tilt_keeps_the_shapes_and_only_the_transport_reads_it():
+    views = view_grid(k=1, width=80, height=60, pixel_size_m=0.003125)
+    u, v = np.meshgrid(np.arange(80), np.arange(60))
+    config = InputConfig(table_relative=True, transport_relief=True)
+    rgb = np.zeros((1, 60, 80, 3))
+    for tilt_deg, direction in ((0.0, (1.0, 0.0)), (40.0, (0.6, -0.8))):
+        # a plane tilted toward ``direction`` with a 20 mm square boss standing out toward the view
+        depth = 0.5 + np.tan(np.radians(tilt_deg)) * (direction[0] * u + direction[1] * v) * 0.003125
+        depth[35:45, 45:55] -= 0.02
+        x = view_inputs(rgb, depth[None], views, config)
+        assert x.shape[1] == 6 and config.transport_channels == (0, 1, 2, 5, 4)
+        rel = x[0, 5].numpy()
+        # the plane itself, at any tilt, reads zero (a window's half away from the border and the boss)
+        assert np.allclose(rel[8:26, 8:36], 0.0, atol=1e-4)
+        assert rel[38:42, 48:52].min() > 0.5  # the boss stands out (units of 2 cm)
+        if tilt_deg:  # the table-relative depth of the tilted plane ramps; the relief does not
+            assert np.ptp(x[0, 3, 8:26, 8:36].numpy()) > 0.1
+    config_6 = AgentConfig(
+        pick=PickConfig(FCNConfig(out_channels=1, base_width=4, levels=2, input_channels=config.pick_channels)),
+        transport=TransportConfig(
+            fcn=FCNConfig(out_channels=4, base_width=4, levels=2, input_channels=config.transport_channels)
+        ),
+        inputs=config,
+    )
+    agent = MiraAgent(config_6)
+    x = torch.rand(2, 6, 32, 32)
+    changed = x.clone()
+    changed[:, 5] += 1.0
+    assert torch.equal(agent.pick_logits(x), agent.pick_logits(changed))  # the pick never reads the relief
+    assert not torch.equal(agent.transport.query(x), agent.transport.query(changed))
+    with pytest.raises(ValueError, match="reads input channels"):
+        AgentConfig(inputs=config)  # default networks would read all six channels
+
+
 def test_act_returns_poses_of_its_pixel_choices():
     views = view_grid(k=2, width=48, height=24, pixel_size_m=0.02)
     rng = np.random.default_rng(3)

@@ -129,6 +129,39 @@ def test_init_from_starts_a_new_run_from_another_runs_weights(tmp_path, capsys):
     assert main([*base, "--out", str(tmp_path / "e"), "--init-from", str(tmp_path / "nothing.pt")]) == 1
 
 
+def test_a_run_may_have_the_transport_read_the_relief_from_weights_trained_without_it(tmp_path):
+    base = one_step_on_two_demos(tmp_path)
+    plain = tmp_path / "plain" / "last.pt"
+    assert main([*base, "--out", str(tmp_path / "plain"), "--lr", "1e-2"]) == 0
+    new = ["--out", str(tmp_path / "relief"), "--lr", "0", "--transport-relief", "--init-from", str(plain)]
+    assert main([*base, *new]) == 0
+    a = Policy.from_checkpoint(plain).agent.state_dict()
+    policy = Policy.from_checkpoint(tmp_path / "relief" / "last.pt")
+    assert all(torch.equal(a[k], w) for k, w in policy.agent.state_dict().items())  # same weights (lr 0)
+    config = policy.agent.config  # ... reading other channels, as run.json says
+    assert config.inputs.transport_relief and config.transport.fcn.input_channels == (0, 1, 2, 5, 4)
+    assert config.pick.fcn.input_channels == (0, 1, 2, 3, 4)
+
+
+def test_a_frozen_pick_keeps_its_weights_while_the_transport_learns(tmp_path, capsys):
+    base = one_step_on_two_demos(tmp_path)
+    source = tmp_path / "a" / "last.pt"
+    assert main([*base, "--out", str(tmp_path / "a"), "--lr", "1e-2"]) == 0
+    frozen = ["--out", str(tmp_path / "b"), "--lr", "1e-2", "--freeze-pick", "--init-from", str(source)]
+    assert main([*base, *frozen]) == 0
+    a = Policy.from_checkpoint(source).agent.state_dict()
+    b = Policy.from_checkpoint(tmp_path / "b" / "last.pt").agent.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a if k.startswith("pick_net."))
+    assert not all(torch.equal(a[k], b[k]) for k in a if k.startswith("transport."))
+    assert json.loads((tmp_path / "b" / "run.json").read_text())["freeze_pick"] is True
+    capsys.readouterr()
+    assert main([*base, "--out", str(tmp_path / "c"), "--freeze-pick"]) == 1  # nothing trained to keep
+    assert "needs --init-from" in capsys.readouterr().err
+    resumed = ["--out", str(tmp_path / "b"), "--lr", "1e-2", "--init-from", str(source)]
+    assert main([*base, *resumed]) == 1  # resumed without the switch it was trained with
+    assert "freeze_pick=True" in capsys.readouterr().err
+
+
 def test_a_run_may_give_trained_weights_coarse_networks_but_not_take_them_away(tmp_path, capsys):
     base = one_step_on_two_demos(tmp_path)
     plain = tmp_path / "plain" / "last.pt"

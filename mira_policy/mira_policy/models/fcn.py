@@ -20,6 +20,13 @@ class FCNConfig:
     out_channels: int = 1
     base_width: int = 8  # channels at full resolution; doubled per level
     levels: int = 3  # resolution levels (levels - 1 poolings)
+    # Which channels of the view inputs it reads (None: all of them), so that the pick and the
+    # Transport can read different depth channels of one input tensor (mira_policy.inputs).
+    input_channels: tuple[int, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.input_channels is not None and len(self.input_channels) != self.in_channels:
+            raise ValueError(f"reads channels {self.input_channels}, but in_channels is {self.in_channels}")
 
 
 def _block(c_in: int, c_out: int) -> nn.Sequential:
@@ -55,6 +62,8 @@ class FCN(nn.Module):
         return 2 ** (self.config.levels - 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.config.input_channels is not None:
+            x = x[:, list(self.config.input_channels)]
         h, w = x.shape[-2:]
         m = self.multiple
         pad_h, pad_w = (-h) % m, (-w) % m
