@@ -37,6 +37,7 @@ private_dds_domain()
 import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
 from rclpy.node import Node  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
 
 from mira_bringup.processes import ProcessGroup  # noqa: E402
 from mira_bringup.stack import stack_with  # noqa: E402
@@ -250,6 +251,9 @@ def main() -> int:
             print(exc, file=sys.stderr)
             started.stop()
             return None
+        except BaseException:  # Ctrl-C while the nodes come up: none may be left running
+            started.stop()
+            raise
         return started
 
     group = None
@@ -257,10 +261,16 @@ def main() -> int:
         group = start_group()
         if group is None:
             return 1
-    rclpy.init()
-    node = Evaluator()
-    spinner = BackgroundSpinner.for_node(node, num_threads=4)
+    node, spinner = None, None
     try:
+        # Python's SIGINT handling, not rclpy's: Ctrl-C raises KeyboardInterrupt, the finally below
+        # stops the nodes and nothing is recorded; a job a script started in the background ignores
+        # SIGINT (stop it with SIGTERM). rclpy's handler shut the context down even there, and the
+        # loop then waited out its service and action timeouts (up to 600 s) to record the episode
+        # as a graph failure.
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        node = Evaluator()
+        spinner = BackgroundSpinner.for_node(node, num_threads=4)
         if slot_mm is not None and any(s not in done for s in seeds):
             running_mm = slot_clearance_mm(node.bridge_parameters)  # the slot the episodes are scored in
             if abs(running_mm - slot_mm) > 1e-6:
@@ -308,8 +318,10 @@ def main() -> int:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second kill must not cut the cleanup short
         if group is not None:
             group.stop()  # first: on SIGTERM the node processes must go before anything can hang
-        spinner.stop()
-        node.destroy_node()
+        if spinner is not None:
+            spinner.stop()
+        if node is not None:
+            node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
     rows = [done[s] for s in seeds if s in done]
@@ -354,4 +366,8 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:  # the nodes are stopped by then; the finished episodes are on disk
+        print("evaluate: interrupted; rerun the same command to resume", file=sys.stderr)
+        sys.exit(130)

@@ -210,6 +210,12 @@ def main(argv: list[str] | None = None) -> int:
         help="rotations besides the demonstrated one in the full-resolution place softmax (0: all)",
     )
     parser.add_argument(
+        "--turn-negatives",
+        action="store_true",
+        help="with --fine-place-rotations, always keep the demonstrated rotation's quarter and half turns "
+        "among the sampled ones",
+    )
+    parser.add_argument(
         "--hard-negatives", type=int, default=0, help="negatives per example drawn from the mined hard views"
     )
     parser.add_argument(
@@ -334,6 +340,7 @@ def main(argv: list[str] | None = None) -> int:
         "rotation_fill": args.rotation_fill,
         "fine_place_negatives": not args.coarse_place_negatives_only,
         "fine_place_rotations": args.fine_place_rotations,
+        "turn_negatives": args.turn_negatives,
         "hard_negatives": args.hard_negatives,
         "place_hard_negatives": place_hard_negatives,
         "hard_mining_every": mining_every,
@@ -389,6 +396,7 @@ def main(argv: list[str] | None = None) -> int:
         device=args.device,
         fine_place_negatives=not args.coarse_place_negatives_only,
         fine_place_rotations=args.fine_place_rotations,
+        turn_negatives=args.turn_negatives,
         hard_mining_every=mining_every,
         coarse_place_weight=args.coarse_place_weight,
         init_from=str(args.out / INIT_NAME) if init_from is not None else None,
