@@ -83,10 +83,15 @@ def one_step_on_two_demos(tmp_path) -> list[str]:
     return ["--data", str(data), "--steps", "1", "--negatives", "1"]
 
 
+def trained_run(base: list[str], out, *extra: str):
+    """Train one step at lr 1e-2 (weights unlike a fresh start) into ``out``; its ``last.pt``."""
+    assert main([*base, "--out", str(out), "--lr", "1e-2", *extra]) == 0
+    return out / "last.pt"
+
+
 def test_init_from_starts_a_new_run_from_another_runs_weights(tmp_path, capsys):
     base = one_step_on_two_demos(tmp_path)
-    source = tmp_path / "a" / "last.pt"
-    assert main([*base, "--out", str(tmp_path / "a"), "--seed", "1", "--lr", "1e-2"]) == 0
+    source = trained_run(base, tmp_path / "a", "--seed", "1")
     # lr 0: the one step changes nothing, so the new run holds exactly the weights it started from
     tuned = [
         "--seed",
@@ -131,8 +136,7 @@ def test_init_from_starts_a_new_run_from_another_runs_weights(tmp_path, capsys):
 
 def test_a_run_may_have_the_transport_read_the_relief_from_weights_trained_without_it(tmp_path):
     base = one_step_on_two_demos(tmp_path)
-    plain = tmp_path / "plain" / "last.pt"
-    assert main([*base, "--out", str(tmp_path / "plain"), "--lr", "1e-2"]) == 0
+    plain = trained_run(base, tmp_path / "plain")
     new = ["--out", str(tmp_path / "relief"), "--lr", "0", "--transport-relief", "--init-from", str(plain)]
     assert main([*base, *new]) == 0
     a = Policy.from_checkpoint(plain).agent.state_dict()
@@ -145,8 +149,7 @@ def test_a_run_may_have_the_transport_read_the_relief_from_weights_trained_witho
 
 def test_a_frozen_pick_keeps_its_weights_while_the_transport_learns(tmp_path, capsys):
     base = one_step_on_two_demos(tmp_path)
-    source = tmp_path / "a" / "last.pt"
-    assert main([*base, "--out", str(tmp_path / "a"), "--lr", "1e-2"]) == 0
+    source = trained_run(base, tmp_path / "a")
     frozen = ["--out", str(tmp_path / "b"), "--lr", "1e-2", "--freeze-pick", "--init-from", str(source)]
     assert main([*base, *frozen]) == 0
     a = Policy.from_checkpoint(source).agent.state_dict()
@@ -164,8 +167,7 @@ def test_a_frozen_pick_keeps_its_weights_while_the_transport_learns(tmp_path, ca
 
 def test_a_run_may_give_trained_weights_coarse_networks_but_not_take_them_away(tmp_path, capsys):
     base = one_step_on_two_demos(tmp_path)
-    plain = tmp_path / "plain" / "last.pt"
-    assert main([*base, "--out", str(tmp_path / "plain"), "--lr", "1e-2"]) == 0
+    plain = trained_run(base, tmp_path / "plain")
     # lr 0: the new run holds the plain weights, its coarse networks copies of the query and key
     new = ["--out", str(tmp_path / "coarse"), "--lr", "0", "--coarse-networks", "--init-from", str(plain)]
     assert main([*base, *new]) == 0
@@ -183,8 +185,7 @@ def test_a_run_may_give_trained_weights_coarse_networks_but_not_take_them_away(t
 
 def test_a_run_may_measure_the_inputs_from_the_table_starting_from_weights_trained_otherwise(tmp_path, capsys):
     base = one_step_on_two_demos(tmp_path)
-    centred = tmp_path / "centred" / "last.pt"
-    assert main([*base, "--out", str(tmp_path / "centred"), "--lr", "1e-2"]) == 0
+    centred = trained_run(base, tmp_path / "centred")
     new = ["--out", str(tmp_path / "table"), "--lr", "0", "--table-relative-depth", "--init-from", str(centred)]
     assert main([*base, *new]) == 0
     a = Policy.from_checkpoint(centred).agent
