@@ -157,10 +157,22 @@ def file_digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
 
 
-def read_results(path: Path, digest: str, slot_mm: float | None) -> dict[int, dict]:
+def same_budget(record: dict, budget: FitBudget) -> bool:
+    """Whether ``record`` was fitted with ``budget``. Records before ``fit_budget`` was written
+    carry only the iterations a fit ran: those of a fixed-iteration budget must match it; an
+    episode that ended before its fit says nothing and is taken as it is."""
+    if "fit_budget" in record:
+        return record["fit_budget"] == {"seconds": budget.seconds, "iterations": budget.iterations}
+    if budget.iterations and "fit_iterations" in record:
+        return record["fit_iterations"] == budget.iterations
+    return True
+
+
+def read_results(path: Path, digest: str, slot_mm: float | None, budget: FitBudget) -> dict[int, dict]:
     """Episodes already recorded for these weights (same contents, wherever the file lies: a
     shipped copy resumes its candidate's run; a retrained checkpoint written over the old one
-    starts a new evaluation) in a slot of this clearance."""
+    starts a new evaluation) in a slot of this clearance and with this fit budget (an explicit
+    ``--results`` must not mix 200- and 800-iteration fits)."""
     if not path.is_file():
         return {}
     out = {}
@@ -169,7 +181,7 @@ def read_results(path: Path, digest: str, slot_mm: float | None) -> dict[int, di
             r = json.loads(line)
             unrecorded = UNRECORDED_SLOT_CLEARANCE_MM if r.get("task") == "block-insertion" else None
             same_slot = r.get("slot_clearance_mm", unrecorded) == slot_mm
-            if r.get("checkpoint_sha256") == digest and same_slot:
+            if r.get("checkpoint_sha256") == digest and same_slot and same_budget(r, budget):
                 out[int(r["seed"])] = r
     return out
 
@@ -234,7 +246,7 @@ def main() -> int:
         / f"evaluate-{args.distribution}-{checkpoint.parent.name}{budget_tag}{split_tag}{variant}.jsonl"
     )
     seeds = [split_seed(args.split, args.seed_offset + i) for i in range(args.episodes)]
-    done = read_results(results_path, digest, slot_mm)
+    done = read_results(results_path, digest, slot_mm, budget)
 
     # the executor node is not needed: this script runs the suction primitive itself
     overrides: dict[str, dict[str, object]] = {"policy_node": {"checkpoint": str(checkpoint)}}
@@ -290,6 +302,7 @@ def main() -> int:
                 checkpoint_sha256=digest,
                 demos=args.demos,
                 slot_clearance_mm=slot_mm,
+                fit_budget={"seconds": budget.seconds, "iterations": budget.iterations},
                 wall_s=round(time.monotonic() - t0, 1),
             )
             dead = group.failed() if group is not None else []

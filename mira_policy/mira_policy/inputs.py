@@ -23,6 +23,13 @@ plane the table ramps instead: either way the Transport's crop of the part and i
 each carry a ramp whose direction is set by that part's own random tilt, not by its shape, and
 matching the two ramps turns the part (out of distribution, half and quarter turns). The relief
 keeps the shapes and drops the ramps.
+
+With ``no_surface_rgb`` the pixels where no surface was hit (non-finite depth: past the edge of the
+fitted box, in the tilted views) read that grey instead of the render's colour. That colour is the
+NeRF's background model, which a short fit leaves near its start and a longer one learns: in a
+45 deg corner view of the grid it read 0.41 (grey) after 200 iterations and 0.22 (dark) after 800,
+and a network trained on the first scored that view's dark band above every place it had seen.
+Nothing can be picked or placed there, so what it looks like is no cue.
 """
 
 from __future__ import annotations
@@ -53,6 +60,9 @@ class InputConfig:
     transport_relief: bool = False  # append a relief channel for the Transport (module doc)
     relief_window_px: int = 15  # 47 mm at 3.125 mm a pixel: wider than the L's 30 mm arm
     relief_scale_m: float = 0.02  # the 30 mm block reads ~1, NeRF depth noise ~0.1
+    # RGB (in [0, 1]) that pixels where no surface was hit read as; None: the render's colour there,
+    # the NeRF's background model, which a fit learns late (module doc).
+    no_surface_rgb: float | None = None
 
     @property
     def channels(self) -> int:
@@ -121,6 +131,8 @@ def view_inputs(
         raise ValueError(
             f"expected (V,H,W,3) rgb, (V,H,W) depth and V views; got {rgb.shape}, {depth_m.shape}, {len(views)}"
         )
+    if config.no_surface_rgb is not None:
+        rgb = np.where(np.isfinite(depth_m)[..., None], rgb, np.float32(config.no_surface_rgb))
     offsets = np.array([center_depth_m(view, config.center_base) for view in views], dtype=np.float32)
     d_center = _clipped((depth_m - offsets[:, None, None]) / config.depth_scale_m, config)
     if config.table_relative:

@@ -60,11 +60,14 @@ def agent_config(
     coarse_networks: bool = False,
     table_relative: bool = False,
     transport_relief: bool = False,
+    no_surface_rgb: float | None = None,
 ) -> AgentConfig:
     """The default agent, with the Transport's query and key networks resized, the inputs measured
-    from the table and the Transport reading the relief where asked."""
+    from the table, the Transport reading the relief and no-surface pixels one grey where asked."""
     config = AgentConfig()
-    inputs = dataclasses.replace(config.inputs, table_relative=table_relative, transport_relief=transport_relief)
+    inputs = dataclasses.replace(
+        config.inputs, table_relative=table_relative, transport_relief=transport_relief, no_surface_rgb=no_surface_rgb
+    )
     fcn = config.transport.fcn
     fcn = dataclasses.replace(
         fcn,
@@ -95,6 +98,8 @@ def with_input_channels(config: AgentConfig, inputs: InputConfig) -> AgentConfig
     )
 
 
+NO_SURFACE_GREY = 0.5  # mid-grey: zero once the RGB is centred; 200-iteration fits' background is ~0.4
+
 INIT_NAME = "init.pt"  # the copy of the --init-from checkpoint a run started from
 
 
@@ -112,12 +117,14 @@ def copy_initial_weights(path: Path, out: Path, config: AgentConfig) -> dict | s
         return "it has coarse Transport networks of its own (--coarse-networks)"
     # A run may give a trained agent coarse networks: they start as copies (training.load_checkpoint);
     # and it may re-express the inputs (same channels) for the networks to adapt to.
-    # and the Transport may read the relief in the depth's place (same number of channels).
+    # and the Transport may read the relief in the depth's place (same number of channels), and
+    # no-surface pixels may read one grey instead of the NeRF's background.
     added = dataclasses.replace(source_config.transport, coarse_networks=config.transport.coarse_networks)
     inputs = dataclasses.replace(
         source_config.inputs,
         table_relative=config.inputs.table_relative,
         transport_relief=config.inputs.transport_relief,
+        no_surface_rgb=config.inputs.no_surface_rgb,
     )
     if with_input_channels(dataclasses.replace(source_config, transport=added), inputs) != config:
         return "its networks are of another configuration (the --transport-* sizes, or the inputs)"
@@ -174,6 +181,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="the Transport's networks read the depth's relief (zero on any plane) instead of the depth "
         "(mira_policy.inputs); the pick's inputs stay as they are",
+    )
+    parser.add_argument(
+        "--no-surface-grey",
+        action="store_true",
+        help="pixels where the render hit no surface read mid-grey, not the NeRF's background colour, which "
+        "longer fits learn (in some views far darker; mira_policy.inputs)",
     )
     parser.add_argument(
         "--freeze-pick",
@@ -272,6 +285,7 @@ def main(argv: list[str] | None = None) -> int:
         args.coarse_networks,
         args.table_relative_depth,
         args.transport_relief,
+        NO_SURFACE_GREY if args.no_surface_grey else None,
     )
     source = EpisodeDirectory(args.data, config.transport.n_rotations, limit=args.demos or None)
     if len(source) == 0:

@@ -186,7 +186,8 @@ def mine_hard_views(
     """The candidate views of demonstration ``index`` the current model scores highest, for pick and place.
 
     A view's score is its best pick value, and for place its best coarse Transport value for the
-    demonstrated pick (the coarse pass is what chooses the place view at inference).
+    demonstrated pick (the coarse pass is what chooses the place view at inference). With
+    ``config.train_pick`` off the pick's hard views are left as they were.
     """
     x = dataset.inputs(index)
     pick_label = dataset.label(index, "pick")
@@ -203,15 +204,18 @@ def mine_hard_views(
         return [views[int(i)] for i in order]
 
     # the agent's own view-batched passes and coarse Transport scores: what inference ranks views by
-    pick_views = scanned("pick", old_pick)
-    pick_scores = agent.run_batched(agent.pick_net, x[pick_views]).flatten(1).amax(1)
+    if config.train_pick:
+        pick_views = scanned("pick", old_pick)
+        hard_pick = top(pick_views, agent.run_batched(agent.pick_net, x[pick_views]).flatten(1).amax(1))
+    else:
+        hard_pick = list(old_pick)  # a frozen pick learns nothing from them: not worth its passes
     place_views = scanned("place", old_place)
     tr, p = agent.transport, pick_label.view_index
     query = agent.run_batched(tr.coarse_query_net, x[p : p + 1])
     kernels = tr.kernels(query, (pick_label.u, pick_label.v), coarse=True)
     keys = agent.run_batched(tr.coarse_key_net, x[place_views])
     place_scores = tr.coarse_scores(kernels, keys, agent.config.view_batch).amax(1)
-    return top(pick_views, pick_scores), top(place_views, place_scores)
+    return hard_pick, top(place_views, place_scores)
 
 
 def turn_bins(label_bin: int, n_rotations: int) -> list[int]:

@@ -95,6 +95,22 @@ def test_table_relative_inputs_show_the_table_alike_from_every_view_and_the_part
     assert np.isfinite(x.numpy()).all() and x[0, 3, 0, 0] == pytest.approx(5.0)
 
 
+def test_no_surface_pixels_read_one_grey_whatever_background_the_fit_learnt():
+    views = view_grid(k=1, width=40, height=30, pixel_size_m=0.005)
+    depth = np.full((1, 30, 40), 0.5)
+    depth[0, :, 30:] = np.nan  # past the fitted box's edge: no surface
+    rgb = np.full((1, 30, 40, 3), 0.7)
+    dark, light = rgb.copy(), rgb.copy()
+    dark[0, :, 30:] = 0.22  # the background of an 800-iteration fit
+    light[0, :, 30:] = 0.41  # and of a 200-iteration one
+    grey = InputConfig(no_surface_rgb=0.5)
+    a, b = view_inputs(dark, depth, views, grey), view_inputs(light, depth, views, grey)
+    assert torch.equal(a, b) and torch.all(a[0, :3, :, 30:] == 0.0)  # centred mid-grey
+    assert torch.allclose(a[0, :3, :, :30], torch.tensor(0.2))  # the surface keeps its colour
+    as_rendered = view_inputs(dark, depth, views)  # the default: the render's colour
+    assert torch.allclose(as_rendered[0, :3, :, 30:], torch.tensor(0.22 - 0.5))
+
+
 def test_relief_drops_the_tilt_keeps_the_shapes_and_only_the_transport_reads_it():
     views = view_grid(k=1, width=80, height=60, pixel_size_m=0.003125)
     u, v = np.meshgrid(np.arange(80), np.arange(60))

@@ -183,6 +183,17 @@ def test_a_run_may_give_trained_weights_coarse_networks_but_not_take_them_away(t
     assert "coarse Transport networks" in capsys.readouterr().err
 
 
+def test_a_run_may_read_no_surface_pixels_as_grey_starting_from_weights_trained_otherwise(tmp_path):
+    base = one_step_on_two_demos(tmp_path)
+    source = trained_run(base, tmp_path / "rendered")
+    new = ["--out", str(tmp_path / "grey"), "--lr", "0", "--no-surface-grey", "--init-from", str(source)]
+    assert main([*base, *new]) == 0
+    a = Policy.from_checkpoint(source).agent
+    b = Policy.from_checkpoint(tmp_path / "grey" / "last.pt").agent
+    assert a.config.inputs.no_surface_rgb is None and b.config.inputs.no_surface_rgb == 0.5
+    assert all(torch.equal(a.state_dict()[k], v) for k, v in b.state_dict().items())
+
+
 def test_a_run_may_measure_the_inputs_from_the_table_starting_from_weights_trained_otherwise(tmp_path, capsys):
     base = one_step_on_two_demos(tmp_path)
     centred = trained_run(base, tmp_path / "centred")

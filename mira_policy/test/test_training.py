@@ -153,6 +153,15 @@ def test_mined_hard_views_are_the_candidates_the_model_scores_highest():
         best[positive] = -float("inf")
         assert mined == [int(i) for i in torch.argsort(best, descending=True)[:2]]
 
+    # a frozen pick keeps its hard views (none yet here, then the ones set) and scores no pick view
+    frozen = TrainConfig(hard_mining_views=100, hard_pool=2, train_pick=False)
+    calls = []
+    agent.pick_net.register_forward_hook(lambda *_: calls.append(1))
+    assert training.mine_hard_views(agent, ds, 0, np.random.default_rng(0), frozen) == ([], place)
+    ds.set_hard_views(0, pick, place)
+    assert training.mine_hard_views(agent, ds, 0, np.random.default_rng(0), frozen) == (pick, place)
+    assert calls == []
+
 
 def test_sampled_fine_rotations_keep_the_label_in_the_softmax():
     agent = small_agent(0)
