@@ -98,7 +98,7 @@ def with_input_channels(config: AgentConfig, inputs: InputConfig) -> AgentConfig
     )
 
 
-NO_SURFACE_GREY = 0.5  # mid-grey: zero once the RGB is centred; 200-iteration fits' background is ~0.4
+NO_SURFACE_GREY = 0.5  # mid-grey, zero once centred; 200-iteration fits leave the background at 0.4-0.6
 
 INIT_NAME = "init.pt"  # the copy of the --init-from checkpoint a run started from
 
