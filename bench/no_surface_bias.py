@@ -26,7 +26,7 @@ from bench_common import machine
 from mira_common.fit_budget import FitBudget
 from mira_common.views import view_grid
 from mira_perception.nerf import fit_scene
-from mira_policy.episodes import EPISODE_FILE, load_episode
+from mira_policy.episodes import complete_episode_dirs, load_episode
 from mira_policy.inference import Policy
 from mira_policy.rerender import fit_config, render_views
 
@@ -57,7 +57,7 @@ def main() -> int:
     ap.add_argument("--grey", type=float, default=0.5, help="the no-surface RGB of the grey fill")
     args = ap.parse_args()
 
-    paths = sorted(p.parent for p in args.data.glob(f"seed_*/{EPISODE_FILE}"))
+    paths = complete_episode_dirs(args.data)
     if not paths:
         print(f"no_surface_bias: no episodes in {args.data}")
         return 1

@@ -18,7 +18,7 @@ import numpy as np
 from bench_common import machine
 
 from mira_common.views import View
-from mira_policy.episodes import EPISODE_FILE, StoredEpisode, load_episode
+from mira_policy.episodes import StoredEpisode, complete_episode_dirs, load_episode
 
 
 def axis_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--data", type=Path, required=True, help="episodes with grid views (collect_demos)")
     parser.add_argument("--radius-m", type=float, default=0.035, help="surface around the place point (the slot)")
     args = parser.parse_args(argv)
-    paths = sorted(p.parent for p in args.data.glob(f"seed_*/{EPISODE_FILE}"))
+    paths = complete_episode_dirs(args.data)
     if not paths:
         raise SystemExit(f"place_geometry: no episodes in {args.data}")
     rows = [episode_geometry(load_episode(p), args.radius_m) for p in paths]

@@ -27,7 +27,7 @@ from bench_common import machine, sim_cell_config
 
 from mira_common.fit_budget import FitBudget
 from mira_perception.nerf import fit_scene
-from mira_policy.episodes import EPISODE_FILE, load_episode
+from mira_policy.episodes import complete_episode_dirs, load_episode
 from mira_policy.inputs import relief
 from mira_policy.rerender import fit_config, render_views
 
@@ -62,7 +62,7 @@ def main() -> int:
 
     from mira_sim_bridge.cell import SimCell  # pybullet only when measuring
 
-    paths = sorted(p.parent for p in args.data.glob(f"seed_*/{EPISODE_FILE}"))
+    paths = complete_episode_dirs(args.data)
     if not paths:
         print(f"slot_visibility: no episodes in {args.data}")
         return 1

@@ -238,6 +238,11 @@ def load_episode(directory: Path | str, with_capture: bool = False) -> StoredEpi
     )
 
 
+def complete_episode_dirs(root: Path | str) -> list[Path]:
+    """The directories of the complete episodes under ``root``, in seed order (names are zero-padded)."""
+    return sorted(p.parent for p in Path(root).glob(f"seed_*/{EPISODE_FILE}"))
+
+
 class EpisodeDirectory:
     """``EpisodeSource`` over the complete episodes under ``root`` (sorted by seed; the first ``limit``)."""
 
@@ -251,7 +256,7 @@ class EpisodeDirectory:
     ):
         self.root = Path(root)
         self.n_rotations = n_rotations
-        paths = sorted(p.parent for p in self.root.glob(f"seed_*/{EPISODE_FILE}"))
+        paths = complete_episode_dirs(self.root)
         if task is not None or distribution is not None:
             keep = []
             for p in paths:
@@ -286,7 +291,7 @@ def skipped_seeds(root: Path | str) -> set[int]:
 
 
 def complete_seeds(root: Path | str) -> list[int]:
-    return sorted(int(p.parent.name.split("_")[1]) for p in Path(root).glob(f"seed_*/{EPISODE_FILE}"))
+    return sorted(int(p.name.split("_")[1]) for p in complete_episode_dirs(root))
 
 
 def seeds_of_other_splits(root: Path | str, split: str) -> list[int]:

@@ -24,8 +24,8 @@ from mira_common.fit_budget import FitBudget
 from mira_common.views import View
 from mira_perception.nerf import FitConfig, Scene, SceneRender, fit_scene
 from mira_policy.episodes import (
-    EPISODE_FILE,
     StoredEpisode,
+    complete_episode_dirs,
     complete_seeds,
     load_episode,
     remove_stale_temporaries,
@@ -103,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(exc))
     if args.out.resolve() == args.data.resolve():
         parser.error("--out must differ from --data: the episodes there are the ones being rendered again")
-    sources = sorted(p.parent for p in args.data.glob(f"seed_*/{EPISODE_FILE}"))
+    sources = complete_episode_dirs(args.data)
     if not sources:
         print(f"rerender_demos: no episodes in {args.data}", file=sys.stderr)
         return 2
