@@ -20,7 +20,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 from bench_common import machine
 
 from mira_common.fit_budget import FitBudget
@@ -31,17 +30,6 @@ from mira_policy.inference import Policy
 from mira_policy.rerender import fit_config, render_views
 
 GRID_K = 11
-
-
-def coarse_place_scores(policy: Policy, x: torch.Tensor, pick_view: int, pick_uv: tuple[int, int]) -> torch.Tensor:
-    """(V,) best coarse Transport score of each view for the pick: what ranks the place views."""
-    agent, tr = policy.agent, policy.agent.transport
-    with torch.inference_mode():
-        query_net = tr.coarse_query if tr.coarse_query is not None else tr.query
-        query = agent.run_batched(query_net, x[pick_view : pick_view + 1])
-        kernels = tr.kernels(query, pick_uv, coarse=True)
-        keys = agent.run_batched(tr.coarse_key if tr.coarse_key is not None else tr.key, x)
-        return tr.coarse_scores(kernels, keys, agent.config.view_batch).amax(1)
 
 
 def on_outer_ring(view_index: int) -> bool:
@@ -86,7 +74,10 @@ def main() -> int:
                 policy.agent.config = dataclasses.replace(as_trained, inputs=inputs)
                 prepared = policy.prepare(rgb, depth, grid)
                 pick = policy.pick(prepared)
-                scores = coarse_place_scores(policy, prepared.x, pick.view_index, (pick.u, pick.v))
+                x = prepared.x
+                scores = policy.agent.coarse_place_view_scores(
+                    x[pick.view_index : pick.view_index + 1], (pick.u, pick.v), x
+                )
                 place = policy.place(prepared, pick.view_index, pick.u, pick.v)
                 outer[f"{n} it"][fill].append(on_outer_ring(place.view_index))
                 print(f"| {ep.seed} | {n} it, {stats.final_psnr_db:.1f} dB, {time.monotonic() - t0:.0f} s | "

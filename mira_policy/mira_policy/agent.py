@@ -154,6 +154,17 @@ class MiraAgent(nn.Module):
         return fft_correlate(keys, self.transport.kernels(query, pick_uv))[0]
 
     @torch.inference_mode()
+    def coarse_place_view_scores(
+        self, pick_view: torch.Tensor, pick_uv: tuple[int, int], place_views: torch.Tensor
+    ) -> torch.Tensor:
+        """(V,) best coarse Transport value (any rotation) of each of the (V, C, H, W) ``place_views``
+        for a pick at ``pick_uv`` of the (1, C, H, W) ``pick_view``: what ranks views for the place."""
+        tr = self.transport
+        kernels = tr.kernels(self.run_batched(tr.coarse_query_net, pick_view), pick_uv, coarse=True)
+        keys = self.run_batched(tr.coarse_key_net, place_views)
+        return tr.coarse_scores(kernels, keys, self.config.view_batch).amax(1)
+
+    @torch.inference_mode()
     def choose_pick(self, x: torch.Tensor) -> PickChoice:
         """Argmax of the pick values over all pixels of all (V, C, H, W) views."""
         logits = self.pick_logits(x)

@@ -210,11 +210,8 @@ def mine_hard_views(
     else:
         hard_pick = list(old_pick)  # a frozen pick learns nothing from them: not worth its passes
     place_views = scanned("place", old_place)
-    tr, p = agent.transport, pick_label.view_index
-    query = agent.run_batched(tr.coarse_query_net, x[p : p + 1])
-    kernels = tr.kernels(query, (pick_label.u, pick_label.v), coarse=True)
-    keys = agent.run_batched(tr.coarse_key_net, x[place_views])
-    place_scores = tr.coarse_scores(kernels, keys, agent.config.view_batch).amax(1)
+    p = pick_label.view_index
+    place_scores = agent.coarse_place_view_scores(x[p : p + 1], (pick_label.u, pick_label.v), x[place_views])
     return hard_pick, top(place_views, place_scores)
 
 
