@@ -21,6 +21,7 @@ than the task's default (``--slot-clearance-mm``) is scored apart (``-slot<MM>mm
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import hashlib
 import json
@@ -162,7 +163,7 @@ def same_budget(record: dict, budget: FitBudget) -> bool:
     carry only the iterations a fit ran: those of a fixed-iteration budget must match it; an
     episode that ended before its fit says nothing and is taken as it is."""
     if "fit_budget" in record:
-        return record["fit_budget"] == {"seconds": budget.seconds, "iterations": budget.iterations}
+        return record["fit_budget"] == dataclasses.asdict(budget)
     if budget.iterations and "fit_iterations" in record:
         return record["fit_iterations"] == budget.iterations
     return True
@@ -302,7 +303,7 @@ def main() -> int:
                 checkpoint_sha256=digest,
                 demos=args.demos,
                 slot_clearance_mm=slot_mm,
-                fit_budget={"seconds": budget.seconds, "iterations": budget.iterations},
+                fit_budget=dataclasses.asdict(budget),
                 wall_s=round(time.monotonic() - t0, 1),
             )
             dead = group.failed() if group is not None else []
