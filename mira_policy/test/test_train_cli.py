@@ -89,6 +89,12 @@ def trained_run(base: list[str], out, *extra: str):
     return out / "last.pt"
 
 
+def restarted_at_lr0(base: list[str], source, out, *switches: str):
+    """A one-step run at lr 0 into ``out`` from ``source`` with ``switches``: (source agent, new agent)."""
+    assert main([*base, "--out", str(out), "--lr", "0", *switches, "--init-from", str(source)]) == 0
+    return Policy.from_checkpoint(source).agent, Policy.from_checkpoint(out / "last.pt").agent
+
+
 def test_init_from_starts_a_new_run_from_another_runs_weights(tmp_path, capsys):
     base = one_step_on_two_demos(tmp_path)
     source = trained_run(base, tmp_path / "a", "--seed", "1")
@@ -137,12 +143,10 @@ def test_init_from_starts_a_new_run_from_another_runs_weights(tmp_path, capsys):
 def test_a_run_may_have_the_transport_read_the_relief_from_weights_trained_without_it(tmp_path):
     base = one_step_on_two_demos(tmp_path)
     plain = trained_run(base, tmp_path / "plain")
-    new = ["--out", str(tmp_path / "relief"), "--lr", "0", "--transport-relief", "--init-from", str(plain)]
-    assert main([*base, *new]) == 0
-    a = Policy.from_checkpoint(plain).agent.state_dict()
-    policy = Policy.from_checkpoint(tmp_path / "relief" / "last.pt")
-    assert all(torch.equal(a[k], w) for k, w in policy.agent.state_dict().items())  # same weights (lr 0)
-    config = policy.agent.config  # ... reading other channels, as run.json says
+    source, relief = restarted_at_lr0(base, plain, tmp_path / "relief", "--transport-relief")
+    a = source.state_dict()
+    assert all(torch.equal(a[k], w) for k, w in relief.state_dict().items())  # same weights (lr 0)
+    config = relief.config  # ... reading other channels, as run.json says
     assert config.inputs.transport_relief and config.transport.fcn.input_channels == (0, 1, 2, 5, 4)
     assert config.pick.fcn.input_channels == (0, 1, 2, 3, 4)
 
@@ -169,10 +173,8 @@ def test_a_run_may_give_trained_weights_coarse_networks_but_not_take_them_away(t
     base = one_step_on_two_demos(tmp_path)
     plain = trained_run(base, tmp_path / "plain")
     # lr 0: the new run holds the plain weights, its coarse networks copies of the query and key
-    new = ["--out", str(tmp_path / "coarse"), "--lr", "0", "--coarse-networks", "--init-from", str(plain)]
-    assert main([*base, *new]) == 0
-    a = Policy.from_checkpoint(plain).agent.state_dict()
-    b = Policy.from_checkpoint(tmp_path / "coarse" / "last.pt").agent
+    source, b = restarted_at_lr0(base, plain, tmp_path / "coarse", "--coarse-networks")
+    a = source.state_dict()
     assert b.config.transport.coarse_networks
     assert all(torch.equal(a[k], b.state_dict()[k]) for k in a)
     for name, value in b.transport.coarse_key.state_dict().items():
@@ -186,10 +188,7 @@ def test_a_run_may_give_trained_weights_coarse_networks_but_not_take_them_away(t
 def test_a_run_may_read_no_surface_pixels_as_grey_starting_from_weights_trained_otherwise(tmp_path):
     base = one_step_on_two_demos(tmp_path)
     source = trained_run(base, tmp_path / "rendered")
-    new = ["--out", str(tmp_path / "grey"), "--lr", "0", "--no-surface-grey", "--init-from", str(source)]
-    assert main([*base, *new]) == 0
-    a = Policy.from_checkpoint(source).agent
-    b = Policy.from_checkpoint(tmp_path / "grey" / "last.pt").agent
+    a, b = restarted_at_lr0(base, source, tmp_path / "grey", "--no-surface-grey")
     assert a.config.inputs.no_surface_rgb is None and b.config.inputs.no_surface_rgb == 0.5
     assert all(torch.equal(a.state_dict()[k], v) for k, v in b.state_dict().items())
 
@@ -197,10 +196,7 @@ def test_a_run_may_read_no_surface_pixels_as_grey_starting_from_weights_trained_
 def test_a_run_may_measure_the_inputs_from_the_table_starting_from_weights_trained_otherwise(tmp_path, capsys):
     base = one_step_on_two_demos(tmp_path)
     centred = trained_run(base, tmp_path / "centred")
-    new = ["--out", str(tmp_path / "table"), "--lr", "0", "--table-relative-depth", "--init-from", str(centred)]
-    assert main([*base, *new]) == 0
-    a = Policy.from_checkpoint(centred).agent
-    b = Policy.from_checkpoint(tmp_path / "table" / "last.pt").agent
+    a, b = restarted_at_lr0(base, centred, tmp_path / "table", "--table-relative-depth")
     assert not a.config.inputs.table_relative and b.config.inputs.table_relative  # the checkpoint says which
     assert all(torch.equal(a.state_dict()[k], v) for k, v in b.state_dict().items())
     capsys.readouterr()  # resuming with the other inputs is refused: its weights adapted to these
