@@ -41,8 +41,10 @@ capture_node:
 
 nerf_node:
   ros__parameters:
-    # Fitting wall time per scene (default of /mira/fit_scene goals). The shipped checkpoint was
-    # trained on 20 s fits; bench/nerf.py shows what longer fits give.
+    # Fitting wall time per scene (default of /mira/fit_scene goals): about 100 iterations on the
+    # 2-core dev machine. The shipped checkpoint's scores are with 800-iteration fits
+    # (bench/evaluate.py --fit-iterations 800, about 130 s there); for that setting in kit_once set
+    # max_iterations: 800 and time_budget_s: 600. bench/nerf.py shows what longer fits give.
     time_budget_s: 20.0
     max_iterations: 100000
     max_scenes: 3                # most recent fitted scenes kept for /mira/render_views
