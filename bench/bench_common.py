@@ -1,10 +1,16 @@
-"""Shared bits of the benchmarks: the machine they ran on, and starting the cell's processes."""
+"""Shared bits of the benchmarks: the machine they ran on, the cell's config and DDS domain, and a
+part's pose against its goal."""
 
 from __future__ import annotations
 
+import math
 import os
 import platform
 import random
+
+import numpy as np
+
+from mira_common.frames import carried_pose, rotation_angle, tilt_and_twist
 
 
 def machine() -> dict:
@@ -59,3 +65,27 @@ def spin_in_background(node_name: str):
     rclpy.init()
     node = rclpy.create_node(node_name)
     return node, BackgroundSpinner.for_node(node, num_threads=4)
+
+
+def goal_pose(cell) -> tuple[str, np.ndarray, np.ndarray]:
+    """The part the oracle moves, its pose now and where the oracle's answers would put it (the
+    goal), in the base frame."""
+    oracle = cell.oracle()
+    T_base_part = cell.object_poses()[oracle.object_name]
+    return oracle.object_name, T_base_part, carried_pose(oracle.T_base_tip_pick, oracle.T_base_tip_place, T_base_part)
+
+
+def offset_from_goal(T_goal: np.ndarray, T_part: np.ndarray, prefix: str) -> dict[str, float]:
+    """A part pose against the goal: offset across and along the goal's z (mm), the angle, and its
+    split into tilt (what a slot's floor levels) and twist about the goal's z (what only its walls
+    turn), in degrees."""
+    offset_goal = T_goal[:3, :3].T @ (T_part[:3, 3] - T_goal[:3, 3])
+    R_error = T_goal[:3, :3].T @ T_part[:3, :3]
+    tilt, twist = tilt_and_twist(R_error)
+    return {
+        f"{prefix}_across_mm": float(np.linalg.norm(offset_goal[:2]) * 1e3),
+        f"{prefix}_along_mm": float(offset_goal[2] * 1e3),
+        f"{prefix}_deg": math.degrees(rotation_angle(R_error)),
+        f"{prefix}_tilt_deg": math.degrees(tilt),
+        f"{prefix}_twist_deg": math.degrees(twist),
+    }

@@ -131,6 +131,9 @@ class Evaluator(Node):
             return {**record, "stage": "query_place", "message": place.message}
         lap("query_place")
         T_pick, T_place = transform_from_msg(pick.pick_pose), transform_from_msg(place.place_pose)
+        # The answers themselves, so that a miss can be replayed in its scene (rebuilt from the seed)
+        # without the capture and fit: bench/replay_answers.py.
+        record["T_base_tip_pick"], record["T_base_tip_place"] = pose_list(T_pick), pose_list(T_place)
         # For the log only: how far the policy's poses are from the oracle's (tip axis; yaw is free at pick).
         oracle = call_service(self.oracle, GetOraclePoses.Request(), 30.0)
         if oracle.success:
@@ -140,6 +143,10 @@ class Evaluator(Node):
                 float(np.degrees(np.arccos(np.clip(T_pick[:3, 2] @ T_opick[:3, 2], -1, 1)))), 1
             )
             record["place_error_mm"] = round(pose_error(T_place, T_oplace)[0] * 1e3, 1)
+            record["oracle_T_base_tip_pick"], record["oracle_T_base_tip_place"] = (
+                pose_list(T_opick),
+                pose_list(T_oplace),
+            )
         result = self.runner.run(plan_suction_primitive(T_pick, T_place, SuctionPrimitiveConfig()))
         lap("execute")
         evaluation = call_service(self.evaluate, EvaluateTask.Request(), 10.0)
@@ -152,6 +159,11 @@ class Evaluator(Node):
         )
         times["total"] = round(time.monotonic() - t0, 2)
         return record
+
+
+def pose_list(T: np.ndarray) -> list[list[float]]:
+    """A 4x4 pose as JSON (metres), to a micrometre and a microradian or so."""
+    return np.round(np.asarray(T, dtype=float), 6).tolist()
 
 
 def file_digest(path: Path) -> str:

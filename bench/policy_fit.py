@@ -43,9 +43,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from bench_common import default_slot_clearance_mm, machine, sim_cell_config
+from bench_common import default_slot_clearance_mm, goal_pose, machine, offset_from_goal, sim_cell_config
 
-from mira_common.frames import carried_pose, rotation_angle, tilt_and_twist
+from mira_common.frames import carried_pose
 from mira_policy.agent import PickChoice
 from mira_policy.checkpoints import load_agent, read_run_info, shipped_checkpoint
 from mira_policy.episodes import EpisodeDirectory, StoredEpisode, load_episode
@@ -79,30 +79,6 @@ def place_for_demonstrated_pick(agent, ep, x: torch.Tensor, order: list[int]) ->
         out[f"{name}_px"] = float(math.hypot(choice.u - u, choice.v - v))
         out[f"{name}_yaw_deg"] = yaw_error_deg(choice.angle_rad, ep.place.angle_rad)
     return out
-
-
-def goal_pose(cell) -> tuple[str, np.ndarray, np.ndarray]:
-    """The part the oracle moves, its pose now and where the oracle's answers would put it (the
-    goal), in the base frame."""
-    oracle = cell.oracle()
-    T_base_part = cell.object_poses()[oracle.object_name]
-    return oracle.object_name, T_base_part, carried_pose(oracle.T_base_tip_pick, oracle.T_base_tip_place, T_base_part)
-
-
-def offset_from_goal(T_goal: np.ndarray, T_part: np.ndarray, prefix: str) -> dict[str, float]:
-    """A part pose against the goal: offset across and along the goal's z (mm), the angle, and its
-    split into tilt (what a slot's floor levels) and twist about the goal's z (what only its walls
-    turn), in degrees."""
-    offset_goal = T_goal[:3, :3].T @ (T_part[:3, 3] - T_goal[:3, 3])
-    R_error = T_goal[:3, :3].T @ T_part[:3, :3]
-    tilt, twist = tilt_and_twist(R_error)
-    return {
-        f"{prefix}_across_mm": float(np.linalg.norm(offset_goal[:2]) * 1e3),
-        f"{prefix}_along_mm": float(offset_goal[2] * 1e3),
-        f"{prefix}_deg": math.degrees(rotation_angle(R_error)),
-        f"{prefix}_tilt_deg": math.degrees(tilt),
-        f"{prefix}_twist_deg": math.degrees(twist),
-    }
 
 
 def rigid_transfer_error(

@@ -100,3 +100,43 @@ def test_rerender_refuses_bad_arguments(tmp_path, capsys, extra, message):
     with pytest.raises(SystemExit) as exc:
         main(["--data", str(data), "--out", str(out), *[a for a in extra if a != "--same"]])
     assert exc.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_steep_negatives_are_added_around_the_grid_centre_and_replaced_on_a_second_pass(
+    tmp_path, scene_and_views, capsys
+):
+    capture, views, _ = scene_and_views
+    grid = [
+        orthographic_view(r, q, width=40, height=20, pixel_size_m=0.005, standoff_m=0.5, center_base=(0.5, 0, 0))
+        for r, q in ((0.0, 0.0), (0.0, 0.4), (-0.4, 0.0))
+    ]
+    episode = _badly_rendered_episode(2, capture, views)
+    episode = StoredEpisode(
+        **{
+            **episode.__dict__,
+            "views": [*views, *grid],
+            "roles": ["pick", "place", "negative", "negative", "negative"],
+            "rgb": np.zeros((5, 20, 40, 3), np.uint8),
+            "depth_m": np.full((5, 20, 40), np.nan, np.float32),
+        }
+    )
+    data, out, again = tmp_path / "data", tmp_path / "out", tmp_path / "again"
+    write_episode(data, episode)
+    steep = ["--steep-negatives", "60", "75", "--steep-azimuths", "4"]
+    assert main(["--data", str(data), "--out", str(out), "--fit-iterations", "20", *steep]) == 0
+    new = load_episode(out / "seed_000002")
+    assert new.roles == episode.roles + ["steep_negative"] * 8
+    assert (new.pick, new.place) == (episode.pick, episode.place)
+    tilts = [np.degrees(np.arccos(-v.direction[2])) for v in new.views[5:]]
+    assert np.allclose(tilts, [60] * 4 + [75] * 4)
+    for view in new.views[5:]:  # framed as the grid: same size, central ray through its centre at its standoff
+        assert (view.width, view.height, view.pixel_size_m) == (40, 20, 0.005)
+        assert np.allclose(view.pixel_to_point(view.cx, view.cy, 0.5), (0.5, 0.0, 0.0), atol=1e-6)
+    assert np.isfinite(new.depth_m[5:]).mean() > 0.5  # the fitted scene is there, seen from the side
+
+    # Rendering the result again replaces its steep views rather than adding a second set.
+    assert main(["--data", str(out), "--out", str(again), "--fit-iterations", "20", *steep]) == 0
+    assert load_episode(again / "seed_000002").roles == new.roles
+    with pytest.raises(SystemExit):
+        main(["--data", str(data), "--out", str(again), "--fit-iterations", "20", "--steep-negatives", "30"])
+    assert "between 45" in capsys.readouterr().err

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -142,7 +143,11 @@ class WaypointExecutor:
             cell.step()
         return False
 
-    def execute_plan(self, plan: PrimitiveJointPlan) -> ExecutionResult:
+    def execute_plan(
+        self, plan: PrimitiveJointPlan, on_waypoint: Callable[[int, Waypoint], None] | None = None
+    ) -> ExecutionResult:
+        """Move through the plan; ``on_waypoint(k, waypoint)`` after each waypoint is done (suction
+        switched and settled), for tracing where a part goes."""
         cell, cfg = self.cell, self.config
         start_steps = cell.step_count
         T_prev = self.model.fk(plan.q_start, cell.config.T_flange_tip)
@@ -167,15 +172,19 @@ class WaypointExecutor:
                 if waypoint.suction and cell.grasped_object() is None:
                     message = f"{waypoint.name}: suction on but nothing gripped"
                     return ExecutionResult(False, message, k, cell.step_count - start_steps)
+            if on_waypoint is not None:
+                on_waypoint(k, waypoint)
         return ExecutionResult(True, "all waypoints done", len(plan.waypoints), cell.step_count - start_steps)
 
-    def execute(self, waypoints: list[Waypoint]) -> ExecutionResult:
+    def execute(
+        self, waypoints: list[Waypoint], on_waypoint: Callable[[int, Waypoint], None] | None = None
+    ) -> ExecutionResult:
         """Plan from the current targets (refusing the whole primitive if any of it fails), then move."""
         try:
             plan = self.plan(waypoints)
         except PrimitivePlanningError as exc:
             return ExecutionResult(False, f"refused before motion: {exc}", 0, 0)
-        return self.execute_plan(plan)
+        return self.execute_plan(plan, on_waypoint)
 
 
 @dataclass(frozen=True)
@@ -221,11 +230,12 @@ def run_pick_and_place(
     T_base_tip_place: np.ndarray,
     executor: WaypointExecutor | None = None,
     primitive: SuctionPrimitiveConfig | None = None,
+    on_waypoint: Callable[[int, Waypoint], None] | None = None,
 ) -> ScriptedEpisode:
     """Execute the suction primitive between these tip poses from the present state, let it settle, judge it."""
     executor = executor or WaypointExecutor(cell)
     start_wall, start_sim = time.perf_counter(), cell.time_s
-    result = executor.execute(plan_suction_primitive(T_base_tip_pick, T_base_tip_place, primitive))
+    result = executor.execute(plan_suction_primitive(T_base_tip_pick, T_base_tip_place, primitive), on_waypoint)
     cell.step(round(executor.config.final_settle_s * cell.config.physics_hz))
     evaluation = cell.evaluate()
     return ScriptedEpisode(result, evaluation, time.perf_counter() - start_wall, cell.time_s - start_sim)
