@@ -89,3 +89,11 @@ def offset_from_goal(T_goal: np.ndarray, T_part: np.ndarray, prefix: str) -> dic
         f"{prefix}_tilt_deg": math.degrees(tilt),
         f"{prefix}_twist_deg": math.degrees(twist),
     }
+
+
+def rigid_transfer_error(
+    T_goal: np.ndarray, T_base_part: np.ndarray, T_base_pick: np.ndarray, T_base_place: np.ndarray
+) -> dict[str, float]:
+    """Where the answers would put the part if it were held exactly at the pick pose, against the
+    goal. Separates the answers' geometry from what the physics (descent, release, settling) adds."""
+    return offset_from_goal(T_goal, carried_pose(T_base_pick, T_base_place, T_base_part), "transfer")

@@ -43,9 +43,15 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from bench_common import default_slot_clearance_mm, goal_pose, machine, offset_from_goal, sim_cell_config
+from bench_common import (
+    default_slot_clearance_mm,
+    goal_pose,
+    machine,
+    offset_from_goal,
+    rigid_transfer_error,
+    sim_cell_config,
+)
 
-from mira_common.frames import carried_pose
 from mira_policy.agent import PickChoice
 from mira_policy.checkpoints import load_agent, read_run_info, shipped_checkpoint
 from mira_policy.episodes import EpisodeDirectory, StoredEpisode, load_episode
@@ -79,14 +85,6 @@ def place_for_demonstrated_pick(agent, ep, x: torch.Tensor, order: list[int]) ->
         out[f"{name}_px"] = float(math.hypot(choice.u - u, choice.v - v))
         out[f"{name}_yaw_deg"] = yaw_error_deg(choice.angle_rad, ep.place.angle_rad)
     return out
-
-
-def rigid_transfer_error(
-    T_goal: np.ndarray, T_base_part: np.ndarray, T_base_pick: np.ndarray, T_base_place: np.ndarray
-) -> dict[str, float]:
-    """Where the answers would put the part if it were held exactly at the pick pose, against the
-    goal. Separates the answers' geometry from what the physics (descent, release, settling) adds."""
-    return offset_from_goal(T_goal, carried_pose(T_base_pick, T_base_place, T_base_part), "transfer")
 
 
 def replay(policy: Policy, ep: StoredEpisode, grid: list[int], x_grid: torch.Tensor, executor) -> dict:

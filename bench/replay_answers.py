@@ -27,9 +27,16 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from bench_common import default_slot_clearance_mm, goal_pose, machine, offset_from_goal, sim_cell_config
+from bench_common import (
+    default_slot_clearance_mm,
+    goal_pose,
+    machine,
+    offset_from_goal,
+    rigid_transfer_error,
+    sim_cell_config,
+)
 
-from mira_common.frames import carried_pose, rotation_angle
+from mira_common.frames import rotation_angle
 
 
 def read_records(path: Path, seeds: list[int] | None, everything: bool) -> list[dict]:
@@ -55,14 +62,14 @@ def describe(offset: dict[str, float], prefix: str) -> str:
 
 def lost_at(trace: list[dict]) -> str:
     """The first waypoint after the grip where the part was no longer held where it was gripped:
-    dropped (not held before the place waypoint releases it) or slipped over 5 mm / 10 deg."""
+    dropped (not held before a waypoint switched the suction off) or slipped over 5 mm / 10 deg."""
     gripped = False
     for row in trace:
         if row["held"]:
             gripped = True
             if row["slip_mm"] > 5.0 or row["slip_deg"] > 10.0:
                 return f"slipped by {row['name']}"
-        elif gripped and row["name"] not in ("place", "retreat"):
+        elif gripped and not row["released"]:
             return f"dropped by {row['name']}"
     return ""
 
@@ -74,23 +81,26 @@ def replay(executor, record: dict) -> dict:
     cell.reset_task(record["task"], int(record["seed"]), record["distribution"])
     name, T_part_start, T_goal = goal_pose(cell)
     T_pick, T_place = np.array(record["T_base_tip_pick"]), np.array(record["T_base_tip_place"])
-    transfer = offset_from_goal(T_goal, carried_pose(T_pick, T_place, T_part_start), "transfer")
+    transfer = rigid_transfer_error(T_goal, T_part_start, T_pick, T_place)
     trace: list[dict] = []
-    T_tip_part_gripped: list[np.ndarray] = []
+    T_tip_part_gripped: np.ndarray | None = None  # the part in the cup's frame when first held
+    released = False  # a waypoint has switched the suction off
 
     def on_waypoint(_: int, waypoint) -> None:
+        nonlocal T_tip_part_gripped, released
+        released = released or waypoint.suction is False
         T_part, T_tip = cell.object_poses()[name], cell.true_tip_pose()
         T_tip_part = np.linalg.inv(T_tip) @ T_part
         held = cell.grasped_object() == name
-        if held and not T_tip_part_gripped:
-            T_tip_part_gripped.append(T_tip_part)
         slip_mm = slip_deg = 0.0
         if held:
-            T0 = T_tip_part_gripped[0]
+            if T_tip_part_gripped is None:
+                T_tip_part_gripped = T_tip_part
+            T0 = T_tip_part_gripped
             slip_mm = float(np.linalg.norm(T_tip_part[:3, 3] - T0[:3, 3]) * 1e3)
             slip_deg = math.degrees(rotation_angle(T0[:3, :3].T @ T_tip_part[:3, :3]))
         trace.append(
-            {"name": waypoint.name, "held": held, "slip_mm": slip_mm, "slip_deg": slip_deg}
+            {"name": waypoint.name, "held": held, "released": released, "slip_mm": slip_mm, "slip_deg": slip_deg}
             | offset_from_goal(T_goal, T_part, "part")
         )
 

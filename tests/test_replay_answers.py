@@ -37,7 +37,7 @@ def test_the_oracle_answers_seat_and_a_half_turned_place_is_told_apart(replay_an
     base = {"task": "block-insertion", "distribution": "in-distribution", "seed": SEED, "slot_clearance_mm": 9.0}
     right = {**base, "success": True, "T_base_tip_pick": oracle.T_base_tip_pick.tolist(),
              "T_base_tip_place": oracle.T_base_tip_place.tolist()}  # fmt: skip
-    turned = {**right, "seed": SEED + 2, "success": False, "T_base_tip_place": T_place_turned.tolist()}
+    turned = {**right, "success": False, "T_base_tip_place": T_place_turned.tolist()}
     results = tmp_path / "episodes.jsonl"
     results.write_text(json.dumps(right) + "\n" + json.dumps({**base, "seed": 99, "success": False}) + "\n")
     # failures only by default; a record without answers is skipped
@@ -47,7 +47,7 @@ def test_the_oracle_answers_seat_and_a_half_turned_place_is_told_apart(replay_an
     executor = WaypointExecutor(SimCell(sim_cell_config(9.0)), config=ExecutionConfig(stop_when_blocked=True))
     try:
         good = replay_answers.replay(executor, right)
-        bad = replay_answers.replay(executor, {**turned, "seed": SEED})
+        bad = replay_answers.replay(executor, turned)
     finally:
         executor.cell.close()
     assert good["replay_success"], good["replay_message"]
@@ -57,6 +57,8 @@ def test_the_oracle_answers_seat_and_a_half_turned_place_is_told_apart(replay_an
     assert names[:3] == ["pre_pick", "pick", "lift"] and names[-1] == "retreat"
     held = {t["name"]: t["held"] for t in good["trace"]}
     assert held["lift"] and held["transfer"] and not held["retreat"]
+    released = {t["name"]: t["released"] for t in good["trace"]}
+    assert not released["transfer"] and released["place"] and released["retreat"]  # the place switches suction off
     assert good["trace"][-1]["part_across_mm"] < 9.0  # released into the slot
     assert not bad["replay_success"]
     assert abs(abs(bad["transfer_twist_deg"]) - 180.0) < 1.0

@@ -98,21 +98,14 @@ def rerender_episode(
     replace the episode's steep negatives, if any."""
     if episode.capture is None:
         raise ValueError(f"episode of seed {episode.seed} keeps no capture set to fit")
+    # labels index the pick and place views, the first two: dropping the old steep views after them keeps them
     kept = [i for i, role in enumerate(episode.roles) if role != "steep_negative"]
-    if extra_views or len(kept) < len(episode.roles):
-        episode = replace(
-            episode,
-            views=[episode.views[i] for i in kept] + list(extra_views),
-            roles=[episode.roles[i] for i in kept] + ["steep_negative"] * len(extra_views),
-            rgb=np.concatenate([episode.rgb[kept], np.zeros((len(extra_views), *episode.rgb.shape[1:]), np.uint8)]),
-            depth_m=np.concatenate(
-                [episode.depth_m[kept], np.zeros((len(extra_views), *episode.depth_m.shape[1:]), np.float32)]
-            ),
-        )  # labels index the pick and place views, the first two: unchanged
+    views = [episode.views[i] for i in kept] + list(extra_views)
+    roles = [episode.roles[i] for i in kept] + ["steep_negative"] * len(extra_views)
     t = time.monotonic()
     scene, stats = fit_scene(episode.capture, config)
     fit_s, t = time.monotonic() - t, time.monotonic()
-    render = render_views(scene, episode.views, depth)
+    render = render_views(scene, views, depth)
     rgb, depth_m = render.rgb_uint8(), render.depth_m.astype(np.float32)
     info = {
         "fit_message": f"refit in-process: {stats.iterations} iterations in {stats.elapsed_s:.1f} s, "
@@ -128,7 +121,7 @@ def rerender_episode(
         "times_s": {"fit_s": round(fit_s, 2), "render_s": round(time.monotonic() - t, 2)},
         "rendered_before": episode.info,
     }
-    return replace(episode, rgb=rgb, depth_m=depth_m, info=info)
+    return replace(episode, views=views, roles=roles, rgb=rgb, depth_m=depth_m, info=info)
 
 
 def main(argv: list[str] | None = None) -> int:
