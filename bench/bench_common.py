@@ -54,6 +54,9 @@ def private_dds_domain() -> None:
     """Keep DDS on this machine, on a domain of this run's own (before rclpy is imported)."""
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ["ROS_DOMAIN_ID"] = os.environ.get("MIRA_BENCH_DOMAIN_ID", str(random.SystemRandom().randint(101, 160)))
+    from mira_common.dds_profiles import use_cell_dds_profiles
+
+    use_cell_dds_profiles()  # and for the nodes the bench starts (they inherit the environment)
 
 
 def spin_in_background(node_name: str):

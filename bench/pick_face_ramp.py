@@ -5,6 +5,7 @@ For each stored episode it takes the demonstrated pick view (aligned with the fa
 so the face is seen square on) and reads, at the labelled pixel, the inputs the checkpoint's
 networks get (``mira_policy.inputs.view_inputs`` with its ``InputConfig``): the depth channel's
 gradient (m/m, mean over a 7 x 7 pixel window), the depth channel itself (m) and the slope channel.
+For a checkpoint whose pick reads the relief instead (``--pick-relief``) it is that channel, in m.
 
 Why: with table-relative depth the depth channel is the distance along each ray to the table
 plane, so a face seen square on ramps across it (by tan of the face's tilt from the table, plus
@@ -35,11 +36,13 @@ WINDOW_PX = 7
 
 
 def face_reading(ep, config: InputConfig) -> dict[str, float]:
-    """The depth channel's ramp and value and the slope at the demonstrated pick pixel."""
+    """The ramp and value of the depth channel the pick reads (depth or relief) and the slope at the
+    demonstrated pick pixel."""
     i = ep.pick.view_index
     view = ep.views[i]
     x = view_inputs(ep.rgb[i : i + 1].astype(np.float32) / 255.0, ep.depth_m[i : i + 1], [view], config)[0]
-    depth_m = x[3].numpy() * config.depth_scale_m
+    channel = config.pick_channels[3]  # the depth's place: the depth, or the relief (pick_relief)
+    depth_m = x[channel].numpy() * (config.relief_scale_m if channel != 3 else config.depth_scale_m)
     u, v = round(ep.pick.u), round(ep.pick.v)
     half = WINDOW_PX // 2
     window = depth_m[max(v - half, 0) : v + half + 1, max(u - half, 0) : u + half + 1]

@@ -8,11 +8,15 @@ from collections.abc import Iterator
 
 import pytest
 
+from mira_common.dds_profiles import PROFILES_ENV, PROFILES_FILE
+
 # Before rclpy is imported anywhere: stay on localhost, on a domain of this run's own.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 # (env.sh's per-checkout domain is for interactive use; a test run never shares it.)
 os.environ["ROS_DOMAIN_ID"] = os.environ.get("MIRA_TEST_DOMAIN_ID", str(random.SystemRandom().randint(101, 160)))
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# the cell's Fast DDS profiles (mira_common.dds_profiles), as node processes set them, for the tests' own servers
+os.environ.setdefault(PROFILES_ENV, str(PROFILES_FILE))
 
 import rclpy
 from graph_client import start_graph

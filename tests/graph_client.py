@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+import weakref
 from collections.abc import Callable
 
 import pytest
@@ -13,7 +14,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from mira_bringup.processes import NodeSpec, ProcessGroup
 from mira_common.action_call import forget_action_clients
-from mira_common.service_call import call_service, forget_service_clients, service_client
+from mira_common.service_call import ServiceError, call_service, forget_service_clients, service_client
+
+# Groups started by start_graph and not yet collected: a failed call shows what their nodes said.
+_live_groups: weakref.WeakSet[ProcessGroup] = weakref.WeakSet()
 
 
 class TopicRecorder:
@@ -49,8 +53,21 @@ class TopicRecorder:
 
 
 def call(node: Node, srv_type: type, name: str, request=None, timeout_s: float = 10.0):
-    client = service_client(node, srv_type, name)
-    return call_service(client, request if request is not None else srv_type.Request(), timeout_s, 15.0)
+    try:
+        client = service_client(node, srv_type, name)
+        return call_service(client, request if request is not None else srv_type.Request(), timeout_s, 15.0)
+    except ServiceError as exc:
+        raise ServiceError(f"{exc}\n{graph_output_tails()}") from exc
+
+
+def graph_output_tails(chars: int = 1500) -> str:
+    """The last output of every node of the live groups, for a failure message."""
+    tails = []
+    for group in list(_live_groups):
+        for name, process in group.nodes.items():
+            state = "running" if process.running() else f"exited {process.process.poll()}"
+            tails.append(f"--- {name} ({state}):\n{process.output[-chars:]}")
+    return "\n".join(tails)
 
 
 def start_graph(specs: list[NodeSpec], env: dict[str, str] | None = None) -> ProcessGroup:
@@ -60,6 +77,7 @@ def start_graph(specs: list[NodeSpec], env: dict[str, str] | None = None) -> Pro
     forget_action_clients()
     # MIRA_TEST_ECHO=1 streams every node's output to the test's stderr (for debugging a graph test).
     group = ProcessGroup(specs, env=env, echo=os.environ.get("MIRA_TEST_ECHO") == "1").start()
+    _live_groups.add(group)
     try:
         group.wait_ready()
     except RuntimeError as exc:

@@ -24,6 +24,12 @@ each carry a ramp whose direction is set by that part's own random tilt, not by 
 matching the two ramps turns the part (out of distribution, half and quarter turns). The relief
 keeps the shapes and drops the ramps.
 
+With ``pick_relief`` the pick network reads that relief channel in the depth's place too. The
+table-relative depth marks a view's tilt: at the demonstrated pick, square on to the part's top face,
+it ramps by a median 0.64 m/m in the in-distribution demonstrations and 1.51 out of distribution
+(``bench/pick_face_ramp.py``), so a pick trained on the first learns "steep: not here" and takes a
+side face seen square on from a shallower view. The relief is the same for the top face at any tilt.
+
 With ``no_surface_rgb`` the pixels where no surface was hit (non-finite depth: past the edge of the
 fitted box, in the tilted views) read that grey instead of the render's colour. That colour is the
 NeRF's background model, which a short fit leaves near its start and a longer one learns: in a
@@ -58,6 +64,7 @@ class InputConfig:
     table_height_m: float = DEFAULT_WORKSPACE.table_height_m
     table_band_m: float = 0.004  # points this close to the table plane are table (NeRF depth noise ~2 mm)
     transport_relief: bool = False  # append a relief channel for the Transport (module doc)
+    pick_relief: bool = False  # the pick reads that relief channel instead of the depth (module doc)
     relief_window_px: int = 15  # 47 mm at 3.125 mm a pixel: wider than the L's 30 mm arm
     relief_scale_m: float = 0.02  # the 30 mm block reads ~1, NeRF depth noise ~0.1
     # RGB (in [0, 1]) that pixels where no surface was hit read as; None: the render's colour there,
@@ -65,20 +72,30 @@ class InputConfig:
     no_surface_rgb: float | None = None
 
     @property
+    def relief_channel(self) -> bool:
+        return self.transport_relief or self.pick_relief
+
+    @property
     def channels(self) -> int:
-        return (5 if self.slope_channel else 4) + int(self.transport_relief)
+        return self._base_channels + int(self.relief_channel)
+
+    @property
+    def _base_channels(self) -> int:
+        return 5 if self.slope_channel else 4  # RGB, depth (and slope)
+
+    def _reading_relief(self, relief: bool) -> tuple[int, ...]:
+        base = tuple(range(self._base_channels))
+        return (0, 1, 2, self.channels - 1, *base[4:]) if relief else base
 
     @property
     def pick_channels(self) -> tuple[int, ...]:
-        """The channels the pick network reads: RGB, depth (and slope)."""
-        return tuple(range(5 if self.slope_channel else 4))
+        """The channels the pick network reads: RGB, depth or relief (and slope)."""
+        return self._reading_relief(self.pick_relief)
 
     @property
     def transport_channels(self) -> tuple[int, ...]:
-        """The channels the Transport's networks read: the relief in the depth's place, if there is one."""
-        if not self.transport_relief:
-            return self.pick_channels
-        return (0, 1, 2, self.channels - 1, *self.pick_channels[4:])
+        """The channels the Transport's networks read: RGB, depth or relief (and slope)."""
+        return self._reading_relief(self.transport_relief)
 
 
 def center_depth_m(view: View, center_base: Sequence[float]) -> float:
@@ -151,7 +168,7 @@ def view_inputs(
         if config.table_relative:
             slope = slope.masked_fill(torch.from_numpy(on_table), 0.0)
         channels.append(slope[:, None])
-    if config.transport_relief:
+    if config.relief_channel:
         # from the clipped depth: rays that hit nothing read as a far plane, not as a cliff of inf
         rel = relief(
             torch.from_numpy(d_center) * (config.depth_scale_m / config.relief_scale_m), config.relief_window_px

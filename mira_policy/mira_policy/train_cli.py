@@ -61,12 +61,18 @@ def agent_config(
     table_relative: bool = False,
     transport_relief: bool = False,
     no_surface_rgb: float | None = None,
+    pick_relief: bool = False,
 ) -> AgentConfig:
     """The default agent, with the Transport's query and key networks resized, the inputs measured
-    from the table, the Transport reading the relief and no-surface pixels one grey where asked."""
+    from the table, the Transport or the pick reading the relief and no-surface pixels one grey
+    where asked."""
     config = AgentConfig()
     inputs = dataclasses.replace(
-        config.inputs, table_relative=table_relative, transport_relief=transport_relief, no_surface_rgb=no_surface_rgb
+        config.inputs,
+        table_relative=table_relative,
+        transport_relief=transport_relief,
+        pick_relief=pick_relief,
+        no_surface_rgb=no_surface_rgb,
     )
     fcn = config.transport.fcn
     fcn = dataclasses.replace(
@@ -85,7 +91,7 @@ def agent_config(
 def with_input_channels(config: AgentConfig, inputs: InputConfig) -> AgentConfig:
     """``config`` with ``inputs``, each network reading its channels of them (all of them, unnamed,
     where there is no relief channel: the configuration of the checkpoints from before it)."""
-    relief = inputs.transport_relief
+    relief = inputs.relief_channel
     pick_fcn = dataclasses.replace(config.pick.fcn, input_channels=inputs.pick_channels if relief else None)
     transport_fcn = dataclasses.replace(
         config.transport.fcn, input_channels=inputs.transport_channels if relief else None
@@ -117,13 +123,14 @@ def copy_initial_weights(path: Path, out: Path, config: AgentConfig) -> dict | s
         return "it has coarse Transport networks of its own (--coarse-networks)"
     # A run may give a trained agent coarse networks: they start as copies (training.load_checkpoint);
     # and it may re-express the inputs (same channels) for the networks to adapt to.
-    # and the Transport may read the relief in the depth's place (same number of channels), and
-    # no-surface pixels may read one grey instead of the NeRF's background.
+    # and the Transport or the pick may read the relief in the depth's place (same number of
+    # channels), and no-surface pixels may read one grey instead of the NeRF's background.
     added = dataclasses.replace(source_config.transport, coarse_networks=config.transport.coarse_networks)
     inputs = dataclasses.replace(
         source_config.inputs,
         table_relative=config.inputs.table_relative,
         transport_relief=config.inputs.transport_relief,
+        pick_relief=config.inputs.pick_relief,
         no_surface_rgb=config.inputs.no_surface_rgb,
     )
     if with_input_channels(dataclasses.replace(source_config, transport=added), inputs) != config:
@@ -181,6 +188,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="the Transport's networks read the depth's relief (zero on any plane) instead of the depth "
         "(mira_policy.inputs); the pick's inputs stay as they are",
+    )
+    parser.add_argument(
+        "--pick-relief",
+        action="store_true",
+        help="the pick network reads the depth's relief instead of the depth (mira_policy.inputs): the table-"
+        "relative depth tells a steep view, the relief of a part's top face is the same at any tilt",
     )
     parser.add_argument(
         "--no-surface-grey",
@@ -286,6 +299,7 @@ def main(argv: list[str] | None = None) -> int:
         args.table_relative_depth,
         args.transport_relief,
         NO_SURFACE_GREY if args.no_surface_grey else None,
+        args.pick_relief,
     )
     source = EpisodeDirectory(args.data, config.transport.n_rotations, limit=args.demos or None)
     if len(source) == 0:

@@ -151,6 +151,25 @@ def test_a_run_may_have_the_transport_read_the_relief_from_weights_trained_witho
     assert config.pick.fcn.input_channels == (0, 1, 2, 3, 4)
 
 
+def test_a_run_may_have_the_pick_read_the_relief_and_the_transport_keep_the_depth(tmp_path):
+    base = one_step_on_two_demos(tmp_path)
+    plain = trained_run(base, tmp_path / "plain")
+    source, relief = restarted_at_lr0(base, plain, tmp_path / "relief", "--pick-relief")
+    a = source.state_dict()
+    assert all(torch.equal(a[k], w) for k, w in relief.state_dict().items())  # same weights (lr 0)
+    config = relief.config
+    assert config.inputs.pick_relief and not config.inputs.transport_relief
+    assert config.pick.fcn.input_channels == (0, 1, 2, 5, 4)
+    assert config.transport.fcn.input_channels == (0, 1, 2, 3, 4)
+    x = torch.rand(2, 6, 32, 32)
+    changed = x.clone()
+    changed[:, 3] += 1.0  # the depth: only the Transport reads it now
+    assert torch.equal(relief.pick_logits(x), relief.pick_logits(changed))
+    changed = x.clone()
+    changed[:, 5] += 1.0  # the relief: the pick reads it
+    assert not torch.equal(relief.pick_logits(x), relief.pick_logits(changed))
+
+
 def test_a_frozen_pick_keeps_its_weights_while_the_transport_learns(tmp_path, capsys):
     base = one_step_on_two_demos(tmp_path)
     source = trained_run(base, tmp_path / "a")

@@ -17,6 +17,8 @@ from rclpy.exceptions import InvalidHandle
 from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 
+from mira_common.dds_profiles import use_cell_dds_profiles
+
 
 def spin_until_shutdown(executor: Executor) -> None:
     """``executor.spin()`` that survives entities destroyed while it waits.
@@ -37,6 +39,7 @@ def spin_until_shutdown(executor: Executor) -> None:
 
 def run_node(make_node: Callable[[], Node], args: list[str] | None = None, num_threads: int = 4) -> None:
     """Create the node, spin it until Ctrl-C or shutdown, then release it (``close()`` if it has one)."""
+    use_cell_dds_profiles()
     rclpy.init(args=args)
     node = None
     try:
@@ -93,6 +96,7 @@ def node_in_background(
 ) -> Iterator[Node]:
     """For command-line clients: the node spins in a background executor while the caller makes
     blocking calls from its own thread; everything is released on leaving the block."""
+    use_cell_dds_profiles()
     rclpy.init(args=args)
     node = make_node()
     spinner = BackgroundSpinner.for_node(node, num_threads)

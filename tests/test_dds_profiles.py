@@ -1,0 +1,83 @@
+"""The cell's Fast DDS profile: every node process loads it, Fast DDS parses it, and it gives only
+the services' response writers a longer wait for their client (mira_common.dds_profiles)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+import xml.etree.ElementTree as ET
+
+from graph_client import call
+from std_srvs.srv import Trigger
+
+from mira_common.dds_profiles import PROFILES_ENV, PROFILES_FILE, use_cell_dds_profiles
+
+NS = {"dds": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+
+# A node run as every MIRA node is (run_node), serving a Trigger that reports the profiles file
+# the process was given.
+NODE = """
+    import os
+    import rclpy
+    from mira_common.node_runner import run_node
+
+    def make_node():
+        node = rclpy.create_node("profile_check")
+        def answer(_request, response):
+            response.success, response.message = True, os.environ.get("{env}", "")
+            return response
+        node.create_service(Trigger, "/mira_test/profile_check", answer)
+        node.get_logger().info("profile check ready")
+        return node
+
+    from std_srvs.srv import Trigger
+    run_node(make_node)
+"""
+
+
+def test_the_profile_raises_only_the_service_response_wait():
+    profiles = ET.parse(PROFILES_FILE).getroot().find("dds:profiles", NS)
+    assert [(p.tag.split("}")[1], p.get("profile_name")) for p in profiles] == [("publisher", "service")]
+    wait = profiles.find("dds:publisher/dds:qos/dds:reliability/dds:max_blocking_time", NS)
+    seconds = int(wait.find("dds:sec", NS).text) + int(wait.find("dds:nanosec", NS).text) * 1e-9
+    assert seconds >= 1.0  # Fast DDS's default, 100 ms, lost answers here
+
+
+def test_a_users_own_profiles_are_kept():
+    assert use_cell_dds_profiles({}) == str(PROFILES_FILE)
+    theirs = {PROFILES_ENV: "/etc/their_profiles.xml"}
+    assert (
+        use_cell_dds_profiles(theirs) == "/etc/their_profiles.xml" and theirs[PROFILES_ENV] == "/etc/their_profiles.xml"
+    )
+
+
+def test_a_node_process_loads_the_profile_and_fast_dds_parses_it(client_node, tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != PROFILES_ENV}  # as a plain `ros2 run` would start
+    process = subprocess.Popen(
+        [sys.executable, "-c", textwrap.dedent(NODE.format(env=PROFILES_ENV))],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        answer = call(client_node, Trigger, "/mira_test/profile_check", timeout_s=20.0)
+        assert answer.success and answer.message == str(PROFILES_FILE)
+    finally:
+        process.terminate()  # SIGTERM: rclpy shuts the node down
+        output, _ = process.communicate(timeout=20)
+    assert "profile check ready" in output
+    assert "XMLPARSER" not in output, output  # Fast DDS says so when it cannot parse a profiles file
+    # ... as it does for a broken one (what the assertion above would catch)
+    broken = tmp_path / "broken.xml"
+    broken.write_text(PROFILES_FILE.read_text().replace("<sec>5</sec>", "<sec>five</sec>"))
+    bad = subprocess.run(
+        [sys.executable, "-c", "import rclpy; rclpy.init(); rclpy.create_node('broken_profile'); rclpy.shutdown()"],
+        env={**env, PROFILES_ENV: str(broken)},
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert "XMLPARSER" in bad.stdout + bad.stderr
