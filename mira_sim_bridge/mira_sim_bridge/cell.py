@@ -7,8 +7,10 @@ client id, so several cells can live in one process.
 
 from __future__ import annotations
 
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
@@ -79,13 +81,15 @@ class SimCell:
             self.client_id, (TABLE_X_M[0], TABLE_Y_M[0], -TABLE_THICKNESS_M), (TABLE_X_M[1], TABLE_Y_M[1], 0.0)
         )
 
-        self.description = write_cell_robot_urdf(cfg.T_flange_tip, cfg.T_flange_camera)
-        self.robot_id = p.loadURDF(
-            str(self.description.urdf_path),
-            useFixedBase=True,
-            flags=p.URDF_USE_INERTIA_FROM_FILE,
-            physicsClientId=self.client_id,
-        )
+        # pybullet reads the URDF (and its meshes, by absolute path) at load: the file is not kept
+        with tempfile.TemporaryDirectory(prefix="mira_sim_robot_") as urdf_dir:
+            self.description = write_cell_robot_urdf(cfg.T_flange_tip, cfg.T_flange_camera, Path(urdf_dir))
+            self.robot_id = p.loadURDF(
+                str(self.description.urdf_path),
+                useFixedBase=True,
+                flags=p.URDF_USE_INERTIA_FROM_FILE,
+                physicsClientId=self.client_id,
+            )
         joints, links = {}, {}
         for j in range(p.getNumJoints(self.robot_id, physicsClientId=self.client_id)):
             info = p.getJointInfo(self.robot_id, j, physicsClientId=self.client_id)

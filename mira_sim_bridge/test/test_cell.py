@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import tempfile
+
 import numpy as np
 import pytest
 
@@ -98,3 +100,16 @@ def test_camera_render_comes_from_the_true_pose(cell):
     view = make_transform(np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]), (0.5, 0.0, 0.5))
     _, top = cell.render_orthographic(view, 64, 32, 0.015, 0.0, 1.0)
     assert np.min(top) < 0.5 and np.max(top) <= 0.5 + 1e-3  # parts above the table, table at 0.5
+
+
+def test_a_cell_leaves_no_files_behind(tmp_path, monkeypatch):
+    # Every bridge start wrote a URDF into a temporary directory of its own and kept it: 391 of
+    # them in /tmp after two days of tests and evaluations.
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    sim = SimCell()
+    try:
+        assert sim.robot_id >= 0 and sim.cup_link >= 0  # loaded, links found
+    finally:
+        sim.close()
+    # (the table's texture is a cache shared by every cell, one file per texture)
+    assert [f.name for f in tmp_path.iterdir() if not f.name.startswith("mira_table_texture_")] == []
