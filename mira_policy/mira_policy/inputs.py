@@ -30,6 +30,11 @@ it ramps by a median 0.64 m/m in the in-distribution demonstrations and 1.51 out
 (``bench/pick_face_ramp.py``), so a pick trained on the first learns "steep: not here" and takes a
 side face seen square on from a shallower view. The relief is the same for the top face at any tilt.
 
+With ``mask_table`` (needs ``table_relative``) every channel reads zero where the view sees the table
+(RGB mid-grey): the table is the one thing whose look changes with the view's tilt for a part seen
+square on (its texture foreshortened, and around the part its depth). Cropping the views to 64 px
+around the part changes none of the side-face picks out of distribution, so the cue is local.
+
 With ``no_surface_rgb`` the pixels where no surface was hit (non-finite depth: past the edge of the
 fitted box, in the tilted views) read that grey instead of the render's colour. That colour is the
 NeRF's background model, which a short fit leaves near its start and a longer one learns: in a
@@ -65,11 +70,16 @@ class InputConfig:
     table_band_m: float = 0.004  # points this close to the table plane are table (NeRF depth noise ~2 mm)
     transport_relief: bool = False  # append a relief channel for the Transport (module doc)
     pick_relief: bool = False  # the pick reads that relief channel instead of the depth (module doc)
+    mask_table: bool = False  # every channel zero on the table (module doc; needs table_relative)
     relief_window_px: int = 15  # 47 mm at 3.125 mm a pixel: wider than the L's 30 mm arm
     relief_scale_m: float = 0.02  # the 30 mm block reads ~1, NeRF depth noise ~0.1
     # RGB (in [0, 1]) that pixels where no surface was hit read as; None: the render's colour there,
     # the NeRF's background model, which a fit learns late (module doc).
     no_surface_rgb: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.mask_table and not self.table_relative:
+            raise ValueError("mask_table needs table_relative (the table is found from the table-relative depth)")
 
     @property
     def relief_channel(self) -> bool:
@@ -174,4 +184,7 @@ def view_inputs(
             torch.from_numpy(d_center) * (config.depth_scale_m / config.relief_scale_m), config.relief_window_px
         )
         channels.append(rel.clamp(-config.depth_clip, config.depth_clip)[:, None])
-    return torch.cat(channels, dim=1).contiguous()
+    x = torch.cat(channels, dim=1)
+    if config.mask_table:
+        x = x.masked_fill(torch.from_numpy(on_table)[:, None], 0.0)
+    return x.contiguous()

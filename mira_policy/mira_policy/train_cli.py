@@ -62,6 +62,7 @@ def agent_config(
     transport_relief: bool = False,
     no_surface_rgb: float | None = None,
     pick_relief: bool = False,
+    mask_table: bool = False,
 ) -> AgentConfig:
     """The default agent, with the Transport's query and key networks resized, the inputs measured
     from the table, the Transport or the pick reading the relief and no-surface pixels one grey
@@ -72,6 +73,7 @@ def agent_config(
         table_relative=table_relative,
         transport_relief=transport_relief,
         pick_relief=pick_relief,
+        mask_table=mask_table,
         no_surface_rgb=no_surface_rgb,
     )
     fcn = config.transport.fcn
@@ -131,6 +133,7 @@ def copy_initial_weights(path: Path, out: Path, config: AgentConfig) -> dict | s
         table_relative=config.inputs.table_relative,
         transport_relief=config.inputs.transport_relief,
         pick_relief=config.inputs.pick_relief,
+        mask_table=config.inputs.mask_table,
         no_surface_rgb=config.inputs.no_surface_rgb,
     )
     if with_input_channels(dataclasses.replace(source_config, transport=added), inputs) != config:
@@ -194,6 +197,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="the pick network reads the depth's relief instead of the depth (mira_policy.inputs): the table-"
         "relative depth tells a steep view, the relief of a part's top face is the same at any tilt",
+    )
+    parser.add_argument(
+        "--mask-table",
+        action="store_true",
+        help="every input channel reads zero where the view sees the table (needs --table-relative-depth; "
+        "mira_policy.inputs): the table's look tells the view's tilt",
     )
     parser.add_argument(
         "--no-surface-grey",
@@ -291,6 +300,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--device", default="auto", help="auto (CUDA when present) | cpu | cuda")
     args = parser.parse_args(argv)
+    if args.mask_table and not args.table_relative_depth:
+        parser.error("--mask-table needs --table-relative-depth (the table is found from it)")
 
     config = agent_config(
         args.transport_width,
@@ -300,6 +311,7 @@ def main(argv: list[str] | None = None) -> int:
         args.transport_relief,
         NO_SURFACE_GREY if args.no_surface_grey else None,
         args.pick_relief,
+        args.mask_table,
     )
     source = EpisodeDirectory(args.data, config.transport.n_rotations, limit=args.demos or None)
     if len(source) == 0:

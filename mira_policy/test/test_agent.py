@@ -95,6 +95,27 @@ def test_table_relative_inputs_show_the_table_alike_from_every_view_and_the_part
     assert np.isfinite(x.numpy()).all() and x[0, 3, 0, 0] == pytest.approx(5.0)
 
 
+def test_a_masked_table_reads_zero_in_every_channel_from_every_view():
+    views = view_grid(k=3, width=40, height=30, pixel_size_m=0.005)  # tilts 0, 45 and 64 deg
+    depth = np.stack([table_depth_m(view, 30, 40, 0.0) for view in views])
+    top = np.stack([table_depth_m(view, 30, 40, 0.02) for view in views])
+    depth[:, 10:20, 12:28] = top[:, 10:20, 12:28]  # a 2 cm box
+    rng = np.random.default_rng(0)
+    rgb = rng.uniform(0.0, 1.0, (9, 30, 40, 3))  # a textured table
+    config = InputConfig(table_relative=True, pick_relief=True, mask_table=True)
+    x = view_inputs(rgb, depth, views, config)
+    table = np.ones((30, 40), dtype=bool)
+    table[10:20, 12:28] = False
+    assert x.shape[1] == 6 and torch.all(x[:, :, torch.from_numpy(table)] == 0.0)
+    plain = view_inputs(rgb, depth, views, InputConfig(table_relative=True, pick_relief=True))
+    assert torch.equal(x[:, :, 10:20, 12:28], plain[:, :, 10:20, 12:28])  # the box as it was
+    assert torch.any(plain[:, :3, torch.from_numpy(table)] != 0.0)  # (unmasked, the texture shows)
+    depth[0, 0, 0] = np.nan  # a ray that hit nothing is not table
+    assert view_inputs(rgb, depth, views, config)[0, 3, 0, 0] != 0.0
+    with pytest.raises(ValueError, match="needs table_relative"):
+        InputConfig(mask_table=True)
+
+
 def test_no_surface_pixels_read_one_grey_whatever_background_the_fit_learnt():
     views = view_grid(k=1, width=40, height=30, pixel_size_m=0.005)
     depth = np.full((1, 30, 40), 0.5)

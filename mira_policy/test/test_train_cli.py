@@ -170,6 +170,17 @@ def test_a_run_may_have_the_pick_read_the_relief_and_the_transport_keep_the_dept
     assert not torch.equal(relief.pick_logits(x), relief.pick_logits(changed))
 
 
+def test_a_run_may_mask_the_table_of_weights_trained_without_it_only_with_table_relative_depth(tmp_path, capsys):
+    base = one_step_on_two_demos(tmp_path)
+    with pytest.raises(SystemExit):
+        main([*base, "--out", str(tmp_path / "m"), "--mask-table"])
+    assert "needs --table-relative-depth" in capsys.readouterr().err
+    plain = trained_run(base, tmp_path / "plain", "--table-relative-depth")
+    source, masked = restarted_at_lr0(base, plain, tmp_path / "masked", "--table-relative-depth", "--mask-table")
+    assert masked.config.inputs.mask_table and not source.config.inputs.mask_table
+    assert json.loads((tmp_path / "masked" / "run.json").read_text())["agent_config"]["inputs"]["mask_table"]
+
+
 def test_a_frozen_pick_keeps_its_weights_while_the_transport_learns(tmp_path, capsys):
     base = one_step_on_two_demos(tmp_path)
     source = trained_run(base, tmp_path / "a")
