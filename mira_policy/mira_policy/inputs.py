@@ -34,6 +34,8 @@ With ``mask_table`` (needs ``table_relative``) every channel reads zero where th
 (RGB mid-grey): the table is the one thing whose look changes with the view's tilt for a part seen
 square on (its texture foreshortened, and around the part its depth). Cropping the views to 64 px
 around the part changes none of the side-face picks out of distribution, so the cue is local.
+Fine-tuned with both switches, the replay seated 11 of 16 out-of-distribution validation layouts
+(2 side-face picks), with ``pick_relief`` alone 7 (5), before either 6 (5) (checkpoints/README.md).
 
 With ``no_surface_rgb`` the pixels where no surface was hit (non-finite depth: past the edge of the
 fitted box, in the tilted views) read that grey instead of the render's colour. That colour is the
