@@ -41,8 +41,8 @@ def face_reading(ep, config: InputConfig) -> dict[str, float]:
     i = ep.pick.view_index
     view = ep.views[i]
     x = view_inputs(ep.rgb[i : i + 1].astype(np.float32) / 255.0, ep.depth_m[i : i + 1], [view], config)[0]
-    channel = config.pick_channels[3]  # the depth's place: the depth, or the relief (pick_relief)
-    depth_m = x[channel].numpy() * (config.relief_scale_m if channel != 3 else config.depth_scale_m)
+    scale_m = config.relief_scale_m if config.pick_relief else config.depth_scale_m
+    depth_m = x[config.pick_channels[3]].numpy() * scale_m  # the depth's place: depth, or relief
     u, v = round(ep.pick.u), round(ep.pick.v)
     half = WINDOW_PX // 2
     window = depth_m[max(v - half, 0) : v + half + 1, max(u - half, 0) : u + half + 1]

@@ -310,8 +310,8 @@ def main(argv: list[str] | None = None) -> int:
         args.table_relative_depth,
         args.transport_relief,
         NO_SURFACE_GREY if args.no_surface_grey else None,
-        args.pick_relief,
-        args.mask_table,
+        pick_relief=args.pick_relief,
+        mask_table=args.mask_table,
     )
     source = EpisodeDirectory(args.data, config.transport.n_rotations, limit=args.demos or None)
     if len(source) == 0:
