@@ -4,6 +4,7 @@ the services' response writers a longer wait for their client (mira_common.dds_p
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import textwrap
@@ -66,8 +67,12 @@ def test_a_node_process_loads_the_profile_and_fast_dds_parses_it(client_node, tm
         answer = call(client_node, Trigger, "/mira_test/profile_check", timeout_s=20.0)
         assert answer.success and answer.message == str(PROFILES_FILE)
     finally:
-        process.terminate()  # SIGTERM: rclpy shuts the node down
-        output, _ = process.communicate(timeout=20)
+        process.send_signal(signal.SIGINT)  # as ProcessGroup stops nodes (run_node: KeyboardInterrupt)
+        try:
+            output, _ = process.communicate(timeout=20)
+        except subprocess.TimeoutExpired:  # its shutdown is not what this test is about
+            process.kill()
+            output, _ = process.communicate()
     assert "profile check ready" in output
     assert "XMLPARSER" not in output, output  # Fast DDS says so when it cannot parse a profiles file
     # ... as it does for a broken one (what the assertion above would catch)
