@@ -67,7 +67,7 @@ def test_a_node_process_loads_the_profile_and_fast_dds_parses_it(client_node, tm
         answer = call(client_node, Trigger, "/mira_test/profile_check", timeout_s=20.0)
         assert answer.success and answer.message == str(PROFILES_FILE)
     finally:
-        process.send_signal(signal.SIGINT)  # as ProcessGroup stops nodes (run_node: KeyboardInterrupt)
+        process.send_signal(signal.SIGINT)  # as ProcessGroup stops nodes
         try:
             output, _ = process.communicate(timeout=20)
         except subprocess.TimeoutExpired:  # its shutdown is not what this test is about

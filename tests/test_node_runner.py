@@ -1,9 +1,11 @@
-"""The shared spin loop keeps a node serving while other threads destroy its entities, and
-command-line clients that spin in the background exit cleanly."""
+"""The shared spin loop keeps a node serving while other threads destroy its entities, a node
+stops cleanly on SIGINT and SIGTERM, and command-line clients that spin in the background exit
+cleanly."""
 
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import textwrap
@@ -73,3 +75,75 @@ def test_a_client_spinning_in_the_background_exits_with_its_own_code(case):
         )
         assert run.returncode == 3, f"exit {run.returncode}: {run.stderr[-500:]}"
         assert "terminate called" not in run.stderr
+
+
+# A node as every MIRA node runs (run_node), idle after one timer callback has said it spins.
+IDLE_NODE = """
+    import rclpy
+    from mira_common.node_runner import run_node
+
+    def make_node():
+        node = rclpy.create_node("stop_check")
+        def spinning():
+            timer.cancel()
+            print("spinning", flush=True)
+        timer = node.create_timer(0.05, spinning)
+        node.close = lambda: print("closed", flush=True)
+        return node
+
+    run_node(make_node)
+"""
+
+
+def _start(script: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-c", textwrap.dedent(script)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=os.environ.copy(),
+    )
+
+
+def _stop(process: subprocess.Popen, sig: int, within_s: float) -> tuple[int | None, str]:
+    """Send ``sig``; (exit code or None if it is still running after ``within_s``, its output)."""
+    process.send_signal(sig)
+    try:
+        output, _ = process.communicate(timeout=within_s)
+        return process.returncode, output
+    except subprocess.TimeoutExpired:
+        process.kill()
+        return None, process.communicate()[0]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_spinning_node_stops_cleanly_on_every_signal(sig):
+    # Under rclpy's handlers 8 of 40 SIGINTs left the process waiting at exit for a thread-pool
+    # worker, and 16 of 77 SIGTERMs ended in an RCLError traceback or a wait nothing woke.
+    for attempt in range(6):
+        process = _start(IDLE_NODE)
+        assert process.stdout.readline().strip() == "spinning"
+        code, output = _stop(process, sig, within_s=10.0)
+        assert code == 0, f"attempt {attempt}: exit {code}\n{output[-1500:]}"
+        assert "Traceback" not in output and "closed" in output, output[-1500:]
+
+
+def test_a_signal_during_a_slow_start_stops_the_node_at_once():
+    # A node still loading (a checkpoint, a scene) is stopped without waiting for it to finish.
+    process = _start(
+        """
+        import time
+        import rclpy
+        from mira_common.node_runner import run_node
+
+        def make_node():
+            print("starting", flush=True)
+            time.sleep(60)
+            return rclpy.create_node("slow_start")
+
+        run_node(make_node)
+        """
+    )
+    assert process.stdout.readline().strip() == "starting"
+    code, output = _stop(process, signal.SIGTERM, within_s=10.0)
+    assert code == 0 and "Traceback" not in output, f"exit {code}\n{output[-1500:]}"
