@@ -4,15 +4,17 @@ rclpy's ``ActionClient`` registers a goal's future only after the request is out
 thread taking the server's answer in between drops it (ros2/rclpy#1123, seen here as
 "/mira/capture did not answer the goal"). The window is widened on purpose by a client handle
 that waits after sending, so the race happens every time instead of once in hundreds of goals.
+A caller that stops waiting cancels its goal.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Iterator
 
 import pytest
-from rclpy.action import ActionClient, ActionServer
+from rclpy.action import ActionClient, ActionServer, CancelResponse
 from spun_node import spun_node
 
 from mira_common import action_call
@@ -96,3 +98,35 @@ def test_run_action_uses_the_locked_client(client_node, instant_server):
         assert isinstance(action_call.action_client(client_node, Capture, ACTION, 5.0), LockedActionClient)
     finally:
         action_call.forget_action_clients()
+
+
+ENDLESS = "/mira_test/endless_capture"
+
+
+def test_a_caller_that_gives_up_cancels_its_goal(client_node):
+    """A goal whose caller stops waiting (its timeout here; Ctrl-C takes the same path) is
+    cancelled: a kit cycle must not go on moving the robot after kit_once has gone."""
+    cancelled = threading.Event()
+
+    def execute(goal_handle):
+        deadline = time.monotonic() + 30.0
+        while not goal_handle.is_cancel_requested and time.monotonic() < deadline:
+            time.sleep(0.02)
+        if goal_handle.is_cancel_requested:
+            cancelled.set()
+            goal_handle.canceled()
+        else:
+            goal_handle.abort()
+        return Capture.Result()
+
+    with spun_node("mira_test_endless_server", num_threads=3) as (server_node, _):
+        server = ActionServer(
+            server_node, Capture, ENDLESS, execute, cancel_callback=lambda _handle: CancelResponse.ACCEPT
+        )
+        try:
+            with pytest.raises(TimeoutError, match="did not finish"):
+                run_action(client_node, Capture, ENDLESS, Capture.Goal(), timeout_s=1.0)
+            assert cancelled.wait(5.0), "the server never saw a cancel request"
+        finally:
+            action_call.forget_action_clients()
+            server.destroy()

@@ -147,3 +147,30 @@ def test_a_signal_during_a_slow_start_stops_the_node_at_once():
     assert process.stdout.readline().strip() == "starting"
     code, output = _stop(process, signal.SIGTERM, within_s=10.0)
     assert code == 0 and "Traceback" not in output, f"exit {code}\n{output[-1500:]}"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_client_is_interrupted_in_its_own_thread_on_every_signal(sig):
+    # collect_demos stops on KeyboardInterrupt with code 130; under rclpy's handlers a SIGTERM
+    # shut the context down under it and its next publish died of RCLError (6 of 6).
+    process = _start(
+        """
+        import sys, time
+        import rclpy
+        from std_msgs.msg import String
+        from mira_common.node_runner import node_in_background
+        try:
+            with node_in_background(lambda: rclpy.create_node("interrupt_check")) as node:
+                publisher = node.create_publisher(String, "/interrupt_check", 10)
+                print("working", flush=True)
+                while True:
+                    publisher.publish(String(data="x"))
+                    time.sleep(0.01)
+        except KeyboardInterrupt:
+            sys.exit(130)
+        """
+    )
+    assert process.stdout.readline().strip() == "working"
+    time.sleep(0.3)
+    code, output = _stop(process, sig, within_s=10.0)
+    assert code == 130 and "Traceback" not in output, f"exit {code}\n{output[-1500:]}"

@@ -91,6 +91,9 @@ def forget_action_clients() -> None:
         client.destroy()
 
 
+CANCEL_ANSWER_S = 2.0  # how long a caller that gives up waits for the server to accept the cancel
+
+
 def run_action(
     node: Node,
     action_type: type,
@@ -100,7 +103,11 @@ def run_action(
     on_feedback: Callable[[object, object], None] | None = None,
     server_timeout_s: float = 15.0,
 ) -> ActionOutcome:
-    """``on_feedback(feedback, goal_handle)`` runs for every feedback message (it may cancel)."""
+    """``on_feedback(feedback, goal_handle)`` runs for every feedback message (it may cancel).
+
+    If the result does not come within ``timeout_s`` (``TimeoutError``) or the caller is
+    interrupted (``KeyboardInterrupt``), the goal is cancelled before the exception goes on.
+    """
     client = action_client(node, action_type, name, server_timeout_s)
     outcome = ActionOutcome(False, 0, None)
     handle_box: list = []
@@ -118,7 +125,16 @@ def run_action(
     outcome.accepted = True
     handle_box.append(handle)
     result = handle.get_result_async()
-    _wait(result, timeout_s, f"{name} did not finish within {timeout_s:.0f} s")
+    try:
+        _wait(result, timeout_s, f"{name} did not finish within {timeout_s:.0f} s")
+    except (TimeoutError, KeyboardInterrupt):
+        # A caller that gives up (its timeout, Ctrl-C, SIGTERM) stops the goal: a kit cycle left
+        # running would move the robot with nobody watching.
+        try:
+            _wait(handle.cancel_goal_async(), CANCEL_ANSWER_S, "")
+        except TimeoutError:
+            pass
+        raise
     outcome.status = result.result().status
     outcome.result = result.result().result
     return outcome

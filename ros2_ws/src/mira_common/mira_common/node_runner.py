@@ -146,18 +146,27 @@ def node_in_background(
     make_node: Callable[[], Node], args: list[str] | None = None, num_threads: int = 3
 ) -> Iterator[Node]:
     """For command-line clients: the node spins in a background executor while the caller makes
-    blocking calls from its own thread; everything is released on leaving the block."""
+    blocking calls from its own thread; everything is released on leaving the block.
+
+    SIGINT and SIGTERM both raise ``KeyboardInterrupt`` in the caller's thread, and nothing else:
+    rclpy's handlers would also shut the context down under the caller, whose next call then died
+    of ``RCLError`` (every SIGTERM to a client publishing in a loop, 6 of 6).
+    """
     use_cell_dds_profiles()
-    rclpy.init(args=args)
-    node = make_node()
-    spinner = BackgroundSpinner.for_node(node, num_threads)
+    previous_sigterm = signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
-        yield node
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        node = make_node()
+        spinner = BackgroundSpinner.for_node(node, num_threads)
+        try:
+            yield node
+        finally:
+            spinner.stop()
+            node.destroy_node()
     finally:
-        spinner.stop()
-        node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+        signal.signal(signal.SIGTERM, previous_sigterm)
 
 
 def finish_goal(goal_handle, succeeded: bool) -> None:
