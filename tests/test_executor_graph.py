@@ -7,6 +7,7 @@ right, so what is tested is the cycle's plumbing, the execution and its safety.
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -108,6 +109,39 @@ def test_cancelling_the_cycle_stops_the_arm(client_node, cell):
         t for m, t in zip(joints.snapshot(), joints.times) if t > cancelled_at[0] and np.abs(m.velocity).max() > 0.02
     ]
     assert not moving or max(moving) - cancelled_at[0] < 0.5
+
+
+def test_interrupting_kit_once_cancels_the_cycle(client_node, cell):
+    # Ctrl-C on kit_once must stop the robot, not leave the cycle running with nobody watching.
+    reset(client_node, 5)
+    kit_once = subprocess.Popen(
+        [str(resolve_executable("mira_executor", "kit_once"))],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=os.environ.copy(),
+    )
+    joints = TopicRecorder(client_node, JointState, "/joint_states", depth=10000)
+    try:
+        line = ""
+        while "[kit] capturing" not in line:
+            line = kit_once.stdout.readline()
+            assert line, "kit_once ended before the capture"
+        time.sleep(2.5)  # the arm on its way along the circle
+        interrupted_at = time.monotonic()
+        kit_once.send_signal(signal.SIGINT)
+        out, _ = kit_once.communicate(timeout=15.0)
+    finally:
+        if kit_once.poll() is None:
+            kit_once.kill()
+    time.sleep(max(0.0, interrupted_at + 5.0 - time.monotonic()))
+    joints.close()
+    assert kit_once.returncode == 130 and "cycle was cancelled" in out, out
+    moving = [t - interrupted_at for m, t in zip(joints.snapshot(), joints.times) if np.abs(m.velocity).max() > 0.02]
+    assert any(-2.5 < t < 0.0 for t in moving), "the arm was not moving before kit_once was interrupted"
+    # A move already begun may end (the capture stops between poses); the cycle must not go on.
+    late = [t for t in moving if t > 2.5]
+    assert not late, f"the arm still moved {max(late, default=0):.1f} s after kit_once was interrupted"
 
 
 def test_killing_the_bridge_mid_cycle_ends_kit_once_with_a_clear_error():

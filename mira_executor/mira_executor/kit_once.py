@@ -31,8 +31,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--timeout", type=float, default=1800.0, help="seconds to wait for the cycle")
     parser.add_argument("--json", action="store_true", help="also print the result as one JSON line")
     args = parser.parse_args(args_in)
-    with node_in_background(lambda: rclpy.create_node("kit_once"), argv) as node:
-        return run_cycle(node, args)
+    try:
+        with node_in_background(lambda: rclpy.create_node("kit_once"), argv) as node:
+            return run_cycle(node, args)
+    except KeyboardInterrupt:  # run_action has cancelled the cycle (the executor stops the robot)
+        print("kit_once: interrupted; the cycle was cancelled", file=sys.stderr)
+        return 130
 
 
 def run_cycle(node, args: argparse.Namespace) -> int:
