@@ -22,7 +22,7 @@ from mira_common.arm_client import ArmClient
 from mira_common.node_runner import finish_goal, run_node
 from mira_common.ros_conversions import pose_to_msg, transform_from_msg, transform_from_xyz_rpy
 from mira_common.service_call import ServiceError, call_service, create_client
-from mira_common.suction_primitive import SuctionPrimitiveConfig, plan_suction_primitive
+from mira_common.suction_primitive import SuctionPrimitiveConfig, cup_turned_primitives, plan_suction_primitive
 from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner
 from mira_executor.safety import SafetyConfig, check_speeds, check_waypoints, planning_config
 from mira_interfaces.action import Capture, ExecutePickPlace, FitScene, Kit
@@ -271,8 +271,9 @@ class ExecutorNode(Node):
         if problems:
             raise CycleFailed("executing: refused before motion: " + "; ".join(problems))
         names = [wp.name for wp in waypoints]
-        outcome = self.runner.run(
-            waypoints,
+        # The cup-turned alternatives have the same tip positions: the safety check above holds for them.
+        outcome = self.runner.run_first(
+            cup_turned_primitives(T_pick, T_place, self.primitive),
             progress=lambda name: progress("executing", names.index(name) / len(names), name),
         )
         self.check_cancel("executing")

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
@@ -131,26 +131,36 @@ class SuctionPrimitiveRunner:
         # The same planner the sim's oracle checks its answers with (mira_common.primitive_planning).
         self.planner = PrimitivePlanner(self.model, T_flange_tip, planning)
 
-    def solve(self, waypoints: list[Waypoint], q_start: np.ndarray) -> tuple[list[list[np.ndarray]], str]:
-        """Joint paths for every waypoint (dense along straight moves) from ``q_start``, by the shared
-        primitive planner; ([], reason) when any part of the primitive cannot be executed."""
+    def solve(
+        self, alternatives: Sequence[list[Waypoint]], q_start: np.ndarray
+    ) -> tuple[list[Waypoint], list[list[np.ndarray]], str]:
+        """The first of ``alternatives`` that the shared primitive planner can execute from
+        ``q_start``: (its waypoints, joint paths for each, dense along straight moves, ''), or
+        ([], [], reason) when none can."""
         try:
-            plan = self.planner.solve(waypoints, q_start)
+            plan = self.planner.solve_first(alternatives, q_start)
         except PrimitivePlanningError as exc:
-            return [], str(exc)
-        return [list(path) for path in plan.paths], ""
+            return [], [], str(exc)
+        return list(plan.waypoints), [list(path) for path in plan.paths], ""
 
     def run(self, waypoints: list[Waypoint], progress: Callable[[str], None] | None = None) -> PrimitiveResult:
-        with self.arm.listening(), self.suction.listening():
-            return self._run(waypoints, progress)
+        return self.run_first([waypoints], progress)
 
-    def _run(self, waypoints: list[Waypoint], progress: Callable[[str], None] | None) -> PrimitiveResult:
+    def run_first(
+        self, alternatives: Sequence[list[Waypoint]], progress: Callable[[str], None] | None = None
+    ) -> PrimitiveResult:
+        """Run the first of these primitives that can be executed from where the arm is (for a
+        pick and place: ``cup_turned_primitives``, alternatives that move the part alike)."""
+        with self.arm.listening(), self.suction.listening():
+            return self._run(alternatives, progress)
+
+    def _run(self, alternatives: Sequence[list[Waypoint]], progress: Callable[[str], None] | None) -> PrimitiveResult:
         t_start = time.monotonic()
         times: dict[str, float] = {}
         state = self.arm.wait_for_joint_state(2.0, newer_than_s=time.monotonic())
         if state is None:
             return PrimitiveResult(False, "no /joint_states: is the robot driver running?")
-        paths, error = self.solve(waypoints, state.positions)
+        waypoints, paths, error = self.solve(alternatives, state.positions)
         times["ik"] = time.monotonic() - t_start
         if error:
             return PrimitiveResult(False, f"refused before motion: {error}", times)

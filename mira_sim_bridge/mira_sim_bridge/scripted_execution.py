@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -23,7 +23,12 @@ from mira_common.primitive_planning import (
     PrimitivePlanningConfig,
     PrimitivePlanningError,
 )
-from mira_common.suction_primitive import SuctionPrimitiveConfig, Waypoint, plan_suction_primitive
+from mira_common.suction_primitive import (
+    SuctionPrimitiveConfig,
+    Waypoint,
+    cup_turned_primitives,
+    plan_suction_primitive,
+)
 from mira_common.ur5 import UR5Model
 from mira_sim_bridge.tasks import OraclePoses, TaskEvaluation
 
@@ -180,8 +185,15 @@ class WaypointExecutor:
         self, waypoints: list[Waypoint], on_waypoint: Callable[[int, Waypoint], None] | None = None
     ) -> ExecutionResult:
         """Plan from the current targets (refusing the whole primitive if any of it fails), then move."""
+        return self.execute_first([waypoints], on_waypoint)
+
+    def execute_first(
+        self, alternatives: Sequence[list[Waypoint]], on_waypoint: Callable[[int, Waypoint], None] | None = None
+    ) -> ExecutionResult:
+        """Plan the first of ``alternatives`` that can be executed from the current targets, then
+        move (as the graph's SuctionPrimitiveRunner.run_first does)."""
         try:
-            plan = self.plan(waypoints)
+            plan = self.planner.solve_first(alternatives, self.cell.joint_targets())
         except PrimitivePlanningError as exc:
             return ExecutionResult(False, f"refused before motion: {exc}", 0, 0)
         return self.execute_plan(plan, on_waypoint)
@@ -235,7 +247,7 @@ def run_pick_and_place(
     """Execute the suction primitive between these tip poses from the present state, let it settle, judge it."""
     executor = executor or WaypointExecutor(cell)
     start_wall, start_sim = time.perf_counter(), cell.time_s
-    result = executor.execute(plan_suction_primitive(T_base_tip_pick, T_base_tip_place, primitive), on_waypoint)
+    result = executor.execute_first(cup_turned_primitives(T_base_tip_pick, T_base_tip_place, primitive), on_waypoint)
     cell.step(round(executor.config.final_settle_s * cell.config.physics_hz))
     evaluation = cell.evaluate()
     return ScriptedEpisode(result, evaluation, time.perf_counter() - start_wall, cell.time_s - start_sim)

@@ -11,6 +11,7 @@ must not flip an IK branch. The whole primitive is solved before anything moves.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -210,6 +211,23 @@ class PrimitivePlanner:
             q = path[-1]
             T_prev = waypoint.T_base_tip
         return PrimitiveJointPlan(tuple(waypoints), np.asarray(q_start, dtype=float).copy(), tuple(paths))
+
+    def solve_first(self, alternatives: Sequence[list[Waypoint]], q_start: np.ndarray) -> PrimitiveJointPlan:
+        """The plan of the first alternative that can be executed (``plan.waypoints`` says which);
+        if none can, the first one's PrimitivePlanningError, saying how many more were tried."""
+        first_error: PrimitivePlanningError | None = None
+        for waypoints in alternatives:
+            try:
+                return self.solve(waypoints, q_start)
+            except PrimitivePlanningError as exc:
+                first_error = first_error or exc
+        if first_error is None:
+            raise ValueError("no primitive to solve")
+        if len(alternatives) > 1:
+            raise PrimitivePlanningError(
+                first_error.waypoint, f"{first_error.reason} (and {len(alternatives) - 1} alternatives refused too)"
+            )
+        raise first_error
 
 
 def solve_primitive(

@@ -5,6 +5,12 @@ touches (the approach direction). Each waypoint is a motion followed by an optio
 change: ``suction`` (True on, False off, None unchanged) is applied once the motion ends, and
 ``until_contact`` motions stop as soon as the cup touches something. ``linear`` asks for a
 straight-line tip path (descents, lifts, retreats); otherwise any joint-space path will do.
+
+The cup is round, so the pick fixes the part's motion only up to a turn of the cup about its own
+axis: turning the pick and the place tip poses by the same angle about their z axes moves the
+part exactly as before (``T_place Rz(a) (T_pick Rz(a))^-1 = T_place T_pick^-1``), with the
+wrist elsewhere. ``cup_turned_primitives`` lists those alternatives for the planner to choose
+from when the unturned one needs a joint swing it refuses.
 """
 
 from __future__ import annotations
@@ -13,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mira_common.frames import translation
+from mira_common.frames import make_transform, rotation_z, translation
 
 
 @dataclass(frozen=True)
@@ -37,6 +43,10 @@ class Waypoint:
     suction: bool | None  # set after the motion (None: leave as is)
     until_contact: bool  # stop the motion as soon as the cup touches
     linear: bool = False  # straight-line tip path
+
+
+# Cup turns tried after the unturned primitive, nearest first (radians).
+CUP_TURNS_RAD: tuple[float, ...] = tuple(np.radians(a) for a in (30, -30, 60, -60, 90, -90, 120, -120, 150, -150, 180))
 
 
 def _along_tip_z(T_base_tip: np.ndarray, distance_m: float) -> np.ndarray:
@@ -73,4 +83,23 @@ def plan_suction_primitive(
         Waypoint("pre_place", T_pre_place, None, False, linear=True),
         Waypoint("place", _along_tip_z(T_place, -config.place_offset_m), False, False, linear=True),
         Waypoint("retreat", _along_tip_z(T_place, -config.retreat_distance_m), None, False, linear=True),
+    ]
+
+
+def turned_about_tip_z(T_base_tip: np.ndarray, angle_rad: float) -> np.ndarray:
+    """The tip pose turned by ``angle_rad`` about its own z axis (the cup's axis)."""
+    return np.asarray(T_base_tip, dtype=float) @ make_transform(rotation_z(angle_rad), np.zeros(3))
+
+
+def cup_turned_primitives(
+    T_base_tip_pick: np.ndarray,
+    T_base_tip_place: np.ndarray,
+    config: SuctionPrimitiveConfig | None = None,
+    turns_rad: tuple[float, ...] = CUP_TURNS_RAD,
+) -> list[list[Waypoint]]:
+    """The primitive unturned, then with pick and place both turned about the cup axis by each of
+    ``turns_rad``: alternatives that move the part the same way (module docstring)."""
+    return [plan_suction_primitive(T_base_tip_pick, T_base_tip_place, config)] + [
+        plan_suction_primitive(turned_about_tip_z(T_base_tip_pick, a), turned_about_tip_z(T_base_tip_place, a), config)
+        for a in turns_rad
     ]

@@ -1,5 +1,6 @@
 """The shared waypoints -> joint paths planner: straight lines stay straight, joint goals are sane
-and nearest the start, and an impossible primitive is refused whole with the waypoint's name."""
+and nearest the start, an impossible primitive is refused whole with the waypoint's name, and a
+cup-turned alternative is taken when the unturned primitive is refused."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from mira_common.primitive_planning import (
     solve_primitive,
     straight_line_poses,
 )
-from mira_common.suction_primitive import plan_suction_primitive
+from mira_common.suction_primitive import cup_turned_primitives, plan_suction_primitive
 from mira_common.ur5 import HOME_JOINT_POSITIONS, UR5Model
 
 MODEL = UR5Model()
@@ -90,3 +91,52 @@ def test_configuration_checks_catch_bad_arm_poses():
     assert planner.configuration_problem(HOME_JOINT_POSITIONS) == ""
     assert "shoulder" in planner.configuration_problem(HOME_JOINT_POSITIONS + np.array([0, 2.2, 0, 0, 0, 0]))
     assert "elbow" in planner.configuration_problem(HOME_JOINT_POSITIONS * np.array([1, 1, -1, 1, 1, 1]))
+
+
+# Out-of-distribution test seed 13 of the pickrelief-mask-600 evaluation (2026-12-21): the policy's
+# answers, and the arm where the capture leaves it (the circle's last view from home).
+SEED13_PICK = np.array(
+    [
+        [0.0, 0.809017, -0.587785, 0.414999],
+        [1.0, 0.0, 0.0, 0.1875],
+        [0.0, -0.587785, -0.809017, 0.074403],
+        [0, 0, 0, 1.0],
+    ]
+)
+SEED13_PLACE = np.array(
+    [
+        [-0.189854, -0.931914, -0.309017, 0.545841],
+        [-0.828992, -0.016481, 0.559017, -0.032237],
+        [-0.526049, 0.362304, -0.769421, 0.09342],
+        [0, 0, 0, 1.0],
+    ]
+)
+AFTER_CAPTURE = np.array([0.261, -2.141, 2.185, -1.892, -2.062, -0.27])
+
+
+def test_a_cup_turn_rescues_a_primitive_refused_for_a_wrist_swing():
+    planner = PrimitivePlanner(MODEL, DEFAULT_T_FLANGE_TIP)
+    alternatives = cup_turned_primitives(SEED13_PICK, SEED13_PLACE)
+    with pytest.raises(PrimitivePlanningError, match="swings joint 4"):
+        planner.solve(alternatives[0], AFTER_CAPTURE)
+    plan = planner.solve_first(alternatives, AFTER_CAPTURE)
+    chosen = next(k for k, a in enumerate(alternatives) if a[1].T_base_tip is plan.waypoints[1].T_base_tip)
+    assert chosen > 0
+    # What the plan reaches is the turned primitive: the tip at pick and place as it asks.
+    for name, path in zip([w.name for w in plan.waypoints], plan.paths):
+        if name in ("pick", "place"):
+            wp = next(w for w in plan.waypoints if w.name == name)
+            np.testing.assert_allclose(MODEL.fk(path[-1], DEFAULT_T_FLANGE_TIP), wp.T_base_tip, atol=2e-3)
+    # A primitive the planner can do unturned is done unturned.
+    easy = planner.solve_first(alternatives, HOME_JOINT_POSITIONS)
+    assert easy.waypoints[1].T_base_tip is alternatives[0][1].T_base_tip
+
+
+def test_when_no_alternative_can_be_done_the_first_ones_reason_is_given():
+    planner = PrimitivePlanner(MODEL, DEFAULT_T_FLANGE_TIP)
+    far = SEED13_PLACE.copy()
+    far[:3, 3] = (0.9, 0.5, 0.1)
+    alternatives = cup_turned_primitives(SEED13_PICK, far)
+    with pytest.raises(PrimitivePlanningError, match=r"beyond reach.*\(and 11 alternatives refused too\)") as refused:
+        planner.solve_first(alternatives, AFTER_CAPTURE)
+    assert refused.value.waypoint == "transfer"

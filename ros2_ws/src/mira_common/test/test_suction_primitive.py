@@ -1,12 +1,18 @@
-"""The suction primitive's waypoints: order, geometry and suction switching."""
+"""The suction primitive's waypoints: order, geometry and suction switching; its cup-turned
+alternatives move the part alike."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from mira_common.frames import make_transform, rotation_from_rpy
-from mira_common.suction_primitive import SuctionPrimitiveConfig, plan_suction_primitive
+from mira_common.frames import carried_pose, make_transform, rotation_angle, rotation_from_rpy
+from mira_common.suction_primitive import (
+    CUP_TURNS_RAD,
+    SuctionPrimitiveConfig,
+    cup_turned_primitives,
+    plan_suction_primitive,
+)
 
 
 def _poses():
@@ -55,3 +61,24 @@ def test_invalid_inputs_raise():
         plan_suction_primitive(T_pick, np.full((4, 4), np.nan))
     with pytest.raises(ValueError, match="approach_distance_m"):
         SuctionPrimitiveConfig(approach_distance_m=-0.1)
+
+
+def test_cup_turned_alternatives_move_the_part_alike():
+    T_pick, T_place = _poses()
+    T_base_part = make_transform(rotation_from_rpy(0.3, -0.2, 0.7), (0.52, 0.11, 0.02))
+    alternatives = cup_turned_primitives(T_pick, T_place)
+    assert len(alternatives) == 1 + len(CUP_TURNS_RAD)
+    unturned = plan_suction_primitive(T_pick, T_place)
+    assert all(np.allclose(a.T_base_tip, b.T_base_tip) for a, b in zip(alternatives[0], unturned))
+    unturned_by_name = {w.name: w.T_base_tip for w in unturned}
+    expected = carried_pose(unturned_by_name["pick"], unturned_by_name["place"], T_base_part)
+    for angle, waypoints in zip(CUP_TURNS_RAD, alternatives[1:]):
+        by_name = {w.name: w.T_base_tip for w in waypoints}
+        # Same tip positions and cup axes (so the same safety checks hold), the wrist turned ...
+        for w, u in zip(waypoints, unturned):
+            assert np.allclose(w.T_base_tip[:3, 3], u.T_base_tip[:3, 3]) and np.allclose(
+                w.T_base_tip[:3, 2], u.T_base_tip[:3, 2]
+            )
+        assert np.isclose(rotation_angle(unturned[1].T_base_tip[:3, :3].T @ by_name["pick"][:3, :3]), abs(angle))
+        # ... and the part carried to the same pose.
+        np.testing.assert_allclose(carried_pose(by_name["pick"], by_name["place"], T_base_part), expected, atol=1e-9)
