@@ -111,9 +111,15 @@ def test_cancelling_the_cycle_stops_the_arm(client_node, cell):
     assert not moving or max(moving) - cancelled_at[0] < 0.5
 
 
+def _moving(joints: TopicRecorder, since: float) -> list[float]:
+    """Receive times (monotonic, from ``since``) of the joint states that show the arm moving."""
+    return [t - since for m, t in zip(joints.snapshot(), joints.times) if np.abs(m.velocity).max() > 0.02]
+
+
 def test_interrupting_kit_once_cancels_the_cycle(client_node, cell):
     # Ctrl-C on kit_once must stop the robot, not leave the cycle running with nobody watching.
     reset(client_node, 5)
+    joints = TopicRecorder(client_node, JointState, "/joint_states", depth=10000)
     kit_once = subprocess.Popen(
         [str(resolve_executable("mira_executor", "kit_once"))],
         stdout=subprocess.PIPE,
@@ -121,13 +127,9 @@ def test_interrupting_kit_once_cancels_the_cycle(client_node, cell):
         text=True,
         env=os.environ.copy(),
     )
-    joints = TopicRecorder(client_node, JointState, "/joint_states", depth=10000)
     try:
-        line = ""
-        while "[kit] capturing" not in line:
-            line = kit_once.stdout.readline()
-            assert line, "kit_once ended before the capture"
-        time.sleep(2.5)  # the arm on its way along the circle
+        started = time.monotonic()
+        assert joints.wait_for(lambda _: bool(_moving(joints, started)), 60.0), "the capture never moved the arm"
         interrupted_at = time.monotonic()
         kit_once.send_signal(signal.SIGINT)
         out, _ = kit_once.communicate(timeout=15.0)
@@ -136,12 +138,44 @@ def test_interrupting_kit_once_cancels_the_cycle(client_node, cell):
             kit_once.kill()
     time.sleep(max(0.0, interrupted_at + 5.0 - time.monotonic()))
     joints.close()
-    assert kit_once.returncode == 130 and "cycle was cancelled" in out, out
-    moving = [t - interrupted_at for m, t in zip(joints.snapshot(), joints.times) if np.abs(m.velocity).max() > 0.02]
-    assert any(-2.5 < t < 0.0 for t in moving), "the arm was not moving before kit_once was interrupted"
+    assert kit_once.returncode == 130 and "asked to cancel" in out, out
+    assert "kit cancel requested" in cell["executor_node"].output
     # A move already begun may end (the capture stops between poses); the cycle must not go on.
-    late = [t for t in moving if t > 2.5]
+    late = [t for t in _moving(joints, interrupted_at) if t > 2.5]
     assert not late, f"the arm still moved {max(late, default=0):.1f} s after kit_once was interrupted"
+
+
+def test_stopping_the_executor_mid_cycle_stops_the_arm():
+    # SIGINT to the executor node (an operator's Ctrl-C on it, or the stack stopping) during a
+    # cycle: the node stops the robot on its way out. Its own graph and DDS domain: it is stopped.
+    env = {**os.environ, "ROS_DOMAIN_ID": str(int(os.environ["ROS_DOMAIN_ID"]) + 61)}
+    group = start_graph(cell_specs(), env)
+    try:
+        kit_once = subprocess.Popen(
+            [str(resolve_executable("mira_executor", "kit_once"))],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=env,
+        )
+        line = ""
+        while "[kit] capturing" not in line:
+            line = kit_once.stdout.readline()
+            assert line, "kit_once ended before the capture"
+        time.sleep(3.0)  # the capture under way
+        executor = group["executor_node"]
+        executor.process.send_signal(signal.SIGINT)
+        executor.process.wait(timeout=15.0)
+        out, _ = kit_once.communicate(timeout=30.0)
+        assert executor.process.returncode == 0, executor.output[-2000:]
+        assert "stopping mid-cycle" in executor.output, executor.output[-2000:]
+        assert kit_once.returncode != 0, out
+    finally:
+        if kit_once.poll() is None:
+            kit_once.kill()
+        group.stop()
+    # The capture it had asked for was cancelled with it: the capture node stopped the arm.
+    assert "capture cancel requested: stopping the arm" in group["capture_node"].output
 
 
 def test_killing_the_bridge_mid_cycle_ends_kit_once_with_a_clear_error():

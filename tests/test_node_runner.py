@@ -105,6 +105,16 @@ def _start(script: str) -> subprocess.Popen:
     )
 
 
+def _wait_for_line(process: subprocess.Popen, marker: str) -> None:
+    """Read the process's output until a line says ``marker`` (other lines, warnings, may come first)."""
+    seen = []
+    for line in process.stdout:
+        if line.strip() == marker:
+            return
+        seen.append(line)
+    pytest.fail(f"the process ended without saying {marker!r}: {''.join(seen)[-1500:]}")
+
+
 def _stop(process: subprocess.Popen, sig: int, within_s: float) -> tuple[int | None, str]:
     """Send ``sig``; (exit code or None if it is still running after ``within_s``, its output)."""
     process.send_signal(sig)
@@ -120,12 +130,68 @@ def _stop(process: subprocess.Popen, sig: int, within_s: float) -> tuple[int | N
 def test_a_spinning_node_stops_cleanly_on_every_signal(sig):
     # Under rclpy's handlers 8 of 40 SIGINTs left the process waiting at exit for a thread-pool
     # worker, and 16 of 77 SIGTERMs ended in an RCLError traceback or a wait nothing woke.
-    for attempt in range(6):
+    # Ten attempts: the old loop failed one in five, so it passed all ten about one time in ten.
+    for attempt in range(10):
         process = _start(IDLE_NODE)
-        assert process.stdout.readline().strip() == "spinning"
+        _wait_for_line(process, "spinning")
         code, output = _stop(process, sig, within_s=10.0)
         assert code == 0, f"attempt {attempt}: exit {code}\n{output[-1500:]}"
         assert "Traceback" not in output and "closed" in output, output[-1500:]
+
+
+def test_a_node_whose_callback_fails_exits_with_an_error():
+    # The executor runs in a thread of its own: its death must still end the node with code 1.
+    process = _start(
+        """
+        import rclpy
+        from mira_common.node_runner import run_node
+
+        def make_node():
+            node = rclpy.create_node("crash_check")
+            def crash():
+                raise RuntimeError("callback failed")
+            node.create_timer(0.05, crash)
+            return node
+
+        run_node(make_node)
+        """
+    )
+    try:
+        output, _ = process.communicate(timeout=20.0)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        pytest.fail(f"the node kept running after its callback failed: {process.communicate()[0][-1500:]}")
+    assert process.returncode == 1 and "callback failed" in output, f"exit {process.returncode}\n{output[-1500:]}"
+
+
+def test_a_second_signal_ends_a_node_whose_shutdown_hangs():
+    # A node stuck in its cleanup is ended by the second Ctrl-C (exit 130), as ProcessGroup sends it.
+    process = _start(
+        """
+        import time
+        import rclpy
+        from mira_common.node_runner import run_node
+
+        def make_node():
+            node = rclpy.create_node("hang_check")
+            def spinning():
+                timer.cancel()
+                print("spinning", flush=True)
+            timer = node.create_timer(0.05, spinning)
+            def close():
+                print("closing", flush=True)
+                time.sleep(60)
+            node.close = close
+            return node
+
+        run_node(make_node)
+        """
+    )
+    _wait_for_line(process, "spinning")
+    process.send_signal(signal.SIGINT)
+    _wait_for_line(process, "closing")
+    code, output = _stop(process, signal.SIGINT, within_s=10.0)
+    assert code == 130, f"exit {code}\n{output[-1500:]}"
 
 
 def test_a_signal_during_a_slow_start_stops_the_node_at_once():
@@ -144,7 +210,7 @@ def test_a_signal_during_a_slow_start_stops_the_node_at_once():
         run_node(make_node)
         """
     )
-    assert process.stdout.readline().strip() == "starting"
+    _wait_for_line(process, "starting")
     code, output = _stop(process, signal.SIGTERM, within_s=10.0)
     assert code == 0 and "Traceback" not in output, f"exit {code}\n{output[-1500:]}"
 
@@ -170,7 +236,7 @@ def test_a_client_is_interrupted_in_its_own_thread_on_every_signal(sig):
             sys.exit(130)
         """
     )
-    assert process.stdout.readline().strip() == "working"
+    _wait_for_line(process, "working")
     time.sleep(0.3)
     code, output = _stop(process, sig, within_s=10.0)
     assert code == 130 and "Traceback" not in output, f"exit {code}\n{output[-1500:]}"

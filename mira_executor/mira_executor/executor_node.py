@@ -22,7 +22,12 @@ from mira_common.arm_client import ArmClient
 from mira_common.node_runner import finish_goal, run_node
 from mira_common.ros_conversions import pose_to_msg, transform_from_msg, transform_from_xyz_rpy
 from mira_common.service_call import ServiceError, call_service, create_client
-from mira_common.suction_primitive import SuctionPrimitiveConfig, cup_turned_primitives, plan_suction_primitive
+from mira_common.suction_primitive import (
+    SuctionPrimitiveConfig,
+    cup_turn_rad,
+    cup_turned_primitives,
+    plan_suction_primitive,
+)
 from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner
 from mira_executor.safety import SafetyConfig, check_speeds, check_waypoints, planning_config
 from mira_interfaces.action import Capture, ExecutePickPlace, FitScene, Kit
@@ -31,6 +36,9 @@ from mira_interfaces.srv import GetOraclePoses, QueryPick, QueryPlace
 
 class CycleFailed(Exception):
     pass
+
+
+STOP_WORK_WAIT_S = 3.0  # how long a stopping node waits for its cancelled cycle to end
 
 
 class ExecutorNode(Node):
@@ -52,6 +60,8 @@ class ExecutorNode(Node):
             approach_distance_m=p("primitive.approach_distance_m", 0.10).value,
             lift_height_m=p("primitive.lift_height_m", 0.15).value,
         )
+        # False: only the primitive as asked (a cup turn moves the wrist camera's housing elsewhere)
+        self.cup_turns = p("primitive.cup_turns", True).value
         if self.pose_source not in ("policy", "oracle"):
             raise ValueError(f"pose_source must be 'policy' or 'oracle', got {self.pose_source!r}")
         self.arm = ArmClient(self, on_demand=True)
@@ -108,6 +118,19 @@ class ExecutorNode(Node):
         if self.sub_goal is not None:
             self.sub_goal.cancel_goal_async()
         return CancelResponse.ACCEPT
+
+    def stop_work(self) -> None:
+        """The node is being stopped (run_node, while it still spins): a cycle in flight is
+        cancelled, the robot stopped, and the cycle given a moment to end."""
+        if not self.busy.locked():
+            return
+        self.get_logger().warning("stopping mid-cycle: cancelling it and stopping the robot")
+        self.cancelled.set()
+        self.arm.cancel()
+        if self.sub_goal is not None:
+            self.sub_goal.cancel_goal_async()
+        if self.busy.acquire(timeout=STOP_WORK_WAIT_S):
+            self.busy.release()
 
     def execute(self, goal_handle) -> Kit.Result:
         with self.busy:
@@ -273,14 +296,16 @@ class ExecutorNode(Node):
         names = [wp.name for wp in waypoints]
         # The cup-turned alternatives have the same tip positions: the safety check above holds for them.
         outcome = self.runner.run_first(
-            cup_turned_primitives(T_pick, T_place, self.primitive),
+            cup_turned_primitives(T_pick, T_place, self.primitive) if self.cup_turns else [waypoints],
             progress=lambda name: progress("executing", names.index(name) / len(names), name),
         )
         self.check_cancel("executing")
         if not outcome.success:
             raise CycleFailed(f"executing: {outcome.message}")
         progress("done", 1.0)
-        return f"pick-and-place executed ({outcome.stage_times_s.get('total', 0.0):.1f} s of motion)"
+        turned = cup_turn_rad(outcome.alternative)
+        turn = f"; cup turned {np.degrees(turned):+.0f} deg to reach it" if turned else ""
+        return f"pick-and-place executed ({outcome.stage_times_s.get('total', 0.0):.1f} s of motion{turn})"
 
 
 def main(args: list[str] | None = None) -> None:

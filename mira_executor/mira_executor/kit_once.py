@@ -34,8 +34,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with node_in_background(lambda: rclpy.create_node("kit_once"), argv) as node:
             return run_cycle(node, args)
-    except KeyboardInterrupt:  # run_action has cancelled the cycle (the executor stops the robot)
-        print("kit_once: interrupted; the cycle was cancelled", file=sys.stderr)
+    except KeyboardInterrupt:  # run_action has asked for a cycle in flight to be cancelled
+        print(
+            "kit_once: interrupted; a cycle in flight was asked to cancel (the executor stops the robot)",
+            file=sys.stderr,
+        )
         return 130
 
 

@@ -25,7 +25,7 @@ from mira_common.cell_geometry import DEFAULT_T_FLANGE_TIP
 from mira_common.node_runner import node_in_background
 from mira_common.ros_conversions import transform_from_msg
 from mira_common.service_call import ServiceError, call_service, create_client
-from mira_common.suction_primitive import SuctionPrimitiveConfig, plan_suction_primitive
+from mira_common.suction_primitive import SuctionPrimitiveConfig, cup_turned_primitives
 from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner
 from mira_interfaces.srv import EvaluateTask, GetOraclePoses, ResetTask
 
@@ -53,10 +53,10 @@ class OracleEpisodes(Node):
         if not oracle.success:
             record["message"] = f"oracle refused: {oracle.message}"
             return record
-        plan = plan_suction_primitive(
+        alternatives = cup_turned_primitives(
             transform_from_msg(oracle.pick_pose), transform_from_msg(oracle.place_pose), SuctionPrimitiveConfig()
         )
-        result = self.runner.run(plan)
+        result = self.runner.run_first(alternatives)  # as the executor node runs a cycle's poses
         evaluation = call_service(self.evaluate_client, EvaluateTask.Request(), 10.0)
         record.update(
             success=bool(result.success and evaluation.task_succeeded),

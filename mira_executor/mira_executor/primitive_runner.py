@@ -9,6 +9,7 @@ does: the cup seals (``/mira/suction/grasped`` turns true) during a descent with
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -35,6 +36,7 @@ class PrimitiveResult:
     message: str
     stage_times_s: dict[str, float] = field(default_factory=dict)
     grasped: bool = False
+    alternative: int = -1  # which of run_first's alternatives ran (-1: none; cup_turned_primitives: its turn)
 
 
 class SuctionClient:
@@ -133,15 +135,15 @@ class SuctionPrimitiveRunner:
 
     def solve(
         self, alternatives: Sequence[list[Waypoint]], q_start: np.ndarray
-    ) -> tuple[list[Waypoint], list[list[np.ndarray]], str]:
+    ) -> tuple[int, list[Waypoint], list[list[np.ndarray]], str]:
         """The first of ``alternatives`` that the shared primitive planner can execute from
-        ``q_start``: (its waypoints, joint paths for each, dense along straight moves, ''), or
-        ([], [], reason) when none can."""
+        ``q_start``: (its index, its waypoints, joint paths for each, dense along straight
+        moves, ''), or (-1, [], [], reason) when none can."""
         try:
-            plan = self.planner.solve_first(alternatives, q_start)
+            index, plan = self.planner.solve_first(alternatives, q_start)
         except PrimitivePlanningError as exc:
-            return [], [], str(exc)
-        return list(plan.waypoints), [list(path) for path in plan.paths], ""
+            return -1, [], [], str(exc)
+        return index, list(plan.waypoints), [list(path) for path in plan.paths], ""
 
     def run(self, waypoints: list[Waypoint], progress: Callable[[str], None] | None = None) -> PrimitiveResult:
         return self.run_first([waypoints], progress)
@@ -160,10 +162,21 @@ class SuctionPrimitiveRunner:
         state = self.arm.wait_for_joint_state(2.0, newer_than_s=time.monotonic())
         if state is None:
             return PrimitiveResult(False, "no /joint_states: is the robot driver running?")
-        waypoints, paths, error = self.solve(alternatives, state.positions)
+        alternative, waypoints, paths, error = self.solve(alternatives, state.positions)
         times["ik"] = time.monotonic() - t_start
         if error:
             return PrimitiveResult(False, f"refused before motion: {error}", times)
+        result = self._move(waypoints, paths, progress, times, t_start)
+        return dataclasses.replace(result, alternative=alternative)
+
+    def _move(
+        self,
+        waypoints: list[Waypoint],
+        paths: list[list[np.ndarray]],
+        progress: Callable[[str], None] | None,
+        times: dict[str, float],
+        t_start: float,
+    ) -> PrimitiveResult:
         holding = False  # a part should hang from the cup (between the grasp and the release)
         for wp, path in zip(waypoints, paths):
             t0 = time.monotonic()

@@ -46,6 +46,9 @@ class CaptureFailed(Exception):
     pass
 
 
+STOP_WORK_WAIT_S = 3.0  # how long a stopping node waits for its stopped capture to end
+
+
 class CaptureNode(Node):
     def __init__(self) -> None:
         super().__init__("capture_node")
@@ -98,6 +101,16 @@ class CaptureNode(Node):
         self.get_logger().info("capture cancel requested: stopping the arm")
         self.arm.cancel()
         return CancelResponse.ACCEPT
+
+    def stop_work(self) -> None:
+        """The node is being stopped (run_node, while it still spins): a capture in flight stops
+        the arm and is given a moment to end."""
+        if not self.busy.locked():
+            return
+        self.get_logger().warning("stopping mid-capture: stopping the arm")
+        self.arm.cancel()
+        if self.busy.acquire(timeout=STOP_WORK_WAIT_S):
+            self.busy.release()
 
     def path_for(self, goal: Capture.Goal) -> CirclePath:
         d = self.default_path

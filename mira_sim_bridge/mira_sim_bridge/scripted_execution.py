@@ -59,6 +59,7 @@ class ExecutionResult:
     message: str
     waypoints_done: int
     steps: int
+    alternative: int = -1  # which of execute_first's alternatives ran (-1: none)
 
 
 class WaypointExecutor:
@@ -193,10 +194,10 @@ class WaypointExecutor:
         """Plan the first of ``alternatives`` that can be executed from the current targets, then
         move (as the graph's SuctionPrimitiveRunner.run_first does)."""
         try:
-            plan = self.planner.solve_first(alternatives, self.cell.joint_targets())
+            index, plan = self.planner.solve_first(alternatives, self.cell.joint_targets())
         except PrimitivePlanningError as exc:
             return ExecutionResult(False, f"refused before motion: {exc}", 0, 0)
-        return self.execute_plan(plan, on_waypoint)
+        return dataclasses.replace(self.execute_plan(plan, on_waypoint), alternative=index)
 
 
 @dataclass(frozen=True)
@@ -290,6 +291,8 @@ def verify_oracle(
         if time.perf_counter() - start > max_wall_s:
             last_failure = f"out of time after {planned} candidates; {last_failure}"
             break
+        # Unturned on purpose: the oracle's answer (and so every demonstration) is a candidate the
+        # plain primitive can execute, as it was before executors tried cup turns.
         waypoints = plan_suction_primitive(candidate.T_base_tip_pick, candidate.T_base_tip_place, primitive)
         planned += 1
         try:

@@ -72,6 +72,10 @@ executor_node:
     primitive:
       approach_distance_m: 0.10
       lift_height_m: 0.15
+      # A primitive refused as asked is tried with pick and place turned together about the cup
+      # axis (30 deg steps; the part lands the same). The wrist camera's housing then sits
+      # elsewhere: check its clearance on a real cell before relying on it.
+      cup_turns: true
     speeds:                        # fractions of each joint's velocity limit
       transfer_fraction: 0.5
       linear_fraction: 0.15

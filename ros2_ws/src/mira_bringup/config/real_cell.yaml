@@ -8,6 +8,8 @@ executor_node:
   ros__parameters:
     pose_source: policy
     T_flange_tip_xyz_rpy: [0.0, 0.0, 0.10, 0.0, 0.0, 0.0]   # measured cup tip
+    primitive:
+      cup_turns: false             # until the wrist camera's clearance at turned wrists is checked
 ur_io_adapter:
   ros__parameters:
     valve_pin: 0                 # standard digital output wired to the vacuum valve

@@ -118,7 +118,18 @@ def run_action(
             on_feedback(msg.feedback, handle_box[0])
 
     send = client.send_goal_async(goal, feedback_callback=keep)
-    _wait(send, server_timeout_s, f"{name} did not answer the goal")
+    try:
+        _wait(send, server_timeout_s, f"{name} did not answer the goal")
+    except (TimeoutError, KeyboardInterrupt):
+        # The goal may be accepted after all: wait a moment for the answer, to cancel it then.
+        try:
+            _wait(send, CANCEL_ANSWER_S, "")
+        except TimeoutError:
+            pass
+        else:
+            if send.result().accepted:
+                _cancel(node, name, send.result())
+        raise
     handle = send.result()
     if not handle.accepted:
         return outcome
@@ -130,14 +141,24 @@ def run_action(
     except (TimeoutError, KeyboardInterrupt):
         # A caller that gives up (its timeout, Ctrl-C, SIGTERM) stops the goal: a kit cycle left
         # running would move the robot with nobody watching.
-        try:
-            _wait(handle.cancel_goal_async(), CANCEL_ANSWER_S, "")
-        except TimeoutError:
-            pass
+        if not result.done():
+            _cancel(node, name, handle)
         raise
     outcome.status = result.result().status
     outcome.result = result.result().result
     return outcome
+
+
+def _cancel(node: Node, name: str, handle) -> None:
+    """Ask the server to cancel ``handle``'s goal; say so in the log if it did not agree in time."""
+    answer = handle.cancel_goal_async()
+    try:
+        _wait(answer, CANCEL_ANSWER_S, "")
+    except TimeoutError:
+        node.get_logger().warning(f"{name}: no answer to the cancel request within {CANCEL_ANSWER_S:.0f} s")
+        return
+    if not answer.result().goals_canceling:
+        node.get_logger().warning(f"{name}: the server is not cancelling the goal (it may have just ended)")
 
 
 def _wait(future, timeout_s: float, message: str) -> None:

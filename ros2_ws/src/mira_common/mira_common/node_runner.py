@@ -7,10 +7,13 @@ subscriptions keep flowing, so every node spins a ``MultiThreadedExecutor``.
 from __future__ import annotations
 
 import atexit
+import os
 import signal
+import sys
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from types import FrameType
 
 import rclpy
 from rclpy.context import Context
@@ -20,6 +23,8 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from mira_common.dds_profiles import use_cell_dds_profiles
+
+STOP_POLL_S = 0.2  # how often the main thread looks for a stop request while the node spins
 
 
 def spin_until_shutdown(executor: Executor) -> None:
@@ -40,31 +45,36 @@ def spin_until_shutdown(executor: Executor) -> None:
 
 
 class StopOnSignal:
-    """SIGINT and SIGTERM, turned into a request to stop that the main thread waits for.
+    """SIGINT and SIGTERM, turned into a request to stop that the main thread polls for.
 
     rclpy's own handlers shut the context down from inside the signal, wherever the main
     thread is. Measured here on a node spinning in the main thread: of 77 SIGTERMs, 13 ended
     in ``RCLError`` (a wait set built on a context shut down half-way) and 3 hung in a wait
     that nothing woke; of 40 SIGINTs, 8 left the interpreter waiting at exit for an idle
     thread-pool worker (``KeyboardInterrupt`` raised in the middle of the executor's
-    bookkeeping). Here the handler only sets an event while the node spins (its executor
-    runs in a thread of its own, the main thread just waits), and the executor is shut down
-    in order afterwards.
-    Before the node spins, and for a second signal, it raises ``KeyboardInterrupt`` as
-    Python would: a slow start is cut short and a second Ctrl-C still forces the exit.
+    bookkeeping). Here, while the node spins (its executor in a thread of its own, the main
+    thread only polling), the handler just sets a flag (no lock: a handler that waits for a
+    lock the interrupted thread holds never returns), and the node is stopped in order.
+    Before the node spins it raises ``KeyboardInterrupt``, so a slow start is cut short; a
+    second signal, once stopping has begun, ends the process at once (exit 130).
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self) -> None:
-        self.requested = threading.Event()
+        self.requested = False
         self.spinning = False
         self._previous = {sig: signal.signal(sig, self._handle) for sig in self.SIGNALS}
 
-    def _handle(self, signum: int, _frame) -> None:
-        if not self.spinning or self.requested.is_set():
+    def request(self) -> None:
+        self.requested = True
+
+    def _handle(self, _signum: int, _frame: FrameType | None) -> None:
+        if self.requested:
+            os._exit(130)  # the operator insists; cleanup is what is hanging
+        self.requested = True
+        if not self.spinning:
             raise KeyboardInterrupt
-        self.requested.set()
 
     def restore(self) -> None:
         for sig, handler in self._previous.items():
@@ -72,34 +82,42 @@ class StopOnSignal:
 
 
 def run_node(make_node: Callable[[], Node], args: list[str] | None = None, num_threads: int = 4) -> None:
-    """Create the node, spin it until SIGINT, SIGTERM or shutdown, then release it (``close()``
-    if it has one)."""
+    """Create the node, spin it until SIGINT, SIGTERM or shutdown, then stop it in order: the
+    node's ``stop_work()`` (if it has one) while it still spins, so that work in flight can end
+    (a cycle stops the robot), then the executor, the node's ``close()`` (if any) and the node.
+    Exits 1 if the executor died of an exception (its traceback is on stderr)."""
     use_cell_dds_profiles()
-    stop = StopOnSignal()
-    node = None
-    spinner = None
+    stop = node = spinner = None
     try:
+        stop = StopOnSignal()
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         node = make_node()
         executor = MultiThreadedExecutor(num_threads=num_threads)
         executor.add_node(node)
         stop.spinning = True
-        spinner = BackgroundSpinner(executor, on_exit=stop.requested.set)  # shutdown from elsewhere, too
-        stop.requested.wait()
+        spinner = BackgroundSpinner(executor, on_exit=stop.request)  # shutdown from elsewhere, too
+        while not stop.requested:
+            spinner.thread.join(STOP_POLL_S)
     except KeyboardInterrupt:
         pass
     finally:
-        stop.spinning = False
-        if spinner is not None:
-            spinner.stop()
-        if node is not None:
-            close = getattr(node, "close", None)
-            if callable(close):
-                close()
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-        stop.restore()
+        try:
+            if node is not None and spinner is not None and callable(getattr(node, "stop_work", None)):
+                node.stop_work()
+            if spinner is not None:
+                spinner.stop()
+            if node is not None:
+                close = getattr(node, "close", None)
+                if callable(close):
+                    close()
+                node.destroy_node()
+            if rclpy.ok():
+                rclpy.shutdown()
+        finally:
+            if stop is not None:
+                stop.restore()
+    if spinner is not None and spinner.error is not None:
+        sys.exit(1)
 
 
 class BackgroundSpinner:
@@ -109,11 +127,13 @@ class BackgroundSpinner:
     rclpy's wait is killed while it waits for the GIL, and the process aborts with
     "terminate called without an active exception" (exit -6) after all its work is done.
     An early return that skips ``stop()`` is covered too: it also runs at interpreter exit,
-    before daemon threads are killed.
+    before daemon threads are killed. ``error`` keeps what the executor died of, if it did
+    (a callback's exception comes out of rclpy's ``spin()``).
     """
 
     def __init__(self, executor: Executor, on_exit: Callable[[], None] | None = None) -> None:
         self.executor = executor
+        self.error: BaseException | None = None
         self._on_exit = on_exit
         self.thread = threading.Thread(target=self._spin, name="spin", daemon=True)
         self.thread.start()
@@ -122,6 +142,9 @@ class BackgroundSpinner:
     def _spin(self) -> None:
         try:
             spin_until_shutdown(self.executor)
+        except BaseException as exc:
+            self.error = exc
+            raise  # threading's excepthook prints it
         finally:
             if self._on_exit is not None:
                 self._on_exit()
@@ -134,11 +157,17 @@ class BackgroundSpinner:
         return cls(executor)
 
     def stop(self, timeout_s: float = 5.0) -> bool:
-        """Shut the executor down and wait for its thread; False if it is still running."""
-        atexit.unregister(self.stop)
+        """Shut the executor down and wait for its thread; False if it is still running.
+
+        rclpy 7.1's ``Executor.shutdown`` does not wait for callbacks still running (its check
+        reads the flag it has just set): those end on their own, in the executor's pool.
+        """
         self.executor.shutdown(timeout_sec=timeout_s)
         self.thread.join(timeout_s)
-        return not self.thread.is_alive()
+        if self.thread.is_alive():
+            return False
+        atexit.unregister(self.stop)  # only now: an interrupted stop() is redone at exit
+        return True
 
 
 @contextmanager

@@ -212,13 +212,15 @@ class PrimitivePlanner:
             T_prev = waypoint.T_base_tip
         return PrimitiveJointPlan(tuple(waypoints), np.asarray(q_start, dtype=float).copy(), tuple(paths))
 
-    def solve_first(self, alternatives: Sequence[list[Waypoint]], q_start: np.ndarray) -> PrimitiveJointPlan:
-        """The plan of the first alternative that can be executed (``plan.waypoints`` says which);
-        if none can, the first one's PrimitivePlanningError, saying how many more were tried."""
+    def solve_first(
+        self, alternatives: Sequence[list[Waypoint]], q_start: np.ndarray
+    ) -> tuple[int, PrimitiveJointPlan]:
+        """(index, plan) of the first alternative that can be executed; if none can, the first
+        one's PrimitivePlanningError, saying how many more were tried."""
         first_error: PrimitivePlanningError | None = None
-        for waypoints in alternatives:
+        for index, waypoints in enumerate(alternatives):
             try:
-                return self.solve(waypoints, q_start)
+                return index, self.solve(waypoints, q_start)
             except PrimitivePlanningError as exc:
                 first_error = first_error or exc
         if first_error is None:
@@ -226,7 +228,7 @@ class PrimitivePlanner:
         if len(alternatives) > 1:
             raise PrimitivePlanningError(
                 first_error.waypoint, f"{first_error.reason} (and {len(alternatives) - 1} alternatives refused too)"
-            )
+            ) from first_error
         raise first_error
 
 

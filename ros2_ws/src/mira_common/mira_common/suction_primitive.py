@@ -7,10 +7,11 @@ change: ``suction`` (True on, False off, None unchanged) is applied once the mot
 straight-line tip path (descents, lifts, retreats); otherwise any joint-space path will do.
 
 The cup is round, so the pick fixes the part's motion only up to a turn of the cup about its own
-axis: turning the pick and the place tip poses by the same angle about their z axes moves the
-part exactly as before (``T_place Rz(a) (T_pick Rz(a))^-1 = T_place T_pick^-1``), with the
-wrist elsewhere. ``cup_turned_primitives`` lists those alternatives for the planner to choose
-from when the unturned one needs a joint swing it refuses.
+axis: turning the pick and the place tip poses by the same angle about their z axes takes the
+part to the same place pose (``T_place Rz(a) (T_pick Rz(a))^-1 = T_place T_pick^-1``; every
+waypoint is turned alike, so the straight moves are the same lines), with the wrist elsewhere
+and the joint-space transfer on another path. ``cup_turned_primitives`` lists those
+alternatives for the planner to take the first it can execute when the unturned one is refused.
 """
 
 from __future__ import annotations
@@ -103,3 +104,8 @@ def cup_turned_primitives(
         plan_suction_primitive(turned_about_tip_z(T_base_tip_pick, a), turned_about_tip_z(T_base_tip_place, a), config)
         for a in turns_rad
     ]
+
+
+def cup_turn_rad(alternative: int, turns_rad: tuple[float, ...] = CUP_TURNS_RAD) -> float:
+    """The cup turn of ``cup_turned_primitives``' alternative number ``alternative`` (0: unturned)."""
+    return 0.0 if alternative == 0 else turns_rad[alternative - 1]

@@ -119,17 +119,14 @@ def test_a_cup_turn_rescues_a_primitive_refused_for_a_wrist_swing():
     alternatives = cup_turned_primitives(SEED13_PICK, SEED13_PLACE)
     with pytest.raises(PrimitivePlanningError, match="swings joint 4"):
         planner.solve(alternatives[0], AFTER_CAPTURE)
-    plan = planner.solve_first(alternatives, AFTER_CAPTURE)
-    chosen = next(k for k, a in enumerate(alternatives) if a[1].T_base_tip is plan.waypoints[1].T_base_tip)
-    assert chosen > 0
+    chosen, plan = planner.solve_first(alternatives, AFTER_CAPTURE)
+    assert chosen > 0 and plan.waypoints == tuple(alternatives[chosen])
     # What the plan reaches is the turned primitive: the tip at pick and place as it asks.
-    for name, path in zip([w.name for w in plan.waypoints], plan.paths):
-        if name in ("pick", "place"):
-            wp = next(w for w in plan.waypoints if w.name == name)
-            np.testing.assert_allclose(MODEL.fk(path[-1], DEFAULT_T_FLANGE_TIP), wp.T_base_tip, atol=2e-3)
+    for waypoint, path in zip(plan.waypoints, plan.paths):
+        if waypoint.name in ("pick", "place"):
+            np.testing.assert_allclose(MODEL.fk(path[-1], DEFAULT_T_FLANGE_TIP), waypoint.T_base_tip, atol=2e-3)
     # A primitive the planner can do unturned is done unturned.
-    easy = planner.solve_first(alternatives, HOME_JOINT_POSITIONS)
-    assert easy.waypoints[1].T_base_tip is alternatives[0][1].T_base_tip
+    assert planner.solve_first(alternatives, HOME_JOINT_POSITIONS)[0] == 0
 
 
 def test_when_no_alternative_can_be_done_the_first_ones_reason_is_given():
