@@ -14,7 +14,7 @@ import time
 from collections.abc import Iterator
 
 import pytest
-from rclpy.action import ActionClient, ActionServer, CancelResponse
+from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
 from spun_node import spun_node
 
 from mira_common import action_call
@@ -101,6 +101,7 @@ def test_run_action_uses_the_locked_client(client_node, instant_server):
 
 
 ENDLESS = "/mira_test/endless_capture"
+SLOW_TO_ACCEPT = "/mira_test/slow_to_accept_capture"
 
 
 def test_a_caller_that_gives_up_cancels_its_goal(client_node):
@@ -127,6 +128,45 @@ def test_a_caller_that_gives_up_cancels_its_goal(client_node):
             with pytest.raises(TimeoutError, match="did not finish"):
                 run_action(client_node, Capture, ENDLESS, Capture.Goal(), timeout_s=1.0)
             assert cancelled.wait(5.0), "the server never saw a cancel request"
+        finally:
+            action_call.forget_action_clients()
+            server.destroy()
+
+
+def test_a_goal_accepted_after_its_caller_gave_up_is_cancelled(client_node):
+    """The caller stops waiting for the goal's acceptance; the server accepts it a moment later:
+    the goal is cancelled then, not left to run."""
+    cancelled = threading.Event()
+
+    def slow_to_accept(_goal):
+        time.sleep(1.0)
+        return GoalResponse.ACCEPT
+
+    def execute(goal_handle):
+        deadline = time.monotonic() + 30.0
+        while not goal_handle.is_cancel_requested and time.monotonic() < deadline:
+            time.sleep(0.02)
+        if goal_handle.is_cancel_requested:
+            cancelled.set()
+            goal_handle.canceled()
+        else:
+            goal_handle.abort()
+        return Capture.Result()
+
+    with spun_node("mira_test_slow_server", num_threads=3) as (server_node, _):
+        server = ActionServer(
+            server_node,
+            Capture,
+            SLOW_TO_ACCEPT,
+            execute,
+            goal_callback=slow_to_accept,
+            cancel_callback=lambda _handle: CancelResponse.ACCEPT,
+        )
+        try:
+            assert action_call.action_client(client_node, Capture, SLOW_TO_ACCEPT, 15.0).wait_for_server(15.0)
+            with pytest.raises(TimeoutError, match="did not answer the goal"):
+                run_action(client_node, Capture, SLOW_TO_ACCEPT, Capture.Goal(), timeout_s=10.0, server_timeout_s=0.3)
+            assert cancelled.wait(5.0), "the goal accepted late was never cancelled"
         finally:
             action_call.forget_action_clients()
             server.destroy()
