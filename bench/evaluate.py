@@ -149,9 +149,8 @@ class Evaluator(Node):
             )
         result = self.runner.run_first(cup_turned_primitives(T_pick, T_place, SuctionPrimitiveConfig()))
         lap("execute")
-        if (
-            result.alternative >= 0
-        ):  # the primitive ran, the cup turned this much (records before 2026-12-21: unturned only)
+        # Which cup turn ran (records made before commit 2e01304 do not say; before 18b925e, none).
+        if result.alternative >= 0:
             record["cup_turn_deg"] = round(float(np.degrees(cup_turn_rad(result.alternative))))
         evaluation = call_service(self.evaluate, EvaluateTask.Request(), 10.0)
         record.update(

@@ -14,13 +14,16 @@ import time
 
 import numpy as np
 import pytest
+import rclpy
 from graph_client import TopicRecorder, call, start_graph
+from rclpy.context import Context
 from sensor_msgs.msg import JointState
 
 from mira_bringup.executables import config_file, resolve_executable
 from mira_bringup.processes import NodeSpec
 from mira_common.action_call import run_action
 from mira_common.frames import make_transform, rotation_x
+from mira_common.node_runner import BackgroundSpinner
 from mira_common.ros_conversions import pose_to_msg
 from mira_interfaces.action import ExecutePickPlace, Kit
 from mira_interfaces.srv import EvaluateTask, ResetTask
@@ -130,6 +133,7 @@ def test_interrupting_kit_once_cancels_the_cycle(client_node, cell):
     try:
         started = time.monotonic()
         assert joints.wait_for(lambda _: bool(_moving(joints, started)), 60.0), "the capture never moved the arm"
+        logged_before = len(cell["executor_node"].output)
         interrupted_at = time.monotonic()
         kit_once.send_signal(signal.SIGINT)
         out, _ = kit_once.communicate(timeout=15.0)
@@ -139,7 +143,7 @@ def test_interrupting_kit_once_cancels_the_cycle(client_node, cell):
     time.sleep(max(0.0, interrupted_at + 5.0 - time.monotonic()))
     joints.close()
     assert kit_once.returncode == 130 and "asked to cancel" in out, out
-    assert "kit cancel requested" in cell["executor_node"].output
+    assert "kit cancel requested" in cell["executor_node"].output[logged_before:]
     # A move already begun may end (the capture stops between poses); the cycle must not go on.
     late = [t for t in _moving(joints, interrupted_at) if t > 2.5]
     assert not late, f"the arm still moved {max(late, default=0):.1f} s after kit_once was interrupted"
@@ -148,9 +152,16 @@ def test_interrupting_kit_once_cancels_the_cycle(client_node, cell):
 def test_stopping_the_executor_mid_cycle_stops_the_arm():
     # SIGINT to the executor node (an operator's Ctrl-C on it, or the stack stopping) during a
     # cycle: the node stops the robot on its way out. Its own graph and DDS domain: it is stopped.
-    env = {**os.environ, "ROS_DOMAIN_ID": str(int(os.environ["ROS_DOMAIN_ID"]) + 61)}
+    domain = int(os.environ["ROS_DOMAIN_ID"]) + 61
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
     group = start_graph(cell_specs(), env)
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
+    watcher = rclpy.create_node("arm_watcher", context=context)
+    spinner = BackgroundSpinner.for_node(watcher, 2, context)
+    kit_once = None
     try:
+        joints = TopicRecorder(watcher, JointState, "/joint_states", depth=10000)
         kit_once = subprocess.Popen(
             [str(resolve_executable("mira_executor", "kit_once"))],
             stdout=subprocess.PIPE,
@@ -158,24 +169,27 @@ def test_stopping_the_executor_mid_cycle_stops_the_arm():
             text=True,
             env=env,
         )
-        line = ""
-        while "[kit] capturing" not in line:
-            line = kit_once.stdout.readline()
-            assert line, "kit_once ended before the capture"
-        time.sleep(3.0)  # the capture under way
+        started = time.monotonic()
+        assert joints.wait_for(lambda _: bool(_moving(joints, started)), 60.0), "the capture never moved the arm"
         executor = group["executor_node"]
+        stopped_at = time.monotonic()
         executor.process.send_signal(signal.SIGINT)
-        executor.process.wait(timeout=15.0)
-        out, _ = kit_once.communicate(timeout=30.0)
+        executor.process.wait(timeout=20.0)
+        out, _ = kit_once.communicate(timeout=30.0)  # the cycle ended (cancelled), not left hanging
+        time.sleep(max(0.0, stopped_at + 6.0 - time.monotonic()))
+        joints.close()
         assert executor.process.returncode == 0, executor.output[-2000:]
         assert "stopping mid-cycle" in executor.output, executor.output[-2000:]
-        assert kit_once.returncode != 0, out
+        assert kit_once.returncode == 1 and "FAILURE" in out, out
+        late = [t for t in _moving(joints, stopped_at) if t > 3.0]
+        assert not late, f"the arm still moved {max(late, default=0):.1f} s after the executor was stopped"
     finally:
-        if kit_once.poll() is None:
+        if kit_once is not None and kit_once.poll() is None:
             kit_once.kill()
+        spinner.stop()
+        watcher.destroy_node()
+        rclpy.shutdown(context=context)
         group.stop()
-    # The capture it had asked for was cancelled with it: the capture node stopped the arm.
-    assert "capture cancel requested: stopping the arm" in group["capture_node"].output
 
 
 def test_killing_the_bridge_mid_cycle_ends_kit_once_with_a_clear_error():

@@ -187,10 +187,14 @@ def test_a_second_signal_ends_a_node_whose_shutdown_hangs():
         run_node(make_node)
         """
     )
-    _wait_for_line(process, "spinning")
-    process.send_signal(signal.SIGINT)
-    _wait_for_line(process, "closing")
-    code, output = _stop(process, signal.SIGINT, within_s=10.0)
+    try:
+        _wait_for_line(process, "spinning")
+        process.send_signal(signal.SIGINT)
+        _wait_for_line(process, "closing")
+        code, output = _stop(process, signal.SIGINT, within_s=10.0)
+    finally:
+        if process.poll() is None:
+            process.kill()
     assert code == 130, f"exit {code}\n{output[-1500:]}"
 
 

@@ -91,12 +91,13 @@ class ExecutorNode(Node):
         self.busy = threading.Lock()
         self.cancelled = threading.Event()
         self.sub_goal = None  # the capture/fit goal handle in flight, to cancel it with the cycle
+        self.stopping = threading.Event()  # the node is being stopped: no new work
         ActionServer(
             self,
             Kit,
             "/mira/kit",
             execute_callback=self.execute,
-            goal_callback=lambda goal: GoalResponse.REJECT if self.busy.locked() else GoalResponse.ACCEPT,
+            goal_callback=self.on_goal,
             cancel_callback=self.on_cancel,
             callback_group=self.group,
         )
@@ -105,37 +106,50 @@ class ExecutorNode(Node):
             ExecutePickPlace,
             "/mira/execute_pick_place",
             execute_callback=self.execute_given_poses,
-            goal_callback=lambda goal: GoalResponse.REJECT if self.busy.locked() else GoalResponse.ACCEPT,
+            goal_callback=self.on_goal,
             cancel_callback=self.on_cancel,
             callback_group=self.group,
         )
         self.get_logger().info(f"executor ready: poses from {self.pose_source}")
 
+    def on_goal(self, _goal) -> GoalResponse:
+        return GoalResponse.REJECT if self.busy.locked() or self.stopping.is_set() else GoalResponse.ACCEPT
+
     def on_cancel(self, goal_handle) -> CancelResponse:
         self.get_logger().info("kit cancel requested: stopping the robot")
+        self.cancel_work()
+        return CancelResponse.ACCEPT
+
+    def cancel_work(self) -> None:
+        """Make the cycle in flight stop the robot and fail (thread-safe)."""
         self.cancelled.set()
         self.arm.cancel()
-        if self.sub_goal is not None:
-            self.sub_goal.cancel_goal_async()
-        return CancelResponse.ACCEPT
+        sub_goal = self.sub_goal  # read once: the cycle's thread may clear it meanwhile
+        if sub_goal is not None:
+            sub_goal.cancel_goal_async()
+
+    def start_work(self) -> None:
+        """Called by a cycle holding ``busy``: clear the last cycle's cancel, unless the node is
+        stopping (checked after clearing, so a stop that came in between is not lost)."""
+        self.cancelled.clear()
+        self.arm.clear_cancel()
+        if self.stopping.is_set():
+            self.cancel_work()
 
     def stop_work(self) -> None:
         """The node is being stopped (run_node, while it still spins): a cycle in flight is
         cancelled, the robot stopped, and the cycle given a moment to end."""
+        self.stopping.set()  # first: from here no goal is accepted and no cycle starts work
         if not self.busy.locked():
             return
         self.get_logger().warning("stopping mid-cycle: cancelling it and stopping the robot")
-        self.cancelled.set()
-        self.arm.cancel()
-        if self.sub_goal is not None:
-            self.sub_goal.cancel_goal_async()
+        self.cancel_work()
         if self.busy.acquire(timeout=STOP_WORK_WAIT_S):
             self.busy.release()
 
     def execute(self, goal_handle) -> Kit.Result:
         with self.busy:
-            self.cancelled.clear()
-            self.arm.clear_cancel()
+            self.start_work()
             result = Kit.Result()
             t_start = time.monotonic()
             times = {"capture": 0.0, "fit": 0.0, "render": 0.0, "policy": 0.0, "motion": 0.0}
@@ -161,8 +175,7 @@ class ExecutorNode(Node):
     def execute_given_poses(self, goal_handle) -> ExecutePickPlace.Result:
         """Operator path: run the primitive between two given poses (same checks as a kit cycle)."""
         with self.busy:
-            self.cancelled.clear()
-            self.arm.clear_cancel()
+            self.start_work()
             result = ExecutePickPlace.Result()
             t0 = time.monotonic()
 

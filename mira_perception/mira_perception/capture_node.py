@@ -76,6 +76,7 @@ class CaptureNode(Node):
         self.arm = ArmClient(self, self.model, on_demand=True)
         self.group = ReentrantCallbackGroup()
         self.busy = threading.Lock()
+        self.stopping = threading.Event()  # the node is being stopped: no new work
         self.frame_cond = threading.Condition()
         self.frame: Frame | None = None
         self.camera_info: CameraInfo | None = None
@@ -92,6 +93,9 @@ class CaptureNode(Node):
 
     # -- action plumbing -------------------------------------------------------------------
     def on_goal(self, goal: Capture.Goal) -> GoalResponse:
+        if self.stopping.is_set():
+            self.get_logger().warning("capture refused: the node is stopping")
+            return GoalResponse.REJECT
         if self.busy.locked():
             self.get_logger().warning("capture refused: another capture is running")
             return GoalResponse.REJECT
@@ -105,6 +109,7 @@ class CaptureNode(Node):
     def stop_work(self) -> None:
         """The node is being stopped (run_node, while it still spins): a capture in flight stops
         the arm and is given a moment to end."""
+        self.stopping.set()  # first: from here no goal is accepted and no capture starts moving
         if not self.busy.locked():
             return
         self.get_logger().warning("stopping mid-capture: stopping the arm")
@@ -125,6 +130,8 @@ class CaptureNode(Node):
     def execute(self, goal_handle) -> Capture.Result:
         with self.busy:
             self.arm.clear_cancel()
+            if self.stopping.is_set():  # checked after clearing: a stop that came in between holds
+                self.arm.cancel()
             result = Capture.Result()
             images, poses, joints, stamps = [], [], [], []
             times = {"planning": 0.0, "motion": 0.0, "image_wait": 0.0}

@@ -118,31 +118,38 @@ def run_action(
             on_feedback(msg.feedback, handle_box[0])
 
     send = client.send_goal_async(goal, feedback_callback=keep)
+    gave_up = threading.Event()
+
+    def cancel_if_given_up(future) -> None:  # a goal accepted after the caller stopped waiting
+        if not gave_up.is_set() or future.cancelled() or future.exception() is not None:
+            return
+        handle = future.result()
+        if handle is not None and handle.accepted:
+            handle.cancel_goal_async()
+
+    send.add_done_callback(cancel_if_given_up)
+    result = None
     try:
-        _wait(send, server_timeout_s, f"{name} did not answer the goal")
-    except (TimeoutError, KeyboardInterrupt):
-        # The goal may be accepted after all: wait a moment for the answer, to cancel it then.
-        try:
-            _wait(send, CANCEL_ANSWER_S, "")
-        except TimeoutError:
-            pass
-        else:
-            if send.result().accepted:
-                _cancel(node, name, send.result())
-        raise
-    handle = send.result()
-    if not handle.accepted:
-        return outcome
-    outcome.accepted = True
-    handle_box.append(handle)
-    result = handle.get_result_async()
-    try:
-        _wait(result, timeout_s, f"{name} did not finish within {timeout_s:.0f} s")
+        _wait(node, send, server_timeout_s, f"{name} did not answer the goal")
+        handle = send.result()
+        if not handle.accepted:
+            return outcome
+        outcome.accepted = True
+        handle_box.append(handle)
+        result = handle.get_result_async()
+        _wait(node, result, timeout_s, f"{name} did not finish within {timeout_s:.0f} s")
     except (TimeoutError, KeyboardInterrupt):
         # A caller that gives up (its timeout, Ctrl-C, SIGTERM) stops the goal: a kit cycle left
         # running would move the robot with nobody watching.
-        if not result.done():
-            _cancel(node, name, handle)
+        gave_up.set()
+        if node.context.ok():
+            try:  # the goal's answer may be on its way: cancel it if it is accepted
+                _wait(node, send, CANCEL_ANSWER_S, "")
+            except TimeoutError:
+                pass  # cancel_if_given_up cancels it when (if) it is accepted
+            else:
+                if send.result().accepted and (result is None or not result.done()):
+                    _cancel(node, name, send.result())
         raise
     outcome.status = result.result().status
     outcome.result = result.result().result
@@ -153,7 +160,7 @@ def _cancel(node: Node, name: str, handle) -> None:
     """Ask the server to cancel ``handle``'s goal; say so in the log if it did not agree in time."""
     answer = handle.cancel_goal_async()
     try:
-        _wait(answer, CANCEL_ANSWER_S, "")
+        _wait(node, answer, CANCEL_ANSWER_S, "")
     except TimeoutError:
         node.get_logger().warning(f"{name}: no answer to the cancel request within {CANCEL_ANSWER_S:.0f} s")
         return
@@ -161,9 +168,11 @@ def _cancel(node: Node, name: str, handle) -> None:
         node.get_logger().warning(f"{name}: the server is not cancelling the goal (it may have just ended)")
 
 
-def _wait(future, timeout_s: float, message: str) -> None:
+def _wait(node: Node, future, timeout_s: float, message: str) -> None:
     deadline = time.monotonic() + timeout_s
     while not future.done():
         if time.monotonic() > deadline:
             raise TimeoutError(message)
+        if not node.context.ok():  # shut down under us: no answer can arrive any more
+            raise TimeoutError(f"{message or 'no answer'}: the node is shutting down")
         time.sleep(0.01)

@@ -225,6 +225,8 @@ class ArmClient:
     ) -> MotionResult:
         if not self.model.within_limits(q_goal) or not all(self.model.within_limits(p.positions) for p in msg.points):
             return MotionResult(False, f"path to {np.round(q_goal, 3).tolist()} leaves the joint limits")
+        if self._cancel.is_set():  # cancelled before this move began: it never starts
+            return MotionResult(False, "motion cancelled", self.latest())
         last = self.latest()
         self._pub.publish(msg)
         deadline = time.monotonic() + duration_s + settle_timeout_s

@@ -7,6 +7,7 @@ subscriptions keep flowing, so every node spins a ``MultiThreadedExecutor``.
 from __future__ import annotations
 
 import atexit
+import faulthandler
 import os
 import signal
 import sys
@@ -55,41 +56,48 @@ class StopOnSignal:
     bookkeeping). Here, while the node spins (its executor in a thread of its own, the main
     thread only polling), the handler just sets a flag (no lock: a handler that waits for a
     lock the interrupted thread holds never returns), and the node is stopped in order.
-    Before the node spins it raises ``KeyboardInterrupt``, so a slow start is cut short; a
-    second signal, once stopping has begun, ends the process at once (exit 130).
+    Before the node spins it raises ``KeyboardInterrupt``, so a slow start is cut short. A
+    further signal once the node's work is stopped (the robot told to stop) ends the process
+    at once (exit 130); one before that is held back. Whatever hangs, a watchdog started by the
+    first signal ends the process after ``WATCHDOG_S``, printing where every thread was.
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    WATCHDOG_S = 30.0
 
     def __init__(self) -> None:
-        self.requested = False
+        self.requested = False  # by a signal, or by the executor ending on its own
         self.spinning = False
-        self._previous = {sig: signal.signal(sig, self._handle) for sig in self.SIGNALS}
+        self.work_stopped = False  # the node's stop_work() is done: a second signal may end it now
+        self.signals = 0
+        for sig in self.SIGNALS:
+            signal.signal(sig, self._handle)
 
     def request(self) -> None:
         self.requested = True
 
     def _handle(self, _signum: int, _frame: FrameType | None) -> None:
-        if self.requested:
-            os._exit(130)  # the operator insists; cleanup is what is hanging
+        self.signals += 1
+        if self.signals > 1:
+            if self.work_stopped:
+                os._exit(130)  # the operator insists; cleanup is what is hanging
+            return  # not before the robot has been told to stop
+        faulthandler.dump_traceback_later(self.WATCHDOG_S, exit=True)
         self.requested = True
         if not self.spinning:
             raise KeyboardInterrupt
-
-    def restore(self) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
 
 
 def run_node(make_node: Callable[[], Node], args: list[str] | None = None, num_threads: int = 4) -> None:
     """Create the node, spin it until SIGINT, SIGTERM or shutdown, then stop it in order: the
     node's ``stop_work()`` (if it has one) while it still spins, so that work in flight can end
     (a cycle stops the robot), then the executor, the node's ``close()`` (if any) and the node.
-    Exits 1 if the executor died of an exception (its traceback is on stderr)."""
+    Exits 1 if the executor died of an exception (its traceback is on stderr). The signal
+    handlers stay installed until the process ends (run_node is a process's main)."""
     use_cell_dds_profiles()
-    stop = node = spinner = None
+    stop = StopOnSignal()
+    node = spinner = None
     try:
-        stop = StopOnSignal()
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         node = make_node()
         executor = MultiThreadedExecutor(num_threads=num_threads)
@@ -104,18 +112,19 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None, num_t
         try:
             if node is not None and spinner is not None and callable(getattr(node, "stop_work", None)):
                 node.stop_work()
-            if spinner is not None:
-                spinner.stop()
-            if node is not None:
-                close = getattr(node, "close", None)
-                if callable(close):
-                    close()
-                node.destroy_node()
-            if rclpy.ok():
-                rclpy.shutdown()
+        except Exception as exc:  # the rest of the cleanup must still run
+            node.get_logger().error(f"stop_work failed: {exc!r}")
         finally:
-            if stop is not None:
-                stop.restore()
+            stop.work_stopped = True
+        if spinner is not None:
+            spinner.stop()
+        if node is not None:
+            close = getattr(node, "close", None)
+            if callable(close):
+                close()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
     if spinner is not None and spinner.error is not None:
         sys.exit(1)
 

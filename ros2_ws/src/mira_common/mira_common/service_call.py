@@ -104,6 +104,9 @@ def call_service(client: Client, request: object, timeout_s: float = 5.0, wait_f
         if time.monotonic() > deadline:
             future.cancel()
             raise ServiceError(f"{client.srv_name} did not answer within {timeout_s:.1f} s")
+        if not client.context.ok():  # shut down under us: no answer can arrive any more
+            future.cancel()
+            raise ServiceError(f"{client.srv_name}: the node is shutting down")
         time.sleep(0.002)
     if future.exception() is not None:
         raise ServiceError(f"{client.srv_name} failed: {future.exception()}")

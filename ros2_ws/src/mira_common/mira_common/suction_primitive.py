@@ -108,4 +108,6 @@ def cup_turned_primitives(
 
 def cup_turn_rad(alternative: int, turns_rad: tuple[float, ...] = CUP_TURNS_RAD) -> float:
     """The cup turn of ``cup_turned_primitives``' alternative number ``alternative`` (0: unturned)."""
+    if not 0 <= alternative <= len(turns_rad):
+        raise ValueError(f"alternative must be in 0..{len(turns_rad)}, got {alternative}")
     return 0.0 if alternative == 0 else turns_rad[alternative - 1]

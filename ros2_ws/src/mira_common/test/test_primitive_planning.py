@@ -120,7 +120,7 @@ def test_a_cup_turn_rescues_a_primitive_refused_for_a_wrist_swing():
     with pytest.raises(PrimitivePlanningError, match="swings joint 4"):
         planner.solve(alternatives[0], AFTER_CAPTURE)
     chosen, plan = planner.solve_first(alternatives, AFTER_CAPTURE)
-    assert chosen > 0 and plan.waypoints == tuple(alternatives[chosen])
+    assert chosen > 0 and all(a is b for a, b in zip(plan.waypoints, alternatives[chosen], strict=True))
     # What the plan reaches is the turned primitive: the tip at pick and place as it asks.
     for waypoint, path in zip(plan.waypoints, plan.paths):
         if waypoint.name in ("pick", "place"):

@@ -10,6 +10,7 @@ from mira_common.frames import carried_pose, make_transform, rotation_angle, rot
 from mira_common.suction_primitive import (
     CUP_TURNS_RAD,
     SuctionPrimitiveConfig,
+    cup_turn_rad,
     cup_turned_primitives,
     plan_suction_primitive,
 )
@@ -82,3 +83,9 @@ def test_cup_turned_alternatives_move_the_part_alike():
         assert np.isclose(rotation_angle(unturned[1].T_base_tip[:3, :3].T @ by_name["pick"][:3, :3]), abs(angle))
         # ... and the part carried to the same pose.
         np.testing.assert_allclose(carried_pose(by_name["pick"], by_name["place"], T_base_part), expected, atol=1e-9)
+
+
+def test_cup_turn_of_an_alternative():
+    assert cup_turn_rad(0) == 0.0 and cup_turn_rad(1) == CUP_TURNS_RAD[0]
+    with pytest.raises(ValueError):
+        cup_turn_rad(-1)  # "none ran" is not a turn
