@@ -13,8 +13,10 @@ gripped, is already far from the goal) from one lost on the way (slip in the cup
 knocked off by the release). By default only the failed episodes are replayed; ``--all`` replays
 the successes too, so that the replay's agreement with the graph can be counted.
 
-The replay starts from the cell's initial arm configuration, not from where the capture left the
-arm, and runs the physics without the bridge's real-time pacing: its verdict can differ from the
+The replay starts from the cell's initial arm configuration, or with ``--after-capture`` from
+where the graph's capture leaves the arm (the default circle's last view, planned from there as
+the capture node plans it: the executor's plan, cup turn and refusals then match the graph's);
+it runs the physics without the bridge's real-time pacing: its verdict can differ from the
 graph's, and the table says where it does. Ends with one JSON line of the counts.
 """
 
@@ -37,6 +39,7 @@ from bench_common import (
 )
 
 from mira_common.frames import rotation_angle
+from mira_common.suction_primitive import cup_turn_rad
 
 
 def read_records(path: Path, seeds: list[int] | None, everything: bool) -> list[dict]:
@@ -74,11 +77,22 @@ def lost_at(trace: list[dict]) -> str:
     return ""
 
 
-def replay(executor, record: dict) -> dict:
+def arm_after_capture(q_home: np.ndarray) -> np.ndarray:
+    """Where the capture node leaves the arm: the last view of the default circle, planned from ``q_home``."""
+    from mira_common.cell_geometry import DEFAULT_T_FLANGE_CAMERA
+    from mira_common.ur5 import UR5Model
+    from mira_perception.capture_path import CirclePath, plan_capture
+
+    return plan_capture(CirclePath(), UR5Model(), DEFAULT_T_FLANGE_CAMERA, q_home).joint_positions[-1]
+
+
+def replay(executor, record: dict, after_capture: bool = False) -> dict:
     from mira_sim_bridge.scripted_execution import run_pick_and_place
 
     cell = executor.cell
     cell.reset_task(record["task"], int(record["seed"]), record["distribution"])
+    if after_capture:
+        cell.reset_joints(arm_after_capture(cell.joint_positions()))
     name, T_part_start, T_goal = goal_pose(cell)
     T_pick, T_place = np.array(record["T_base_tip_pick"]), np.array(record["T_base_tip_place"])
     transfer = rigid_transfer_error(T_goal, T_part_start, T_pick, T_place)
@@ -112,11 +126,18 @@ def replay(executor, record: dict) -> dict:
         "graph_message": record.get("message", ""),
         "replay_success": run.success,
         "replay_message": run.message,
+        "cup_turn_deg": round(float(np.degrees(cup_turn_rad(run.execution.alternative))))
+        if run.execution.alternative >= 0
+        else None,
         "lost": lost_at(trace),
         "trace": trace,
         **transfer,
         **final,
     }
+
+
+def turned(row: dict) -> str:
+    return f" (cup turned {row['cup_turn_deg']:+d} deg)" if row["cup_turn_deg"] else ""
 
 
 def main() -> int:
@@ -126,6 +147,9 @@ def main() -> int:
     parser.add_argument("--all", action="store_true", help="replay the successes too")
     parser.add_argument("--slot-clearance-mm", type=float, default=None, help="default: the records' slot")
     parser.add_argument("--trace", action="store_true", help="print the part's offset after every waypoint")
+    parser.add_argument(
+        "--after-capture", action="store_true", help="start from where the capture leaves the arm, as the graph does"
+    )
     args = parser.parse_args()
     if not args.results.is_file():
         print(f"replay_answers: no file {args.results}", file=sys.stderr)
@@ -150,11 +174,11 @@ def main() -> int:
     print("|---|---|---|---|---|---|---|")
     try:
         for record in records:
-            row = replay(executor, record)
+            row = replay(executor, record, args.after_capture)
             rows.append(row)
             print(
                 f"| {row['seed']} | {int(row['graph_success'])} | {int(row['replay_success'])} | {row['lost'] or '-'} "
-                f"| {describe(row, 'transfer')} | {describe(row, 'final')} | {row['replay_message']} |",
+                f"| {describe(row, 'transfer')} | {describe(row, 'final')} | {row['replay_message']}{turned(row)} |",
                 flush=True,
             )
             if args.trace:
@@ -185,6 +209,7 @@ def main() -> int:
         "median_transfer_tilt_deg": round(float(np.median([r["transfer_tilt_deg"] for r in rows])), 2),
         "median_abs_transfer_twist_deg": round(float(np.median([abs(r["transfer_twist_deg"]) for r in rows])), 2),
         "slot_clearance_mm": slot_mm,
+        "after_capture": args.after_capture,
         "seeds": [r["seed"] for r in rows],
         "machine": machine(),
     }

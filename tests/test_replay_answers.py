@@ -62,3 +62,43 @@ def test_the_oracle_answers_seat_and_a_half_turned_place_is_told_apart(replay_an
     assert good["trace"][-1]["part_across_mm"] < 9.0  # released into the slot
     assert not bad["replay_success"]
     assert abs(abs(bad["transfer_twist_deg"]) - 180.0) < 1.0
+
+
+# Out-of-distribution test seed 53 of the pickrelief-mask-600 evaluation (2026-12-21): refused in the
+# graph ("the nearest solution swings joint 4 by 3.74 rad"), before executors tried cup turns.
+SEED53 = {
+    "task": "block-insertion",
+    "distribution": "out-of-distribution",
+    "seed": 53,
+    "success": False,
+    "slot_clearance_mm": 9.0,
+    "T_base_tip_pick": [[0.0, 0.707107, -0.707107, 0.435867], [1.0, 0.0, 0.0, 0.14375],
+                        [0.0, -0.707107, -0.707107, 0.068449], [0.0, 0.0, 0.0, 1.0]],
+    "T_base_tip_place": [[0.695328, -0.557146, 0.45399, 0.46179], [-0.704176, -0.654466, 0.275336, -0.210362],
+                         [0.143719, -0.511138, -0.847398, 0.09205], [0.0, 0.0, 0.0, 1.0]],
+}  # fmt: skip
+
+
+def test_from_where_the_capture_leaves_the_arm_a_cup_turn_seats_a_refused_episode(replay_answers):
+    from bench_common import sim_cell_config
+
+    from mira_common.primitive_planning import PrimitivePlanningError
+    from mira_common.suction_primitive import plan_suction_primitive
+    from mira_sim_bridge.cell import SimCell
+    from mira_sim_bridge.scripted_execution import ExecutionConfig, WaypointExecutor
+
+    executor = WaypointExecutor(SimCell(sim_cell_config(9.0)), config=ExecutionConfig(stop_when_blocked=True))
+    try:
+        cell = executor.cell
+        cell.reset_task("block-insertion", 53, "out-of-distribution")
+        q_after_capture = replay_answers.arm_after_capture(cell.joint_positions())
+        # As the graph found: the primitive as asked is refused from there ...
+        unturned = plan_suction_primitive(np.array(SEED53["T_base_tip_pick"]), np.array(SEED53["T_base_tip_place"]))
+        with pytest.raises(PrimitivePlanningError, match="swings joint 4"):
+            executor.planner.solve(unturned, q_after_capture)
+        # ... and with the cup turned it runs, and the part is seated.
+        row = replay_answers.replay(executor, SEED53, after_capture=True)
+    finally:
+        executor.cell.close()
+    assert row["cup_turn_deg"] not in (None, 0), row["replay_message"]
+    assert row["replay_success"], row["replay_message"]
