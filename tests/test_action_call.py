@@ -93,8 +93,10 @@ def test_locked_client_gets_goal_and_result_answered(client_node, instant_server
 
 def test_run_action_uses_the_locked_client(client_node, instant_server):
     try:
-        outcome = run_action(client_node, Capture, ACTION, Capture.Goal(), timeout_s=10.0)
+        accepted: list = []
+        outcome = run_action(client_node, Capture, ACTION, Capture.Goal(), timeout_s=10.0, on_accepted=accepted.append)
         assert outcome.accepted and outcome.result.success
+        assert len(accepted) == 1 and accepted[0].accepted  # the handle, for cancelling from elsewhere
         assert isinstance(action_call.action_client(client_node, Capture, ACTION, 5.0), LockedActionClient)
     finally:
         action_call.forget_action_clients()

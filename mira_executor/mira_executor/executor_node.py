@@ -202,13 +202,17 @@ class ExecutorNode(Node):
             raise CycleFailed(f"cancelled while {stage}; the robot was stopped")
 
     def sub_action(self, goal_handle, stage: str, action_type, name: str, goal, timeout_s: float, progress_of):
-        def forward(fb, handle) -> None:
-            self.sub_goal = handle
+        def forward(fb, _handle) -> None:
             fraction, detail = progress_of(fb)
             self.feedback(goal_handle, stage, fraction, detail)
 
+        def accepted(handle) -> None:
+            self.sub_goal = handle
+            if self.cancelled.is_set():  # the cycle was cancelled while the goal was on its way
+                handle.cancel_goal_async()
+
         try:
-            outcome = run_action(self, action_type, name, goal, timeout_s, forward)
+            outcome = run_action(self, action_type, name, goal, timeout_s, forward, on_accepted=accepted)
         except TimeoutError as exc:
             raise CycleFailed(f"{stage}: {exc}") from None
         self.sub_goal = None

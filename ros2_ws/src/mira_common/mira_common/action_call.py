@@ -102,8 +102,10 @@ def run_action(
     timeout_s: float,
     on_feedback: Callable[[object, object], None] | None = None,
     server_timeout_s: float = 15.0,
+    on_accepted: Callable[[object], None] | None = None,
 ) -> ActionOutcome:
-    """``on_feedback(feedback, goal_handle)`` runs for every feedback message (it may cancel).
+    """``on_feedback(feedback, goal_handle)`` runs for every feedback message (it may cancel);
+    ``on_accepted(goal_handle)`` once the server has accepted the goal (to cancel it from elsewhere).
 
     If the result does not come within ``timeout_s`` (``TimeoutError``) or the caller is
     interrupted (``KeyboardInterrupt``), the goal is cancelled before the exception goes on.
@@ -136,6 +138,8 @@ def run_action(
             return outcome
         outcome.accepted = True
         handle_box.append(handle)
+        if on_accepted is not None:
+            on_accepted(handle)
         result = handle.get_result_async()
         _wait(node, result, timeout_s, f"{name} did not finish within {timeout_s:.0f} s")
     except (TimeoutError, KeyboardInterrupt):
