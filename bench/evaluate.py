@@ -51,7 +51,7 @@ from mira_common.node_runner import BackgroundSpinner  # noqa: E402
 from mira_common.ros_conversions import transform_from_msg  # noqa: E402
 from mira_common.service_call import ServiceError, call_service, create_client  # noqa: E402
 from mira_common.sim_scene import sim_bridge_parameters_client, slot_clearance_mm  # noqa: E402
-from mira_common.suction_primitive import SuctionPrimitiveConfig, cup_turn_rad, cup_turned_primitives  # noqa: E402
+from mira_common.suction_primitive import SuctionPrimitiveConfig, cup_turn_deg, cup_turned_primitives  # noqa: E402
 from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner  # noqa: E402
 from mira_interfaces.action import Capture, FitScene  # noqa: E402
 from mira_interfaces.srv import EvaluateTask, GetOraclePoses, QueryPick, QueryPlace, ResetTask  # noqa: E402
@@ -150,8 +150,8 @@ class Evaluator(Node):
         result = self.runner.run_first(cup_turned_primitives(T_pick, T_place, SuctionPrimitiveConfig()))
         lap("execute")
         # Which cup turn ran (records made before commit 2e01304 do not say; before 18b925e, none).
-        if result.alternative >= 0:
-            record["cup_turn_deg"] = round(float(np.degrees(cup_turn_rad(result.alternative))))
+        if (turn_deg := cup_turn_deg(result.alternative)) is not None:
+            record["cup_turn_deg"] = turn_deg
         evaluation = call_service(self.evaluate, EvaluateTask.Request(), 10.0)
         record.update(
             success=bool(result.success and evaluation.task_succeeded),

@@ -39,7 +39,7 @@ from bench_common import (
 )
 
 from mira_common.frames import rotation_angle
-from mira_common.suction_primitive import cup_turn_rad
+from mira_common.suction_primitive import cup_turn_deg
 
 
 def read_records(path: Path, seeds: list[int] | None, everything: bool) -> list[dict]:
@@ -126,9 +126,7 @@ def replay(executor, record: dict, after_capture: bool = False) -> dict:
         "graph_message": record.get("message", ""),
         "replay_success": run.success,
         "replay_message": run.message,
-        "cup_turn_deg": round(float(np.degrees(cup_turn_rad(run.execution.alternative))))
-        if run.execution.alternative >= 0
-        else None,
+        "cup_turn_deg": cup_turn_deg(run.execution.alternative),
         "lost": lost_at(trace),
         "trace": trace,
         **transfer,

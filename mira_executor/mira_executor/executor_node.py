@@ -19,12 +19,12 @@ from rclpy.node import Node
 
 from mira_common.action_call import run_action
 from mira_common.arm_client import ArmClient
-from mira_common.node_runner import finish_goal, run_node
+from mira_common.node_runner import STOP_WORK_WAIT_S, finish_goal, run_node
 from mira_common.ros_conversions import pose_to_msg, transform_from_msg, transform_from_xyz_rpy
 from mira_common.service_call import ServiceError, call_service, create_client
 from mira_common.suction_primitive import (
     SuctionPrimitiveConfig,
-    cup_turn_rad,
+    cup_turn_deg,
     cup_turned_primitives,
     plan_suction_primitive,
 )
@@ -36,9 +36,6 @@ from mira_interfaces.srv import GetOraclePoses, QueryPick, QueryPlace
 
 class CycleFailed(Exception):
     pass
-
-
-STOP_WORK_WAIT_S = 3.0  # how long a stopping node waits for its cancelled cycle to end
 
 
 class ExecutorNode(Node):
@@ -320,8 +317,8 @@ class ExecutorNode(Node):
         if not outcome.success:
             raise CycleFailed(f"executing: {outcome.message}")
         progress("done", 1.0)
-        turned = cup_turn_rad(outcome.alternative)
-        turn = f"; cup turned {np.degrees(turned):+.0f} deg to reach it" if turned else ""
+        turn_deg = cup_turn_deg(outcome.alternative)
+        turn = f"; cup turned {turn_deg:+d} deg to reach it" if turn_deg else ""
         return f"pick-and-place executed ({outcome.stage_times_s.get('total', 0.0):.1f} s of motion{turn})"
 
 

@@ -23,7 +23,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from mira_common.arm_client import ArmClient
 from mira_common.camera import CameraIntrinsics
 from mira_common.capture_set import CaptureSet
-from mira_common.node_runner import finish_goal, run_node
+from mira_common.node_runner import STOP_WORK_WAIT_S, finish_goal, run_node
 from mira_common.ros_conversions import (
     capture_set_to_msg,
     image_from_msg,
@@ -44,9 +44,6 @@ class Frame:
 
 class CaptureFailed(Exception):
     pass
-
-
-STOP_WORK_WAIT_S = 3.0  # how long a stopping node waits for its stopped capture to end
 
 
 class CaptureNode(Node):

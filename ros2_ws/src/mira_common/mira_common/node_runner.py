@@ -26,6 +26,7 @@ from rclpy.signals import SignalHandlerOptions
 from mira_common.dds_profiles import use_cell_dds_profiles
 
 STOP_POLL_S = 0.2  # how often the main thread looks for a stop request while the node spins
+STOP_WORK_WAIT_S = 3.0  # how long a node's stop_work() waits for its cancelled work to end
 
 
 def spin_until_shutdown(executor: Executor) -> None:

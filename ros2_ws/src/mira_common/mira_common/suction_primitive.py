@@ -111,3 +111,8 @@ def cup_turn_rad(alternative: int, turns_rad: tuple[float, ...] = CUP_TURNS_RAD)
     if not 0 <= alternative <= len(turns_rad):
         raise ValueError(f"alternative must be in 0..{len(turns_rad)}, got {alternative}")
     return 0.0 if alternative == 0 else turns_rad[alternative - 1]
+
+
+def cup_turn_deg(alternative: int, turns_rad: tuple[float, ...] = CUP_TURNS_RAD) -> int | None:
+    """``cup_turn_rad`` in whole degrees, for records and messages; None when nothing ran (-1)."""
+    return None if alternative < 0 else round(float(np.degrees(cup_turn_rad(alternative, turns_rad))))

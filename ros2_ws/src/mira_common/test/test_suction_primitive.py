@@ -10,6 +10,7 @@ from mira_common.frames import carried_pose, make_transform, rotation_angle, rot
 from mira_common.suction_primitive import (
     CUP_TURNS_RAD,
     SuctionPrimitiveConfig,
+    cup_turn_deg,
     cup_turn_rad,
     cup_turned_primitives,
     plan_suction_primitive,
@@ -89,3 +90,4 @@ def test_cup_turn_of_an_alternative():
     assert cup_turn_rad(0) == 0.0 and cup_turn_rad(1) == CUP_TURNS_RAD[0]
     with pytest.raises(ValueError):
         cup_turn_rad(-1)  # "none ran" is not a turn
+    assert cup_turn_deg(0) == 0 and cup_turn_deg(2) == -30 and cup_turn_deg(-1) is None
