@@ -106,10 +106,8 @@ ENDLESS = "/mira_test/endless_capture"
 SLOW_TO_ACCEPT = "/mira_test/slow_to_accept_capture"
 
 
-def test_a_caller_that_gives_up_cancels_its_goal(client_node):
-    """A goal whose caller stops waiting (its timeout here; Ctrl-C takes the same path) is
-    cancelled: a kit cycle must not go on moving the robot after kit_once has gone."""
-    cancelled = threading.Event()
+def until_cancelled(cancelled: threading.Event):
+    """An execute callback that runs until its goal is cancelled (then sets ``cancelled``), 30 s at most."""
 
     def execute(goal_handle):
         deadline = time.monotonic() + 30.0
@@ -122,9 +120,21 @@ def test_a_caller_that_gives_up_cancels_its_goal(client_node):
             goal_handle.abort()
         return Capture.Result()
 
+    return execute
+
+
+def test_a_caller_that_gives_up_cancels_its_goal(client_node):
+    """A goal whose caller stops waiting (its timeout here; Ctrl-C takes the same path) is
+    cancelled: a kit cycle must not go on moving the robot after kit_once has gone."""
+    cancelled = threading.Event()
+
     with spun_node("mira_test_endless_server", num_threads=3) as (server_node, _):
         server = ActionServer(
-            server_node, Capture, ENDLESS, execute, cancel_callback=lambda _handle: CancelResponse.ACCEPT
+            server_node,
+            Capture,
+            ENDLESS,
+            until_cancelled(cancelled),
+            cancel_callback=lambda _handle: CancelResponse.ACCEPT,
         )
         try:
             with pytest.raises(TimeoutError, match="did not finish"):
@@ -144,23 +154,12 @@ def test_a_goal_accepted_after_its_caller_gave_up_is_cancelled(client_node):
         time.sleep(1.0)
         return GoalResponse.ACCEPT
 
-    def execute(goal_handle):
-        deadline = time.monotonic() + 30.0
-        while not goal_handle.is_cancel_requested and time.monotonic() < deadline:
-            time.sleep(0.02)
-        if goal_handle.is_cancel_requested:
-            cancelled.set()
-            goal_handle.canceled()
-        else:
-            goal_handle.abort()
-        return Capture.Result()
-
     with spun_node("mira_test_slow_server", num_threads=3) as (server_node, _):
         server = ActionServer(
             server_node,
             Capture,
             SLOW_TO_ACCEPT,
-            execute,
+            until_cancelled(cancelled),
             goal_callback=slow_to_accept,
             cancel_callback=lambda _handle: CancelResponse.ACCEPT,
         )

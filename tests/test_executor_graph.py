@@ -114,6 +114,17 @@ def test_cancelling_the_cycle_stops_the_arm(client_node, cell):
     assert not moving or max(moving) - cancelled_at[0] < 0.5
 
 
+def _start_kit_once(env: dict[str, str]) -> subprocess.Popen:
+    """``kit_once`` as a user runs it, against the graph of ``env``'s DDS domain (output merged)."""
+    return subprocess.Popen(
+        [str(resolve_executable("mira_executor", "kit_once"))],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=env,
+    )
+
+
 def _moving(joints: TopicRecorder, since: float) -> list[float]:
     """Receive times (monotonic, from ``since``) of the joint states that show the arm moving."""
     return [t - since for m, t in zip(joints.snapshot(), joints.times) if np.abs(m.velocity).max() > 0.02]
@@ -123,13 +134,7 @@ def test_interrupting_kit_once_cancels_the_cycle(client_node, cell):
     # Ctrl-C on kit_once must stop the robot, not leave the cycle running with nobody watching.
     reset(client_node, 5)
     joints = TopicRecorder(client_node, JointState, "/joint_states", depth=10000)
-    kit_once = subprocess.Popen(
-        [str(resolve_executable("mira_executor", "kit_once"))],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env=os.environ.copy(),
-    )
+    kit_once = _start_kit_once(os.environ.copy())
     try:
         started = time.monotonic()
         assert joints.wait_for(lambda _: bool(_moving(joints, started)), 60.0), "the capture never moved the arm"
@@ -162,13 +167,7 @@ def test_stopping_the_executor_mid_cycle_stops_the_arm():
     kit_once = None
     try:
         joints = TopicRecorder(watcher, JointState, "/joint_states", depth=10000)
-        kit_once = subprocess.Popen(
-            [str(resolve_executable("mira_executor", "kit_once"))],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env=env,
-        )
+        kit_once = _start_kit_once(env)
         started = time.monotonic()
         assert joints.wait_for(lambda _: bool(_moving(joints, started)), 60.0), "the capture never moved the arm"
         executor = group["executor_node"]
@@ -197,13 +196,7 @@ def test_killing_the_bridge_mid_cycle_ends_kit_once_with_a_clear_error():
     env = {**os.environ, "ROS_DOMAIN_ID": str(int(os.environ["ROS_DOMAIN_ID"]) + 60)}
     group = start_graph(cell_specs(), env)
     try:
-        kit_once = subprocess.Popen(
-            [str(resolve_executable("mira_executor", "kit_once"))],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env=env,
-        )
+        kit_once = _start_kit_once(env)
         time.sleep(6.0)  # well into the capture
         assert kit_once.poll() is None, kit_once.communicate()[0]
         killed_at = time.monotonic()

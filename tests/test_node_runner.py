@@ -77,8 +77,11 @@ def test_a_client_spinning_in_the_background_exits_with_its_own_code(case):
         assert "terminate called" not in run.stderr
 
 
-# A node as every MIRA node runs (run_node), idle after one timer callback has said it spins.
-IDLE_NODE = """
+def idle_node(close: str = 'print("closed", flush=True)') -> str:
+    """A node as every MIRA node runs (run_node), idle after one timer callback has said it
+    spins; its ``close()`` runs the statements ``close``."""
+    return f"""
+    import time
     import rclpy
     from mira_common.node_runner import run_node
 
@@ -88,7 +91,9 @@ IDLE_NODE = """
             timer.cancel()
             print("spinning", flush=True)
         timer = node.create_timer(0.05, spinning)
-        node.close = lambda: print("closed", flush=True)
+        def close():
+            {close}
+        node.close = close
         return node
 
     run_node(make_node)
@@ -132,7 +137,7 @@ def test_a_spinning_node_stops_cleanly_on_every_signal(sig):
     # worker, and 16 of 77 SIGTERMs ended in an RCLError traceback or a wait nothing woke.
     # Ten attempts: the old loop failed one in five, so it passed all ten about one time in ten.
     for attempt in range(10):
-        process = _start(IDLE_NODE)
+        process = _start(idle_node())
         _wait_for_line(process, "spinning")
         code, output = _stop(process, sig, within_s=10.0)
         assert code == 0, f"attempt {attempt}: exit {code}\n{output[-1500:]}"
@@ -166,27 +171,7 @@ def test_a_node_whose_callback_fails_exits_with_an_error():
 
 def test_a_second_signal_ends_a_node_whose_shutdown_hangs():
     # A node stuck in its cleanup is ended by the second Ctrl-C (exit 130), as ProcessGroup sends it.
-    process = _start(
-        """
-        import time
-        import rclpy
-        from mira_common.node_runner import run_node
-
-        def make_node():
-            node = rclpy.create_node("hang_check")
-            def spinning():
-                timer.cancel()
-                print("spinning", flush=True)
-            timer = node.create_timer(0.05, spinning)
-            def close():
-                print("closing", flush=True)
-                time.sleep(60)
-            node.close = close
-            return node
-
-        run_node(make_node)
-        """
-    )
+    process = _start(idle_node(close='print("closing", flush=True); time.sleep(60)'))
     try:
         _wait_for_line(process, "spinning")
         process.send_signal(signal.SIGINT)
