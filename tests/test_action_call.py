@@ -9,6 +9,9 @@ A caller that stops waiting cancels its goal.
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -171,3 +174,62 @@ def test_a_goal_accepted_after_its_caller_gave_up_is_cancelled(client_node):
         finally:
             action_call.forget_action_clients()
             server.destroy()
+
+
+GONE = "/mira_test/server_that_goes_away"
+SERVER_THAT_GOES_AWAY = f"""
+import time
+import rclpy
+from rclpy.action import ActionServer
+from rclpy.callback_groups import ReentrantCallbackGroup
+from mira_common.node_runner import run_node
+from mira_interfaces.action import Capture
+
+def make_node():
+    node = rclpy.create_node("server_that_goes_away")
+    def execute(goal_handle):  # never ends the goal by itself, as a node that dies mid-goal
+        print("executing", flush=True)
+        while node.context.ok():
+            time.sleep(0.05)
+        return Capture.Result()
+    node.server = ActionServer(node, Capture, "{GONE}", execute, callback_group=ReentrantCallbackGroup())
+    return node
+
+run_node(make_node)
+"""
+
+
+def test_a_caller_whose_server_leaves_the_graph_gives_up_within_seconds(client_node):
+    """The server's node is stopped mid-goal (kit_once when the executor node was stopped or
+    died): the caller says so within seconds instead of waiting out its timeout (30 min for kit_once)."""
+    server = subprocess.Popen(
+        [sys.executable, "-c", SERVER_THAT_GOES_AWAY], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    outcome: list[BaseException] = []
+
+    def call() -> None:
+        try:
+            run_action(client_node, Capture, GONE, Capture.Goal(), timeout_s=120.0, server_timeout_s=30.0)
+        except BaseException as exc:  # the test looks at whatever it was
+            outcome.append(exc)
+
+    caller = threading.Thread(target=call, daemon=True)
+    try:
+        caller.start()
+        for line in server.stdout:
+            if line.strip() == "executing":
+                break
+        else:
+            pytest.fail("the server never started the goal")
+        stopped_at = time.monotonic()
+        server.send_signal(signal.SIGTERM)
+        server.wait(timeout=30.0)
+        caller.join(timeout=action_call.SERVER_GONE_S + 10.0)
+        assert not caller.is_alive(), "the caller still waits for a server that has gone"
+        assert outcome and isinstance(outcome[0], action_call.ActionServerGone), outcome
+        assert "left the graph" in str(outcome[0])
+        assert time.monotonic() - stopped_at < 30.0
+    finally:
+        if server.poll() is None:
+            server.kill()
+        action_call.forget_action_clients()

@@ -19,7 +19,7 @@ from rclpy.node import Node
 
 from mira_common.action_call import run_action
 from mira_common.arm_client import ArmClient
-from mira_common.node_runner import STOP_WORK_WAIT_S, finish_goal, run_node
+from mira_common.node_runner import finish_goal, run_node, wait_for_goal_to_end
 from mira_common.ros_conversions import pose_to_msg, transform_from_msg, transform_from_xyz_rpy
 from mira_common.service_call import ServiceError, call_service, create_client
 from mira_common.suction_primitive import (
@@ -141,8 +141,8 @@ class ExecutorNode(Node):
             return
         self.get_logger().warning("stopping mid-cycle: cancelling it and stopping the robot")
         self.cancel_work()
-        if self.busy.acquire(timeout=STOP_WORK_WAIT_S):
-            self.busy.release()
+        if not wait_for_goal_to_end(self.busy):
+            self.get_logger().error("the cycle did not end in time after the cancel")
 
     def execute(self, goal_handle) -> Kit.Result:
         with self.busy:

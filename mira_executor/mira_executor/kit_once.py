@@ -55,8 +55,8 @@ def run_cycle(node, args: argparse.Namespace) -> int:
         outcome = run_action(
             node, Kit, "/mira/kit", Kit.Goal(view_grid_size=args.view_grid, dry_run=args.dry_run), args.timeout, show
         )
-    except TimeoutError as exc:
-        print(f"kit_once: {exc}", file=sys.stderr)
+    except TimeoutError as exc:  # no result: the cycle timed out, or the executor went away
+        print(f"\nkit cycle: FAILURE - {exc}", flush=True)
         return 1
     if not outcome.accepted:
         print("kit_once: /mira/kit refused the goal (another cycle running?)", file=sys.stderr)

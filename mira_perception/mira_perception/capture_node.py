@@ -23,7 +23,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from mira_common.arm_client import ArmClient
 from mira_common.camera import CameraIntrinsics
 from mira_common.capture_set import CaptureSet
-from mira_common.node_runner import STOP_WORK_WAIT_S, finish_goal, run_node
+from mira_common.node_runner import finish_goal, run_node, wait_for_goal_to_end
 from mira_common.ros_conversions import (
     capture_set_to_msg,
     image_from_msg,
@@ -111,8 +111,8 @@ class CaptureNode(Node):
             return
         self.get_logger().warning("stopping mid-capture: stopping the arm")
         self.arm.cancel()
-        if self.busy.acquire(timeout=STOP_WORK_WAIT_S):
-            self.busy.release()
+        if not wait_for_goal_to_end(self.busy):
+            self.get_logger().error("the capture did not end in time after the cancel")
 
     def path_for(self, goal: Capture.Goal) -> CirclePath:
         d = self.default_path

@@ -92,6 +92,13 @@ def forget_action_clients() -> None:
 
 
 CANCEL_ANSWER_S = 2.0  # how long a caller that gives up waits for the server to accept the cancel
+# How long the action server may be missing from the graph during a goal before the caller
+# gives up on its result (the server's process died or was stopped: no result will come).
+SERVER_GONE_S = 3.0
+
+
+class ActionServerGone(TimeoutError):
+    """The action server left the graph while its goal ran: its result will never come."""
 
 
 def run_action(
@@ -109,6 +116,7 @@ def run_action(
 
     If the result does not come within ``timeout_s`` (``TimeoutError``) or the caller is
     interrupted (``KeyboardInterrupt``), the goal is cancelled before the exception goes on.
+    If the server leaves the graph for ``SERVER_GONE_S`` while the goal runs, ``ActionServerGone``.
     """
     client = action_client(node, action_type, name, server_timeout_s)
     outcome = ActionOutcome(False, 0, None)
@@ -141,7 +149,9 @@ def run_action(
         if on_accepted is not None:
             on_accepted(handle)
         result = handle.get_result_async()
-        _wait(node, result, timeout_s, f"{name} did not finish within {timeout_s:.0f} s")
+        _wait(node, result, timeout_s, f"{name} did not finish within {timeout_s:.0f} s", (client, name))
+    except ActionServerGone:
+        raise  # nobody left to cancel
     except (TimeoutError, KeyboardInterrupt):
         # A caller that gives up (its timeout, Ctrl-C, SIGTERM) stops the goal: a kit cycle left
         # running would move the robot with nobody watching.
@@ -172,11 +182,23 @@ def _cancel(node: Node, name: str, handle) -> None:
         node.get_logger().warning(f"{name}: the server is not cancelling the goal (it may have just ended)")
 
 
-def _wait(node: Node, future, timeout_s: float, message: str) -> None:
+def _wait(node: Node, future, timeout_s: float, message: str, server: tuple[ActionClient, str] | None = None) -> None:
+    """Until ``future`` is done; ``TimeoutError`` after ``timeout_s`` or on shutdown, and
+    ``ActionServerGone`` once ``server`` (client, action name) has been missing from the graph
+    for ``SERVER_GONE_S``."""
     deadline = time.monotonic() + timeout_s
+    next_server_check = time.monotonic()
+    server_seen = time.monotonic()
     while not future.done():
-        if time.monotonic() > deadline:
+        now = time.monotonic()
+        if now > deadline:
             raise TimeoutError(message)
         if not node.context.ok():  # shut down under us: no answer can arrive any more
             raise TimeoutError(f"{message or 'no answer'}: the node is shutting down")
+        if server is not None and now >= next_server_check:  # a graph query: not every 10 ms
+            next_server_check = now + 0.25
+            if server[0].server_is_ready():
+                server_seen = now
+            elif now - server_seen > SERVER_GONE_S and not future.done():
+                raise ActionServerGone(f"{server[1]} left the graph before answering (its node stopped or died)")
         time.sleep(0.01)

@@ -12,6 +12,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import FrameType
@@ -27,6 +28,20 @@ from mira_common.dds_profiles import use_cell_dds_profiles
 
 STOP_POLL_S = 0.2  # how often the main thread looks for a stop request while the node spins
 STOP_WORK_WAIT_S = 3.0  # how long a node's stop_work() waits for its cancelled work to end
+# rclpy sends a goal's result from the executor after the execute callback returns, and
+# Fast DDS needs a moment to deliver it: a node stopped sooner loses it and its client waits.
+RESULT_SEND_S = 0.5
+
+
+def wait_for_goal_to_end(busy: threading.Lock) -> bool:
+    """``stop_work``'s wait for a cancelled goal: until ``busy`` (held while a goal executes) is
+    free, at most ``STOP_WORK_WAIT_S``, then ``RESULT_SEND_S`` for its result to reach the client.
+    False when the goal did not end in time."""
+    if not busy.acquire(timeout=STOP_WORK_WAIT_S):
+        return False
+    busy.release()
+    time.sleep(RESULT_SEND_S)
+    return True
 
 
 def spin_until_shutdown(executor: Executor) -> None:
