@@ -10,13 +10,12 @@ A caller that stops waiting cancels its goal.
 from __future__ import annotations
 
 import signal
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Iterator
 
 import pytest
+from python_process import start_python_script, wait_for_line
 from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
 from spun_node import spun_node
 
@@ -202,9 +201,7 @@ run_node(make_node)
 def test_a_caller_whose_server_leaves_the_graph_gives_up_within_seconds(client_node):
     """The server's node is stopped mid-goal (kit_once when the executor node was stopped or
     died): the caller says so within seconds instead of waiting out its timeout (30 min for kit_once)."""
-    server = subprocess.Popen(
-        [sys.executable, "-c", SERVER_THAT_GOES_AWAY], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
-    )
+    server = start_python_script(SERVER_THAT_GOES_AWAY)
     outcome: list[BaseException] = []
 
     def call() -> None:
@@ -216,11 +213,7 @@ def test_a_caller_whose_server_leaves_the_graph_gives_up_within_seconds(client_n
     caller = threading.Thread(target=call, daemon=True)
     try:
         caller.start()
-        for line in server.stdout:
-            if line.strip() == "executing":
-                break
-        else:
-            pytest.fail("the server never started the goal")
+        wait_for_line(server, "executing")
         stopped_at = time.monotonic()
         server.send_signal(signal.SIGTERM)
         server.wait(timeout=30.0)

@@ -12,6 +12,7 @@ import textwrap
 import time
 
 import pytest
+from python_process import start_python_script, wait_for_line
 from spun_node import spun_node
 from std_msgs.msg import String
 
@@ -100,26 +101,6 @@ def idle_node(close: str = 'print("closed", flush=True)') -> str:
 """
 
 
-def _start(script: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-c", textwrap.dedent(script)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env=os.environ.copy(),
-    )
-
-
-def _wait_for_line(process: subprocess.Popen, marker: str) -> None:
-    """Read the process's output until a line says ``marker`` (other lines, warnings, may come first)."""
-    seen = []
-    for line in process.stdout:
-        if line.strip() == marker:
-            return
-        seen.append(line)
-    pytest.fail(f"the process ended without saying {marker!r}: {''.join(seen)[-1500:]}")
-
-
 def _stop(process: subprocess.Popen, sig: int, within_s: float) -> tuple[int | None, str]:
     """Send ``sig``; (exit code or None if it is still running after ``within_s``, its output)."""
     process.send_signal(sig)
@@ -137,8 +118,8 @@ def test_a_spinning_node_stops_cleanly_on_every_signal(sig):
     # worker, and 16 of 77 SIGTERMs ended in an RCLError traceback or a wait nothing woke.
     # Ten attempts: the old loop failed one in five, so it passed all ten about one time in ten.
     for attempt in range(10):
-        process = _start(idle_node())
-        _wait_for_line(process, "spinning")
+        process = start_python_script(idle_node())
+        wait_for_line(process, "spinning")
         code, output = _stop(process, sig, within_s=10.0)
         assert code == 0, f"attempt {attempt}: exit {code}\n{output[-1500:]}"
         assert "Traceback" not in output and "closed" in output, output[-1500:]
@@ -146,7 +127,7 @@ def test_a_spinning_node_stops_cleanly_on_every_signal(sig):
 
 def test_a_node_whose_callback_fails_exits_with_an_error():
     # The executor runs in a thread of its own: its death must still end the node with code 1.
-    process = _start(
+    process = start_python_script(
         """
         import rclpy
         from mira_common.node_runner import run_node
@@ -171,11 +152,11 @@ def test_a_node_whose_callback_fails_exits_with_an_error():
 
 def test_a_second_signal_ends_a_node_whose_shutdown_hangs():
     # A node stuck in its cleanup is ended by the second Ctrl-C (exit 130), as ProcessGroup sends it.
-    process = _start(idle_node(close='print("closing", flush=True); time.sleep(60)'))
+    process = start_python_script(idle_node(close='print("closing", flush=True); time.sleep(60)'))
     try:
-        _wait_for_line(process, "spinning")
+        wait_for_line(process, "spinning")
         process.send_signal(signal.SIGINT)
-        _wait_for_line(process, "closing")
+        wait_for_line(process, "closing")
         code, output = _stop(process, signal.SIGINT, within_s=10.0)
     finally:
         if process.poll() is None:
@@ -185,7 +166,7 @@ def test_a_second_signal_ends_a_node_whose_shutdown_hangs():
 
 def test_a_signal_during_a_slow_start_stops_the_node_at_once():
     # A node still loading (a checkpoint, a scene) is stopped without waiting for it to finish.
-    process = _start(
+    process = start_python_script(
         """
         import time
         import rclpy
@@ -199,7 +180,7 @@ def test_a_signal_during_a_slow_start_stops_the_node_at_once():
         run_node(make_node)
         """
     )
-    _wait_for_line(process, "starting")
+    wait_for_line(process, "starting")
     code, output = _stop(process, signal.SIGTERM, within_s=10.0)
     assert code == 0 and "Traceback" not in output, f"exit {code}\n{output[-1500:]}"
 
@@ -208,7 +189,7 @@ def test_a_signal_during_a_slow_start_stops_the_node_at_once():
 def test_a_client_is_interrupted_in_its_own_thread_on_every_signal(sig):
     # collect_demos stops on KeyboardInterrupt with code 130; under rclpy's handlers a SIGTERM
     # shut the context down under it and its next publish died of RCLError (6 of 6).
-    process = _start(
+    process = start_python_script(
         """
         import sys, time
         import rclpy
@@ -225,7 +206,7 @@ def test_a_client_is_interrupted_in_its_own_thread_on_every_signal(sig):
             sys.exit(130)
         """
     )
-    _wait_for_line(process, "working")
+    wait_for_line(process, "working")
     time.sleep(0.3)
     code, output = _stop(process, sig, within_s=10.0)
     assert code == 130 and "Traceback" not in output, f"exit {code}\n{output[-1500:]}"
