@@ -226,3 +226,39 @@ def test_a_caller_whose_server_leaves_the_graph_gives_up_within_seconds(client_n
         if server.poll() is None:
             server.kill()
         action_call.forget_action_clients()
+
+
+FEEDBACK_STORM = "/mira_test/feedback_storm_capture"
+
+
+def test_clients_destroyed_while_the_executor_spins_do_not_kill_it(monkeypatch):
+    """``forget_action_clients`` while an executor spins the node and the clients' topics are busy
+    (a server's feedback): the executor takes nothing from a destroyed client and keeps serving.
+    Before, a take from a freed handle raised inside ``spin()`` and every later answer was lost."""
+    monkeypatch.setattr(action_call, "DISCOVERY_SETTLE_S", 0.0)
+    stop = threading.Event()
+
+    def storm(goal_handle):
+        while not stop.is_set():
+            goal_handle.publish_feedback(Capture.Feedback())
+            time.sleep(0.0005)
+        goal_handle.abort()
+        return Capture.Result()
+
+    with spun_node("mira_test_feedback_storm", num_threads=4) as (node, spin_thread):
+        server = ActionServer(node, Capture, FEEDBACK_STORM, storm)
+        storm_client = LockedActionClient(node, Capture, FEEDBACK_STORM)  # destroyed below, spinning
+        try:
+            assert storm_client.wait_for_server(timeout_sec=10.0)
+            storm_client.send_goal_async(Capture.Goal())
+            for _ in range(60):
+                action_call.action_client(node, Capture, FEEDBACK_STORM, 10.0)
+                action_call.forget_action_clients()
+                assert spin_thread.is_alive(), "the executor died taking from a destroyed client"
+            time.sleep(0.5)  # a take from the last one destroyed
+            assert spin_thread.is_alive(), "the executor died taking from a destroyed client"
+        finally:
+            stop.set()
+            action_call.forget_action_clients()
+            storm_client.destroy()
+            server.destroy()

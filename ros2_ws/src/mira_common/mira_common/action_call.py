@@ -40,8 +40,11 @@ class LockedActionClient(ActionClient):
     """
 
     def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
+        # Before the base class's __init__: it adds the client to the node, where a spinning
+        # executor may use it at once.
         self._request_lock = threading.RLock()
+        self._destroyed = False
+        super().__init__(*args, **kwargs)
 
     def send_goal_async(self, goal, feedback_callback=None, goal_uuid=None):
         with self._request_lock:
@@ -55,9 +58,31 @@ class LockedActionClient(ActionClient):
         with self._request_lock:
             return super()._get_result_async(goal_handle)
 
+    # An executor spinning in another thread can still hold this client in the list of waitables
+    # it took before ``destroy``: rclpy 7.1's ``destroy`` frees the handle first and removes the
+    # waitable after, and the executor adds a waitable it could not enter to its wait set anyway
+    # and takes from it later: ``RCLError`` inside ``spin()``, which kills the executor (every
+    # later answer to that node is lost). Once destroyed (flagged before the handle is freed),
+    # the client adds, reports and takes nothing.
+    def add_to_wait_set(self, wait_set) -> None:
+        with self._request_lock:
+            if not self._destroyed:
+                super().add_to_wait_set(wait_set)
+
+    def is_ready(self, wait_set):
+        with self._request_lock:
+            return False if self._destroyed else super().is_ready(wait_set)
+
     def take_data(self):
         with self._request_lock:
-            return super().take_data()
+            return {} if self._destroyed else super().take_data()
+
+    def destroy(self) -> None:
+        with self._request_lock:
+            if self._destroyed:
+                return
+            self._destroyed = True
+            super().destroy()
 
 
 # After the server is discovered, let discovery finish the other way before the first goal.
