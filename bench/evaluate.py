@@ -21,6 +21,7 @@ than the task's default (``--slot-clearance-mm``) is scored apart (``-slot<MM>mm
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -29,6 +30,7 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 from bench_common import default_slot_clearance_mm, machine, private_dds_domain
@@ -37,6 +39,7 @@ private_dds_domain()
 
 import numpy as np  # noqa: E402
 import rclpy  # noqa: E402
+from rclpy.client import Client  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 
@@ -68,6 +71,29 @@ from mira_policy.seeds import split_seed  # noqa: E402
 UNRECORDED_SLOT_CLEARANCE_MM = 3.0
 
 
+@dataclasses.dataclass
+class PolicyClients:
+    """The two services of one policy node."""
+
+    query_pick: Client
+    query_place: Client
+
+
+class Laps:
+    """Seconds per stage of an episode, into ``times`` (a record's ``times_s``)."""
+
+    def __init__(self, times: dict) -> None:
+        self.times = times
+        self.t0 = self.t = time.monotonic()
+
+    def __call__(self, name: str) -> None:
+        self.times[name] = round(time.monotonic() - self.t, 2)
+        self.t = time.monotonic()
+
+    def total(self) -> None:
+        self.times["total"] = round(time.monotonic() - self.t0, 2)
+
+
 class Evaluator(Node):
     def __init__(self) -> None:
         super().__init__("bench_evaluate")
@@ -78,36 +104,56 @@ class Evaluator(Node):
         self.reset = c(ResetTask, "/mira_sim/reset_task")
         self.oracle = c(GetOraclePoses, "/mira_sim/oracle")
         self.evaluate = c(EvaluateTask, "/mira_sim/evaluate")
-        self.query_pick = c(QueryPick, "/mira/query_pick")
-        self.query_place = c(QueryPlace, "/mira/query_place")
+        self.policy = self.policy_clients("/mira")
         self.bridge_parameters = sim_bridge_parameters_client(self)
 
+    def policy_clients(self, namespace: str) -> PolicyClients:
+        """The services of the policy node serving ``<namespace>/query_pick`` and ``.../query_place``."""
+        return PolicyClients(
+            create_client(self, QueryPick, f"{namespace}/query_pick"),
+            create_client(self, QueryPlace, f"{namespace}/query_place"),
+        )
+
     def episode(self, task: str, distribution: str, seed: int, budget: FitBudget, grid_k: int) -> dict:
+        """Reset, capture, fit, then pick, place and score (``act``) with the policy node at /mira."""
         record: dict = {"task": task, "distribution": distribution, "seed": seed, "success": False}
-        times = record.setdefault("times_s", {})
-        t = t0 = time.monotonic()
+        laps = Laps(record.setdefault("times_s", {}))
+        scene_id = self.fit_scene(record, laps, budget)
+        if scene_id is None:
+            return record
+        return self.act(record, laps, scene_id, grid_k, self.policy)
 
-        def lap(name: str) -> None:
-            nonlocal t
-            times[name] = round(time.monotonic() - t, 2)
-            t = time.monotonic()
-
-        reset = call_service(self.reset, ResetTask.Request(task=task, seed=seed, distribution=distribution), 30.0, 15.0)
+    def reset_task(self, record: dict) -> bool:
+        """The record's task, seed and distribution set up again (the same layout for the same seed)."""
+        request = ResetTask.Request(task=record["task"], seed=record["seed"], distribution=record["distribution"])
+        reset = call_service(self.reset, request, 30.0, 15.0)
         if not reset.success:
-            return {**record, "stage": "reset", "message": reset.message}
-        lap("reset")
+            record.update(stage="reset", message=reset.message)
+        return reset.success
+
+    def fit_scene(self, record: dict, laps: Laps, budget: FitBudget) -> str | None:
+        """Reset the record's scene, capture it and fit the NeRF: the scene id, or None (the record says why)."""
+        if not self.reset_task(record):
+            return None
+        laps("reset")
         capture = run_action(self, Capture, "/mira/capture", Capture.Goal(), 300.0).result
         if capture is None or not capture.success:
-            return {**record, "stage": "capture", "message": getattr(capture, "message", "rejected")}
-        lap("capture")
+            record.update(stage="capture", message=getattr(capture, "message", "rejected"))
+            return None
+        laps("capture")
         goal = FitScene.Goal(capture_set=capture.capture_set, **budget.goal_fields())
         fit = run_action(self, FitScene, "/mira/fit_scene", goal, budget.wait_s(600.0)).result
         if fit is None or not fit.success:
-            return {**record, "stage": "fit", "message": getattr(fit, "message", "rejected")}
+            record.update(stage="fit", message=getattr(fit, "message", "rejected"))
+            return None
         record["fit_psnr_db"] = round(fit.final_psnr_db, 2)
         record["fit_iterations"] = fit.iterations
-        lap("fit")
-        pick = call_service(self.query_pick, QueryPick.Request(scene_id=fit.scene_id, view_grid_size=grid_k), 1200.0)
+        laps("fit")
+        return fit.scene_id
+
+    def act(self, record: dict, laps: Laps, scene_id: str, grid_k: int, policy: PolicyClients) -> dict:
+        """Query pick and place of ``policy`` on the fitted scene, run the suction primitive, score it."""
+        pick = call_service(policy.query_pick, QueryPick.Request(scene_id=scene_id, view_grid_size=grid_k), 1200.0)
         record["pick"] = {
             "success": pick.success,
             "message": pick.message,
@@ -116,20 +162,20 @@ class Evaluator(Node):
         }
         if not pick.success:
             return {**record, "stage": "query_pick", "message": pick.message}
-        lap("query_pick")
+        laps("query_pick")
         request = QueryPlace.Request(
-            scene_id=fit.scene_id,
+            scene_id=scene_id,
             view_grid_size=grid_k,
             pick_view_index=pick.view_index,
             pick_u=pick.u,
             pick_v=pick.v,
             pick_pose=pick.pick_pose,
         )
-        place = call_service(self.query_place, request, 1200.0)
+        place = call_service(policy.query_place, request, 1200.0)
         record["place"] = {"success": place.success, "message": place.message, "score": place.score}
         if not place.success:
             return {**record, "stage": "query_place", "message": place.message}
-        lap("query_place")
+        laps("query_place")
         T_pick, T_place = transform_from_msg(pick.pick_pose), transform_from_msg(place.place_pose)
         # The answers themselves, so that a miss can be replayed in its scene (rebuilt from the seed)
         # without the capture and fit: bench/replay_answers.py.
@@ -148,7 +194,7 @@ class Evaluator(Node):
                 pose_list(T_oplace),
             )
         result = self.runner.run_first(cup_turned_primitives(T_pick, T_place, SuctionPrimitiveConfig()))
-        lap("execute")
+        laps("execute")
         # Which cup turn ran (records made before commit 2e01304 do not say; before 18b925e, none).
         if (turn_deg := cup_turn_deg(result.alternative)) is not None:
             record["cup_turn_deg"] = turn_deg
@@ -160,7 +206,7 @@ class Evaluator(Node):
             position_error_mm=round(evaluation.position_error_m * 1e3, 2),
             rotation_error_deg=round(float(np.degrees(evaluation.rotation_error_rad)), 2),
         )
-        times["total"] = round(time.monotonic() - t0, 2)
+        laps.total()
         return record
 
 
@@ -210,6 +256,86 @@ def append_result(path: Path, record: dict) -> None:
         os.fsync(f.fileno())
 
 
+class NodeProcesses:
+    """The graph's node processes for an evaluation: started and waited for, and brought back when
+    one dies during an episode (its output kept in ``log``, the episode counted a graph failure)."""
+
+    def __init__(self, specs: list, log: Path) -> None:
+        self.specs, self.log = specs, log
+        self.group: ProcessGroup | None = None
+
+    def start(self) -> bool:
+        started = ProcessGroup(self.specs, echo=False).start()
+        try:
+            started.wait_ready(120.0)
+        except RuntimeError as exc:
+            print(exc, file=sys.stderr)
+            started.stop()
+            return False
+        except BaseException:  # Ctrl-C while the nodes come up: none may be left running
+            started.stop()
+            raise
+        self.group = started
+        return True
+
+    def mend(self, seed: int, records: list[dict]) -> bool:
+        """After an episode: if a node died, mark ``records`` graph failures, keep its output and
+        restart the graph. False when it cannot be restarted."""
+        dead = self.group.failed() if self.group is not None else []
+        if not dead:
+            return True
+        for record in records:
+            record.update(success=False, stage="graph", message=f"{', '.join(dead)} exited: {record.get('message')}")
+        with open(self.log, "a") as f:
+            for name in dead:
+                f.write(f"=== seed {seed}: {name} exited\n{self.group[name].output[-20000:]}\n")
+        self.stop()
+        return self.start()
+
+    def stop(self) -> None:
+        if self.group is not None:
+            self.group.stop()
+            self.group = None
+
+
+@contextlib.contextmanager
+def evaluator_node(processes: NodeProcesses) -> Iterator[Evaluator]:
+    """rclpy and a spun ``Evaluator``; on leaving, the node processes are stopped first (on SIGTERM
+    they must go before anything can hang), then the node."""
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stop the node processes on kill, too
+    node, spinner = None, None
+    try:
+        # Python's SIGINT handling, not rclpy's: Ctrl-C raises KeyboardInterrupt, the finally below
+        # stops the nodes and nothing is recorded; a job a script started in the background ignores
+        # SIGINT (stop it with SIGTERM). rclpy's handler shut the context down even there, and the
+        # loop then waited out its service and action timeouts (up to 600 s) to record the episode
+        # as a graph failure.
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        node = Evaluator()
+        spinner = BackgroundSpinner.for_node(node, num_threads=4)
+        yield node
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second kill must not cut the cleanup short
+        processes.stop()
+        if spinner is not None:
+            spinner.stop()
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+def running_slot_matches(node: Evaluator, slot_mm: float | None) -> bool:
+    """Whether the running bridge scores block-insertion in a slot of ``slot_mm`` (None: not asked)."""
+    if slot_mm is None:
+        return True
+    running_mm = slot_clearance_mm(node.bridge_parameters)
+    if abs(running_mm - slot_mm) > 1e-6:
+        print(f"evaluate: the running sim_bridge's slot is {running_mm:g} mm, not {slot_mm:g}", file=sys.stderr)
+        return False
+    return True
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="block-insertion")
@@ -241,7 +367,6 @@ def main() -> int:
     parser.add_argument("--use-running-graph", action="store_true", help="do not start the nodes")
     args = parser.parse_args()
     budget = fit_budget_from_arguments(parser, args)
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stop the node processes on kill, too
     shipped = shipped_checkpoint(args.task, args.demos)
     fallback = shipped if shipped.is_file() else default_checkpoint(args.task, args.demos)
     checkpoint = (args.checkpoint or fallback).resolve()
@@ -269,44 +394,15 @@ def main() -> int:
     if slot_mm is not None:
         overrides["sim_bridge"] = {"block_insertion.slot_clearance_m": slot_mm * 1e-3}
     specs = stack_with("sim-full", overrides, without=("executor_node",))
-    nodes_log = results_path.with_suffix(".nodes.log")
 
-    def start_group() -> ProcessGroup | None:
-        started = ProcessGroup(specs, echo=False).start()
-        try:
-            started.wait_ready(120.0)
-        except RuntimeError as exc:
-            print(exc, file=sys.stderr)
-            started.stop()
-            return None
-        except BaseException:  # Ctrl-C while the nodes come up: none may be left running
-            started.stop()
-            raise
-        return started
-
-    group = None
-    if not args.use_running_graph and any(s not in done for s in seeds):
-        group = start_group()
-        if group is None:
+    processes = NodeProcesses(specs, results_path.with_suffix(".nodes.log"))
+    todo = [s for s in seeds if s not in done]
+    if not args.use_running_graph and todo and not processes.start():
+        return 1
+    with evaluator_node(processes) as node:
+        if todo and not running_slot_matches(node, slot_mm):
             return 1
-    node, spinner = None, None
-    try:
-        # Python's SIGINT handling, not rclpy's: Ctrl-C raises KeyboardInterrupt, the finally below
-        # stops the nodes and nothing is recorded; a job a script started in the background ignores
-        # SIGINT (stop it with SIGTERM). rclpy's handler shut the context down even there, and the
-        # loop then waited out its service and action timeouts (up to 600 s) to record the episode
-        # as a graph failure.
-        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-        node = Evaluator()
-        spinner = BackgroundSpinner.for_node(node, num_threads=4)
-        if slot_mm is not None and any(s not in done for s in seeds):
-            running_mm = slot_clearance_mm(node.bridge_parameters)  # the slot the episodes are scored in
-            if abs(running_mm - slot_mm) > 1e-6:
-                print(f"evaluate: the running sim_bridge's slot is {running_mm:g} mm, not {slot_mm:g}", file=sys.stderr)
-                return 1
-        for i, seed in enumerate(seeds):
-            if seed in done:
-                continue
+        for seed in todo:
             t0 = time.monotonic()
             try:
                 record = node.episode(args.task, args.distribution, seed, budget, args.grid_k)
@@ -321,38 +417,16 @@ def main() -> int:
                 fit_budget=dataclasses.asdict(budget),
                 wall_s=round(time.monotonic() - t0, 1),
             )
-            dead = group.failed() if group is not None else []
-            if dead:
-                # A node died during the episode: keep its output, count the episode as a graph
-                # failure, and bring the graph back for the next one.
-                record.update(
-                    success=False, stage="graph", message=f"{', '.join(dead)} exited: {record.get('message')}"
-                )
-                with open(nodes_log, "a") as f:
-                    for name in dead:
-                        f.write(f"=== seed {seed}: {name} exited\n{group[name].output[-20000:]}\n")
-                group.stop()
-                group = start_group()
-                if group is None:
-                    append_result(results_path, record)
-                    return 1
+            restarted = processes.mend(seed, [record])
             append_result(results_path, record)
+            if not restarted:
+                return 1
             done[seed] = record
             n_done = sum(s in done for s in seeds)
             wins = sum(done[s]["success"] for s in seeds if s in done)
             verdict = "SUCCESS" if record["success"] else f"FAILURE at {record.get('stage')}"
             print(f"[{n_done}/{len(seeds)}] seed {seed}: {verdict} - {record.get('message', '')} "
                   f"({record['wall_s']:.0f} s; {wins}/{n_done} so far)", flush=True)  # fmt: skip
-    finally:
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second kill must not cut the cleanup short
-        if group is not None:
-            group.stop()  # first: on SIGTERM the node processes must go before anything can hang
-        if spinner is not None:
-            spinner.stop()
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
     rows = [done[s] for s in seeds if s in done]
     successes = sum(r["success"] for r in rows)
     print("\n| seed | success | stage | pick err mm | place err mm | wall s |")

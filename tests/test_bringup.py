@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import dataclasses
 import os
 import shutil
 import signal
@@ -16,7 +17,7 @@ import yaml
 
 from mira_bringup.executables import resolve_executable
 from mira_bringup.processes import NodeSpec, ProcessGroup
-from mira_bringup.stack import STACK_NAMES, stack_nodes, stack_with
+from mira_bringup.stack import STACK_NAMES, node_instance, stack_nodes, stack_with
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -180,3 +181,16 @@ def test_stack_with_sets_parameters_on_named_nodes_only():
     assert by_name["nerf_node"].parameters == stack_nodes("sim-full")[2].parameters
     with pytest.raises(ValueError, match="nerf"):
         stack_with("sim", {"nerf_node": {"time_budget_s": 1.0}})
+
+
+def test_a_node_instance_is_renamed_remapped_and_keeps_the_parameter_files_values():
+    (policy,) = [s for s in stack_nodes("sim-full") if s.name == "policy_node"]
+    policy = dataclasses.replace(policy, parameters={"checkpoint": "x.pt"})
+    instance = node_instance(policy, "policy_node_arm1", {"/mira/query_pick": "/mira/arm1/query_pick"})
+    command = instance.command()
+    pairs = {(command[i], command[i + 1]) for i in range(len(command) - 1)}
+    assert ("-r", "__node:=policy_node_arm1") in pairs and ("-r", "/mira/query_pick:=/mira/arm1/query_pick") in pairs
+    # the YAML's section is keyed "policy_node": its values go explicitly, the spec's own on top
+    assert ("-p", "grid_k:=11") in pairs and ("-p", "confidence_floor:=0.0") in pairs
+    assert ("-p", "checkpoint:='x.pt'") in pairs and instance.name == "policy_node_arm1"
+    assert "__node" not in " ".join(policy.command())  # the original keeps its name

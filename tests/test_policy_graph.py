@@ -15,6 +15,7 @@ from rcl_interfaces.srv import SetParameters
 
 from mira_bringup.executables import config_file
 from mira_bringup.processes import NodeSpec
+from mira_bringup.stack import node_instance
 from mira_common.action_call import run_action
 from mira_common.ros_conversions import image_from_msg, transform_from_msg
 from mira_interfaces.action import Capture, FitScene
@@ -154,5 +155,28 @@ def test_a_checkpoint_trained_on_perspective_views_is_served_with_perspective_re
     try:
         refused = call(client_node, QueryPick, "/mira/query_pick", QueryPick.Request(scene_id=scene_id), 30.0)
         assert not refused.success and "fisheye" in refused.message
+    finally:
+        group.stop()
+
+
+def test_a_second_policy_node_serves_its_own_checkpoint_on_remapped_services(client_node, scene_id, checkpoint):
+    # bench/ablation_graph.py: one policy node per arm on the same fitted scene
+    arm = node_instance(
+        policy_spec(checkpoint=checkpoint, **VIEWS),
+        "policy_node_arm0",
+        {"/mira/query_pick": "/mira/arm0/query_pick", "/mira/query_place": "/mira/arm0/query_place"},
+    )
+    group = start_graph([policy_spec(checkpoint="", **VIEWS), arm])
+    try:
+        refused = call(client_node, QueryPick, "/mira/query_pick", QueryPick.Request(scene_id=scene_id), 30.0)
+        assert not refused.success and "no model loaded" in refused.message
+        pick = call(client_node, QueryPick, "/mira/arm0/query_pick", QueryPick.Request(scene_id=scene_id), 120.0)
+        assert pick.success, pick.message
+        place_request = QueryPlace.Request(
+            scene_id=scene_id, pick_view_index=pick.view_index, pick_u=pick.u, pick_v=pick.v, pick_pose=pick.pick_pose
+        )
+        place = call(client_node, QueryPlace, "/mira/arm0/query_place", place_request, 120.0)
+        assert place.success, place.message
+        assert group["policy_node"].running() and group["policy_node_arm0"].running()
     finally:
         group.stop()

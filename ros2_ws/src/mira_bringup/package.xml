@@ -10,6 +10,7 @@
   <exec_depend>mira_perception</exec_depend>
   <exec_depend>mira_policy</exec_depend>
   <exec_depend>mira_executor</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

@@ -30,10 +30,13 @@ class NodeSpec:
     arguments: list[str] = field(default_factory=list)
     parameter_files: list[Path] = field(default_factory=list)
     parameters: dict[str, object] = field(default_factory=dict)
+    remappings: dict[str, str] = field(default_factory=dict)  # from -> to: topic/service names, __node
 
     def command(self) -> list[str]:
         cmd = [str(resolve_executable(self.package, self.executable)), *self.arguments]
         ros_args: list[str] = []
+        for old, new in self.remappings.items():
+            ros_args += ["-r", f"{old}:={new}"]
         for f in self.parameter_files:
             ros_args += ["--params-file", str(f)]
         for key, value in self.parameters.items():

@@ -19,6 +19,8 @@ import sys
 import threading
 from pathlib import Path
 
+import yaml
+
 from mira_bringup.executables import config_file
 from mira_bringup.processes import NodeSpec, ProcessGroup
 
@@ -57,6 +59,35 @@ def stack_with(stack: str, overrides: dict[str, dict[str, object]], without: tup
         for spec in stack_nodes(stack)
         if spec.name not in without
     ]
+
+
+def node_instance(spec: NodeSpec, name: str, remappings: dict[str, str]) -> NodeSpec:
+    """A further instance of ``spec``'s node, under the ROS node name ``name``, with topic and
+    service names remapped (from -> to), e.g. a second policy node serving another checkpoint.
+
+    Parameter files are keyed by node name, so the values they hold for ``spec.name`` are passed to
+    the instance explicitly (``spec.parameters`` on top, as for the original)."""
+    values: dict[str, object] = {}
+    for path in spec.parameter_files:
+        section = (yaml.safe_load(Path(path).read_text()) or {}).get(spec.name, {})
+        values.update(_flat(section.get("ros__parameters", {})))
+    return dataclasses.replace(
+        spec,
+        name=name,
+        parameters={**values, **spec.parameters},
+        remappings={**spec.remappings, "__node": name, **remappings},
+    )
+
+
+def _flat(parameters: dict[str, object], prefix: str = "") -> dict[str, object]:
+    """Nested YAML parameters as the dotted names ``-p`` takes."""
+    out: dict[str, object] = {}
+    for key, value in parameters.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
 
 
 STACK_NAMES = ("sim", "sim-capture", "sim-perception", "sim-full", "real")

@@ -1,0 +1,242 @@
+"""Success rates of several checkpoints (the paper's ablations) through the whole graph, paired:
+every checkpoint acts on the same test scenes and the same NeRF fit of each.
+
+    python bench/ablation_graph.py --distribution in-distribution --episodes 50 \
+        [--arm NAME=CHECKPOINT ...] [--seed-offset 0] [--fit-iterations 800]
+
+Per seed: reset the task, capture, fit the NeRF once; then for each arm, reset the task again (a
+seed is one layout: ``oracle_shift_mm`` records how far the oracle's pick moved from the first
+arm's, a check of the pairing), query pick and place from that arm's policy node, run the suction
+primitive and score it. Each arm has its own policy node process (``policy_node_armN``, serving
+``/mira/armN/query_pick`` and ``/mira/armN/query_place``), rendering its own grid of the shared fit
+(in its checkpoint's projection: a perspective ablation renders pinhole views). The NeRF fit, the
+part of an episode that costs most here and the one whose noise moves single episodes, is shared,
+so differences between arms come from the policies, and an arm costs about 40 s a seed on top of
+the fit's ~135 s instead of a whole episode.
+
+Records (one JSON line per seed and arm, appended as each finishes) resume by checkpoint content:
+a seed runs again only for the arms it lacks (with a new fit). Arms default to the shipped
+checkpoint and the ablations trained beside it (``checkpoints/candidates/ablation-*``). Ends with
+a table per arm, the pairs' agreement and one JSON line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+from bench_common import default_slot_clearance_mm, machine
+
+# evaluate sets this run's own DDS domain when imported, before anything imports rclpy
+from evaluate import (
+    Laps,
+    NodeProcesses,
+    append_result,
+    evaluator_node,
+    file_digest,
+    read_results,
+    running_slot_matches,
+)
+
+from mira_bringup.stack import node_instance, stack_with
+from mira_common.fit_budget import add_fit_budget_arguments, fit_budget_from_arguments
+from mira_common.service_call import ServiceError
+from mira_policy.checkpoints import data_root, repository_root
+from mira_policy.seeds import split_seed
+
+# The arms by default: what each one switches off (checkpoints/README.md has their commands).
+DEFAULT_ARMS = {
+    "shipped": "checkpoints/block-insertion-10demos/last.pt",
+    "no-multiview-negatives": "checkpoints/candidates/ablation-nomv-2000/last.pt",
+    "perspective": "checkpoints/candidates/ablation-perspective/last.pt",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Arm:
+    name: str
+    checkpoint: Path
+    digest: str
+    namespace: str  # of its policy node's services
+
+
+def parse_arms(values: list[str] | None) -> list[tuple[str, Path]]:
+    """``NAME=CHECKPOINT`` arguments, or the default arms whose checkpoints exist."""
+    if not values:
+        root = repository_root()
+        return [(name, root / path) for name, path in DEFAULT_ARMS.items() if (root / path).is_file()]
+    arms = []
+    for value in values:
+        name, sep, path = value.partition("=")
+        if not sep or not name or not path:
+            raise ValueError(f"--arm takes NAME=CHECKPOINT, got {value!r}")
+        arms.append((name, Path(path)))
+    if len({name for name, _ in arms}) != len(arms):
+        raise ValueError("arm names must differ")
+    return arms
+
+
+def oracle_shift_mm(record: dict, first: dict | None) -> float | None:
+    """How far this arm's oracle pick lies from the first arm's of the same seed (mm)."""
+    a, b = record.get("oracle_T_base_tip_pick"), (first or {}).get("oracle_T_base_tip_pick")
+    if a is None or b is None:
+        return None
+    return round(sum((a[i][3] - b[i][3]) ** 2 for i in range(3)) ** 0.5 * 1e3, 3)
+
+
+def paired_counts(rows: dict[str, dict[int, dict]], a: str, b: str) -> dict[str, int]:
+    """On the seeds both arms ran: both succeeded, only ``a``, only ``b``, neither."""
+    seeds = sorted(set(rows[a]) & set(rows[b]))
+    out = {"both": 0, f"only_{a}": 0, f"only_{b}": 0, "neither": 0}
+    for s in seeds:
+        sa, sb = rows[a][s]["success"], rows[b][s]["success"]
+        key = "both" if sa and sb else f"only_{a}" if sa else f"only_{b}" if sb else "neither"
+        out[key] += 1
+    return out
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="block-insertion")
+    parser.add_argument("--distribution", default="in-distribution", help="in-distribution | out-of-distribution")
+    parser.add_argument("--demos", type=int, default=10, help="demonstrations behind the checkpoints (recorded)")
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--seed-offset", type=int, default=0, help="first test seed index (seed = 2 (offset + i) + 1)")
+    parser.add_argument("--arm", action="append", help="NAME=CHECKPOINT, repeated (default: shipped + ablations)")
+    parser.add_argument("--results", type=Path, default=None, help="JSON lines file (default under data/results/)")
+    add_fit_budget_arguments(parser, "scores then do not depend on the machine's speed")
+    parser.add_argument("--grid-k", type=int, default=0, help="view grid k x k (0: the policy node's default, 11)")
+    args = parser.parse_args()
+    budget = fit_budget_from_arguments(parser, args)
+    try:
+        named = parse_arms(args.arm)
+    except ValueError as exc:
+        parser.error(str(exc))
+    missing = [f"{name}: {path}" for name, path in named if not path.is_file()]
+    if missing or not named:
+        print(f"ablation_graph: no checkpoint for {missing or 'any arm'}", file=sys.stderr)
+        return 1
+    arms = [Arm(name, path.resolve(), file_digest(path), f"/mira/arm{i}") for i, (name, path) in enumerate(named)]
+    if len({arm.digest for arm in arms}) != len(arms):  # records are told apart by the weights' digest
+        print("ablation_graph: two arms have the same weights", file=sys.stderr)
+        return 1
+    slot_mm = default_slot_clearance_mm() if args.task == "block-insertion" else None
+    budget_tag = f"-fit{budget.iterations}it" if budget.iterations else ""
+    results_path = args.results or (
+        data_root() / "results" / f"ablation_graph-{args.task}-{args.distribution}{budget_tag}.jsonl"
+    )
+    seeds = [split_seed("test", args.seed_offset + i) for i in range(args.episodes)]
+    done = {arm.name: read_results(results_path, arm.digest, slot_mm, budget) for arm in arms}
+
+    # The bridge, capture and NeRF nodes once; a policy node per arm, each with its checkpoint.
+    base = stack_with("sim-full", {}, without=("executor_node", "policy_node"))
+    (policy,) = stack_with("sim-full", {}, without=("sim_bridge", "capture_node", "nerf_node", "executor_node"))
+    specs = base + [
+        node_instance(
+            dataclasses.replace(policy, parameters={"checkpoint": str(arm.checkpoint)}),
+            f"policy_node_arm{i}",
+            {"/mira/query_pick": f"{arm.namespace}/query_pick", "/mira/query_place": f"{arm.namespace}/query_place"},
+        )
+        for i, arm in enumerate(arms)
+    ]
+    processes = NodeProcesses(specs, results_path.with_suffix(".nodes.log"))
+    todo = [s for s in seeds if any(s not in done[arm.name] for arm in arms)]
+    if todo and not processes.start():
+        return 1
+    with evaluator_node(processes) as node:
+        if todo and not running_slot_matches(node, slot_mm):
+            return 1
+        policies = {arm.name: node.policy_clients(arm.namespace) for arm in arms}
+        for n, seed in enumerate(todo, 1):
+            t0 = time.monotonic()
+            scene: dict = {"task": args.task, "distribution": args.distribution, "seed": seed, "success": False}
+            scene_id = None
+            try:
+                scene_id = node.fit_scene(scene, Laps(scene.setdefault("fit_times_s", {})), budget)
+            except (ServiceError, TimeoutError) as exc:
+                scene.update(stage="graph", message=str(exc))
+            records, first = [], None
+            for arm in arms:
+                if seed in done[arm.name]:
+                    continue
+                record = {k: v for k, v in scene.items() if k != "times_s"}
+                t_arm = time.monotonic()
+                if scene_id is not None:
+                    try:
+                        laps = Laps(record.setdefault("times_s", {}))
+                        if node.reset_task(record):
+                            laps("reset")
+                            record = node.act(record, laps, scene_id, args.grid_k, policies[arm.name])
+                    except (ServiceError, TimeoutError) as exc:
+                        record.update(success=False, stage="graph", message=str(exc))
+                record.update(
+                    arm=arm.name,
+                    checkpoint=str(arm.checkpoint),
+                    checkpoint_sha256=arm.digest,
+                    demos=args.demos,
+                    slot_clearance_mm=slot_mm,
+                    fit_budget=dataclasses.asdict(budget),
+                    oracle_shift_mm=oracle_shift_mm(record, first),
+                    arm_wall_s=round(time.monotonic() - t_arm, 1),
+                )
+                first = first or (record if "oracle_T_base_tip_pick" in record else None)
+                records.append(record)
+            restarted = processes.mend(seed, records)
+            for record in records:
+                record["seed_wall_s"] = round(time.monotonic() - t0, 1)
+                append_result(results_path, record)
+                done[record["arm"]][seed] = record
+            verdicts = ", ".join(
+                f"{r['arm']} {'SUCCESS' if r['success'] else 'FAILURE at ' + str(r.get('stage'))}" for r in records
+            )
+            print(f"[{n}/{len(todo)}] seed {seed}: {verdicts} ({time.monotonic() - t0:.0f} s)", flush=True)
+            if not restarted:
+                return 1
+
+    rows = {arm.name: {s: done[arm.name][s] for s in seeds if s in done[arm.name]} for arm in arms}
+    print("\n| arm | checkpoint sha | episodes | successes | rate |")
+    print("|---|---|---|---|---|")
+    figures = {}
+    for arm in arms:
+        got = rows[arm.name]
+        wins = sum(r["success"] for r in got.values())
+        rate = round(wins / len(got), 4) if got else None
+        figures[arm.name] = {"checkpoint_sha256": arm.digest, "episodes": len(got), "successes": wins,
+                             "success_rate": rate}  # fmt: skip
+        print(f"| {arm.name} | {arm.digest} | {len(got)} | {wins} | {rate} |")
+    print("\nper seed (1 seated, 0 not, - not run):")
+    print("| seed | " + " | ".join(arm.name for arm in arms) + " |")
+    print("|---|" + "---|" * len(arms))
+    for s in seeds:
+        cells = [str(int(rows[a.name][s]["success"])) if s in rows[a.name] else "-" for a in arms]
+        print(f"| {s} | " + " | ".join(cells) + " |")
+    pairs = {f"{arms[0].name}/{arm.name}": paired_counts(rows, arms[0].name, arm.name) for arm in arms[1:]}
+    shifts = [r["oracle_shift_mm"] for got in rows.values() for r in got.values() if r.get("oracle_shift_mm")]
+    summary = {
+        "bench": "ablation_graph",
+        "task": args.task,
+        "distribution": args.distribution,
+        "demos": args.demos,
+        "episodes": len(seeds),
+        "arms": figures,
+        "pairs": pairs,
+        "max_oracle_shift_mm": max(shifts, default=0.0),
+        "fit_iterations": args.fit_iterations,
+        "fit_seconds": args.fit_seconds,
+        "slot_clearance_mm": slot_mm,
+        "machine": machine(),
+    }
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:
+        print("ablation_graph: interrupted; rerun the same command to resume", file=sys.stderr)
+        sys.exit(130)

@@ -1,0 +1,52 @@
+"""bench/ablation_graph.py's arms, pairing check and paired counts (the graph run itself: the bench)."""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCH = Path(__file__).resolve().parents[1] / "bench"
+
+
+@pytest.fixture(scope="module")
+def ablation_graph():
+    # evaluate.py (imported by it) picks a DDS domain when imported: keep this test run's
+    os.environ["MIRA_BENCH_DOMAIN_ID"] = os.environ["ROS_DOMAIN_ID"]
+    sys.path.insert(0, str(BENCH))
+    try:
+        yield importlib.import_module("ablation_graph")
+    finally:
+        sys.path.remove(str(BENCH))
+
+
+def test_arms_are_named_checkpoints_and_bad_ones_are_refused(ablation_graph, tmp_path):
+    arms = ablation_graph.parse_arms(["full=a/last.pt", "nomv=b/last.pt"])
+    assert arms == [("full", Path("a/last.pt")), ("nomv", Path("b/last.pt"))]
+    for bad in (["a/last.pt"], ["=a.pt"], ["full="], ["x=a.pt", "x=b.pt"]):
+        with pytest.raises(ValueError):
+            ablation_graph.parse_arms(bad)
+    # by default: the shipped checkpoint and those ablations that exist in this checkout
+    default = dict(ablation_graph.parse_arms(None))
+    assert "shipped" in default and all(path.is_file() for path in default.values())
+
+
+def test_the_pairs_are_counted_on_the_seeds_both_arms_ran(ablation_graph):
+    rows = {
+        "a": {1: {"success": True}, 3: {"success": True}, 5: {"success": False}, 7: {"success": True}},
+        "b": {1: {"success": True}, 3: {"success": False}, 5: {"success": False}, 9: {"success": True}},
+    }
+    assert ablation_graph.paired_counts(rows, "a", "b") == {"both": 1, "only_a": 1, "only_b": 0, "neither": 1}
+
+
+def test_the_oracle_shift_between_arms_of_a_seed(ablation_graph):
+    def pose(x: float) -> list[list[float]]:
+        return [[1, 0, 0, x], [0, 1, 0, 0.1], [0, 0, 1, 0.05], [0, 0, 0, 1]]
+
+    first = {"oracle_T_base_tip_pick": pose(0.5)}
+    assert ablation_graph.oracle_shift_mm({"oracle_T_base_tip_pick": pose(0.502)}, first) == pytest.approx(2.0)
+    assert ablation_graph.oracle_shift_mm({"oracle_T_base_tip_pick": pose(0.5)}, None) is None
+    assert ablation_graph.oracle_shift_mm({}, first) is None
