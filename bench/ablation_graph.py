@@ -37,6 +37,7 @@ from evaluate import (
     NodeProcesses,
     append_result,
     evaluator_node,
+    exit_on_sigterm,
     file_digest,
     read_results,
     running_slot_matches,
@@ -112,6 +113,7 @@ def main() -> int:
     parser.add_argument("--grid-k", type=int, default=0, help="view grid k x k (0: the policy node's default, 11)")
     args = parser.parse_args()
     budget = fit_budget_from_arguments(parser, args)
+    exit_on_sigterm()
     try:
         named = parse_arms(args.arm)
     except ValueError as exc:
@@ -163,7 +165,7 @@ def main() -> int:
             for arm in arms:
                 if seed in done[arm.name]:
                     continue
-                record = {k: v for k, v in scene.items() if k != "times_s"}
+                record = dict(scene)  # the fit's fields; each arm times its own stages
                 t_arm = time.monotonic()
                 if scene_id is not None:
                     try:

@@ -298,11 +298,15 @@ class NodeProcesses:
             self.group = None
 
 
+def exit_on_sigterm() -> None:
+    """A kill raises SystemExit, so the node processes started after this are stopped, too."""
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+
+
 @contextlib.contextmanager
 def evaluator_node(processes: NodeProcesses) -> Iterator[Evaluator]:
     """rclpy and a spun ``Evaluator``; on leaving, the node processes are stopped first (on SIGTERM
     they must go before anything can hang), then the node."""
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stop the node processes on kill, too
     node, spinner = None, None
     try:
         # Python's SIGINT handling, not rclpy's: Ctrl-C raises KeyboardInterrupt, the finally below
@@ -367,6 +371,7 @@ def main() -> int:
     parser.add_argument("--use-running-graph", action="store_true", help="do not start the nodes")
     args = parser.parse_args()
     budget = fit_budget_from_arguments(parser, args)
+    exit_on_sigterm()
     shipped = shipped_checkpoint(args.task, args.demos)
     fallback = shipped if shipped.is_file() else default_checkpoint(args.task, args.demos)
     checkpoint = (args.checkpoint or fallback).resolve()

@@ -2,25 +2,16 @@
 
 from __future__ import annotations
 
-import importlib
-import os
-import sys
 from pathlib import Path
 
 import pytest
-
-BENCH = Path(__file__).resolve().parents[1] / "bench"
+from bench_modules import bench_module
 
 
 @pytest.fixture(scope="module")
 def ablation_graph():
-    # evaluate.py (imported by it) picks a DDS domain when imported: keep this test run's
-    os.environ["MIRA_BENCH_DOMAIN_ID"] = os.environ["ROS_DOMAIN_ID"]
-    sys.path.insert(0, str(BENCH))
-    try:
-        yield importlib.import_module("ablation_graph")
-    finally:
-        sys.path.remove(str(BENCH))
+    with bench_module("ablation_graph") as module:
+        yield module
 
 
 def test_arms_are_named_checkpoints_and_bad_ones_are_refused(ablation_graph, tmp_path):

@@ -2,28 +2,19 @@
 
 from __future__ import annotations
 
-import importlib
 import json
-import os
-import sys
 from pathlib import Path
 
 import pytest
+from bench_modules import bench_module
 
 from mira_common.fit_budget import FitBudget
-
-BENCH = Path(__file__).resolve().parents[1] / "bench"
 
 
 @pytest.fixture(scope="module")
 def evaluate():
-    # evaluate.py picks a DDS domain when imported: keep this test run's (conftest.py's)
-    os.environ["MIRA_BENCH_DOMAIN_ID"] = os.environ["ROS_DOMAIN_ID"]
-    sys.path.insert(0, str(BENCH))
-    try:
-        yield importlib.import_module("evaluate")
-    finally:
-        sys.path.remove(str(BENCH))
+    with bench_module("evaluate") as module:
+        yield module
 
 
 def write_records(path: Path, records: list[dict]) -> None:

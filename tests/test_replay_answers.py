@@ -2,25 +2,19 @@
 
 from __future__ import annotations
 
-import importlib
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from bench_modules import bench_module
 
-BENCH = Path(__file__).resolve().parents[1] / "bench"
 SEED = 3
 
 
 @pytest.fixture(scope="module")
 def replay_answers():
-    sys.path.insert(0, str(BENCH))
-    try:
-        yield importlib.import_module("replay_answers")
-    finally:
-        sys.path.remove(str(BENCH))
+    with bench_module("replay_answers") as module:
+        yield module
 
 
 def test_the_oracle_answers_seat_and_a_half_turned_place_is_told_apart(replay_answers, tmp_path):
