@@ -15,9 +15,10 @@ so differences between arms come from the policies, and an arm costs about 40 s 
 the fit's ~135 s instead of a whole episode.
 
 Records (one JSON line per seed and arm, appended as each finishes) resume by checkpoint content:
-a seed runs again only for the arms it lacks (with a new fit). Arms default to the shipped
-checkpoint and the ablations trained beside it (``checkpoints/candidates/ablation-*``). Ends with
-a table per arm, the pairs' agreement and one JSON line.
+a seed runs again only for the arms it lacks, on a new fit, and such a seed is not counted as a
+pair (each record keeps its fit's ``fit_id``; the JSON's ``other_fit`` counts them). Arms default
+to the shipped checkpoint and the ablations trained beside it (``checkpoints/candidates/ablation-*``).
+Ends with a table per arm, the pairs' agreement and one JSON line.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import dataclasses
 import json
 import sys
 import time
+import uuid
 from pathlib import Path
 
 from bench_common import default_slot_clearance_mm, machine
@@ -89,11 +91,23 @@ def oracle_shift_mm(record: dict, first: dict | None) -> float | None:
     return round(sum((a[i][3] - b[i][3]) ** 2 for i in range(3)) ** 0.5 * 1e3, 3)
 
 
+def fit_key(record: dict) -> str:
+    """Which NeRF fit a record's arm acted on: its ``fit_id``; records from before there was one
+    carry the fit's timings and PSNR, the same for every arm of one fit."""
+    if "fit_id" in record:
+        return str(record["fit_id"])
+    return json.dumps([record.get("fit_times_s"), record.get("fit_psnr_db")], sort_keys=True)
+
+
 def paired_counts(rows: dict[str, dict[int, dict]], a: str, b: str) -> dict[str, int]:
-    """On the seeds both arms ran: both succeeded, only ``a``, only ``b``, neither."""
+    """On the seeds both arms ran on one fit: both succeeded, only ``a``, only ``b``, neither;
+    ``other_fit``: seeds the two ran on different fits (an arm added to a results file later)."""
     seeds = sorted(set(rows[a]) & set(rows[b]))
-    out = {"both": 0, f"only_{a}": 0, f"only_{b}": 0, "neither": 0}
+    out = {"both": 0, f"only_{a}": 0, f"only_{b}": 0, "neither": 0, "other_fit": 0}
     for s in seeds:
+        if fit_key(rows[a][s]) != fit_key(rows[b][s]):
+            out["other_fit"] += 1
+            continue
         sa, sb = rows[a][s]["success"], rows[b][s]["success"]
         key = "both" if sa and sb else f"only_{a}" if sa else f"only_{b}" if sb else "neither"
         out[key] += 1
@@ -155,7 +169,8 @@ def main() -> int:
         policies = {arm.name: node.policy_clients(arm.namespace) for arm in arms}
         for n, seed in enumerate(todo, 1):
             t0 = time.monotonic()
-            scene: dict = {"task": args.task, "distribution": args.distribution, "seed": seed, "success": False}
+            scene: dict = {"task": args.task, "distribution": args.distribution, "seed": seed, "success": False,
+                           "fit_id": uuid.uuid4().hex[:12]}  # fmt: skip
             scene_id = None
             try:
                 scene_id = node.fit_scene(scene, Laps(scene.setdefault("fit_times_s", {})), budget)

@@ -30,7 +30,24 @@ def test_the_pairs_are_counted_on_the_seeds_both_arms_ran(ablation_graph):
         "a": {1: {"success": True}, 3: {"success": True}, 5: {"success": False}, 7: {"success": True}},
         "b": {1: {"success": True}, 3: {"success": False}, 5: {"success": False}, 9: {"success": True}},
     }
-    assert ablation_graph.paired_counts(rows, "a", "b") == {"both": 1, "only_a": 1, "only_b": 0, "neither": 1}
+    assert ablation_graph.paired_counts(rows, "a", "b") == {
+        "both": 1, "only_a": 1, "only_b": 0, "neither": 1, "other_fit": 0
+    }  # fmt: skip
+
+
+def test_seeds_the_arms_ran_on_different_fits_are_not_pairs(ablation_graph):
+    rows = {
+        "a": {1: {"success": True, "fit_id": "f1"}, 3: {"success": True, "fit_id": "f3"}},
+        "b": {1: {"success": False, "fit_id": "f1"}, 3: {"success": False, "fit_id": "g3"}},
+    }
+    assert ablation_graph.paired_counts(rows, "a", "b") == {
+        "both": 0, "only_a": 1, "only_b": 0, "neither": 0, "other_fit": 1
+    }  # fmt: skip
+    # records from before fit ids: one fit's arms share its timings and PSNR
+    old = {"fit_times_s": {"reset": 1.2, "capture": 17.9, "fit": 157.8}, "fit_psnr_db": 29.0}
+    other = {**old, "fit_psnr_db": 28.9}
+    assert ablation_graph.fit_key(old) == ablation_graph.fit_key(dict(old))
+    assert ablation_graph.fit_key(old) != ablation_graph.fit_key(other)
 
 
 def test_the_oracle_shift_between_arms_of_a_seed(ablation_graph):
