@@ -14,9 +14,14 @@ part of an episode that costs most here and the one whose noise moves single epi
 so differences between arms come from the policies, and an arm costs about 40 s a seed on top of
 the fit's ~135 s instead of a whole episode.
 
-Records (one JSON line per seed and arm, appended as each finishes) resume by checkpoint content:
-a seed runs again only for the arms it lacks, on a new fit, and such a seed is not counted as a
-pair (each record keeps its fit's ``fit_id``; the JSON's ``other_fit`` counts them). Arms default
+Every fit is saved (``/mira/save_scene``, ~3 MB, under ``--fits``, by default
+``data/fits/<task>-<distribution>-fit<N>it-slot<mm>mm/``) and a seed whose fit is saved is not
+captured or fitted again: its fit is loaded (``/mira/load_scene``; renders are the fit's, bit for
+bit), so an arm added later, in this results file or another, acts on the fit the others acted on
+and costs ~40 s a seed. Records (one JSON line per seed and arm, appended as each finishes) resume
+by checkpoint content: a seed runs again only for the arms it lacks; each record keeps its fit's
+``fit_id``, and seeds two arms ran on different fits (no saved fit, or ``--no-saved-fits``) are not
+counted as pairs (the JSON's ``other_fit`` counts them). Arms default
 to the shipped checkpoint and the ablations trained beside it (``checkpoints/candidates/ablation-*``).
 Ends with a table per arm, the pairs' agreement and one JSON line.
 """
@@ -47,7 +52,8 @@ from evaluate import (
 
 from mira_bringup.stack import node_instance, stack_with
 from mira_common.fit_budget import add_fit_budget_arguments, fit_budget_from_arguments
-from mira_common.service_call import ServiceError
+from mira_common.service_call import ServiceError, call_service, create_client
+from mira_interfaces.srv import LoadScene, SaveScene
 from mira_policy.checkpoints import data_root, repository_root
 from mira_policy.seeds import split_seed
 
@@ -99,6 +105,26 @@ def fit_key(record: dict) -> str:
     return json.dumps([record.get("fit_times_s"), record.get("fit_psnr_db")], sort_keys=True)
 
 
+def saved_fit_path(fits_dir: Path, seed: int) -> Path:
+    return fits_dir / f"seed-{seed:04d}.scene"
+
+
+def saved_fit_info(scene: dict, budget_fields: dict, slot_mm: float | None) -> dict:
+    """What a saved fit keeps besides the field: the layout it shows and the fit's record fields."""
+    keep = ("task", "distribution", "seed", "fit_id", "fit_times_s", "fit_psnr_db", "fit_iterations")
+    return {**{k: scene[k] for k in keep if k in scene}, "fit_budget": budget_fields, "slot_clearance_mm": slot_mm}
+
+
+def saved_fit_mismatch(info: dict, scene: dict, budget_fields: dict, slot_mm: float | None) -> str | None:
+    """Why a saved fit may not stand for this seed's (another layout, budget or slot), or None."""
+    expected = {**{k: scene[k] for k in ("task", "distribution", "seed")}, "fit_budget": budget_fields,
+                "slot_clearance_mm": slot_mm}  # fmt: skip
+    wrong = [f"{k} {info.get(k)!r} (wanted {v!r})" for k, v in expected.items() if info.get(k) != v]
+    if "fit_id" not in info:
+        wrong.append("no fit_id")
+    return ", ".join(wrong) or None
+
+
 def paired_counts(rows: dict[str, dict[int, dict]], a: str, b: str) -> dict[str, int]:
     """On the seeds both arms ran on one fit: both succeeded, only ``a``, only ``b``, neither;
     ``other_fit``: seeds the two ran on different fits (an arm added to a results file later)."""
@@ -114,6 +140,32 @@ def paired_counts(rows: dict[str, dict[int, dict]], a: str, b: str) -> dict[str,
     return out
 
 
+def load_saved_fit(client, path: Path, scene: dict, budget_fields: dict, slot_mm: float | None) -> str | None:
+    """The NeRF node's id for the fit saved at ``path`` (its record fields copied into ``scene``),
+    or None (said why) when it cannot stand for this seed's fit."""
+    t0 = time.monotonic()
+    loaded = call_service(client, LoadScene.Request(path=str(path)), 120.0, 15.0)
+    info = json.loads(loaded.info_json) if loaded.success else {}
+    why = loaded.message if not loaded.success else saved_fit_mismatch(info, scene, budget_fields, slot_mm)
+    if why:
+        print(f"ablation_graph: fitting seed {scene['seed']} anew, the saved fit does not serve: {why}", flush=True)
+        return None
+    keep = ("fit_id", "fit_times_s", "fit_psnr_db", "fit_iterations")
+    scene.update(
+        {k: info[k] for k in keep if k in info}, fit_file=str(path), fit_load_s=round(time.monotonic() - t0, 1)
+    )
+    return loaded.scene_id
+
+
+def save_fit(client, scene_id: str, path: Path, info: dict) -> None:
+    """Save a fit for later arms; a failed save is reported and the run goes on (nothing is lost)."""
+    saved = call_service(
+        client, SaveScene.Request(scene_id=scene_id, path=str(path), info_json=json.dumps(info)), 120.0
+    )
+    if not saved.success:
+        print(f"ablation_graph: seed {info['seed']}'s fit not saved: {saved.message}", file=sys.stderr, flush=True)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="block-insertion")
@@ -125,6 +177,8 @@ def main() -> int:
     parser.add_argument("--results", type=Path, default=None, help="JSON lines file (default under data/results/)")
     add_fit_budget_arguments(parser, "scores then do not depend on the machine's speed")
     parser.add_argument("--grid-k", type=int, default=0, help="view grid k x k (0: the policy node's default, 11)")
+    parser.add_argument("--fits", type=Path, default=None, help="saved fits (default under data/fits/)")
+    parser.add_argument("--no-saved-fits", action="store_true", help="capture and fit every seed anew, save nothing")
     args = parser.parse_args()
     budget = fit_budget_from_arguments(parser, args)
     exit_on_sigterm()
@@ -145,6 +199,9 @@ def main() -> int:
     results_path = args.results or (
         data_root() / "results" / f"ablation_graph-{args.task}-{args.distribution}{budget_tag}.jsonl"
     )
+    slot_tag = f"-slot{slot_mm:g}mm" if slot_mm is not None else ""
+    fits_dir = (args.fits or data_root() / "fits" / f"{args.task}-{args.distribution}{budget_tag}{slot_tag}").resolve()
+    budget_fields = dataclasses.asdict(budget)
     seeds = [split_seed("test", args.seed_offset + i) for i in range(args.episodes)]
     done = {arm.name: read_results(results_path, arm.digest, slot_mm, budget) for arm in arms}
 
@@ -167,13 +224,21 @@ def main() -> int:
         if todo and not running_slot_matches(node, slot_mm):
             return 1
         policies = {arm.name: node.policy_clients(arm.namespace) for arm in arms}
+        save = create_client(node, SaveScene, "/mira/save_scene")
+        load = create_client(node, LoadScene, "/mira/load_scene")
         for n, seed in enumerate(todo, 1):
             t0 = time.monotonic()
-            scene: dict = {"task": args.task, "distribution": args.distribution, "seed": seed, "success": False,
-                           "fit_id": uuid.uuid4().hex[:12]}  # fmt: skip
+            scene: dict = {"task": args.task, "distribution": args.distribution, "seed": seed, "success": False}
+            path = saved_fit_path(fits_dir, seed)
             scene_id = None
             try:
-                scene_id = node.fit_scene(scene, Laps(scene.setdefault("fit_times_s", {})), budget)
+                if not args.no_saved_fits and path.is_file():
+                    scene_id = load_saved_fit(load, path, scene, budget_fields, slot_mm)
+                if scene_id is None:
+                    scene.update(fit_id=uuid.uuid4().hex[:12])
+                    scene_id = node.fit_scene(scene, Laps(scene.setdefault("fit_times_s", {})), budget)
+                    if scene_id is not None and not args.no_saved_fits:
+                        save_fit(save, scene_id, path, saved_fit_info(scene, budget_fields, slot_mm))
             except (ServiceError, TimeoutError) as exc:
                 scene.update(stage="graph", message=str(exc))
             records, first = [], None

@@ -58,3 +58,23 @@ def test_the_oracle_shift_between_arms_of_a_seed(ablation_graph):
     assert ablation_graph.oracle_shift_mm({"oracle_T_base_tip_pick": pose(0.502)}, first) == pytest.approx(2.0)
     assert ablation_graph.oracle_shift_mm({"oracle_T_base_tip_pick": pose(0.5)}, None) is None
     assert ablation_graph.oracle_shift_mm({}, first) is None
+
+
+def test_a_saved_fit_stands_only_for_its_own_layout_budget_and_slot(ablation_graph, tmp_path):
+    budget = {"seconds": 0.0, "iterations": 800}
+    scene = {"task": "block-insertion", "distribution": "out-of-distribution", "seed": 7, "success": False,
+             "fit_id": "f7", "fit_times_s": {"capture": 18.0, "fit": 90.0}, "fit_psnr_db": 29.1, "fit_iterations": 800}  # fmt: skip
+    info = ablation_graph.saved_fit_info(scene, budget, 9.0)
+    assert "success" not in info and info["fit_id"] == "f7" and info["fit_times_s"]["fit"] == 90.0
+    later = {"task": "block-insertion", "distribution": "out-of-distribution", "seed": 7, "success": False}
+    assert ablation_graph.saved_fit_mismatch(info, later, budget, 9.0) is None
+    assert "seed 7" in ablation_graph.saved_fit_mismatch(info, {**later, "seed": 9}, budget, 9.0)
+    assert "distribution" in ablation_graph.saved_fit_mismatch(
+        info, {**later, "distribution": "in-distribution"}, budget, 9.0
+    )
+    assert "fit_budget" in ablation_graph.saved_fit_mismatch(info, later, {"seconds": 0.0, "iterations": 200}, 9.0)
+    assert "slot_clearance_mm" in ablation_graph.saved_fit_mismatch(info, later, budget, 3.0)
+    assert "no fit_id" in ablation_graph.saved_fit_mismatch(
+        {k: v for k, v in info.items() if k != "fit_id"}, later, budget, 9.0
+    )
+    assert ablation_graph.saved_fit_path(tmp_path, 7) == tmp_path / "seed-0007.scene"

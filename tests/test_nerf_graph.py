@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from graph_client import call, start_graph
@@ -13,7 +15,7 @@ from mira_common.fit_budget import FitBudget
 from mira_common.ros_conversions import capture_set_from_msg, capture_set_to_msg, image_from_msg, pose_to_msg
 from mira_common.views import orthographic_view
 from mira_interfaces.action import Capture, FitScene
-from mira_interfaces.srv import RenderViews, ResetTask
+from mira_interfaces.srv import LoadScene, RenderViews, ResetTask, SaveScene
 from mira_sim_bridge.cell import SimCell
 
 pytestmark = pytest.mark.graph
@@ -130,4 +132,51 @@ def test_bad_requests_get_reasons_and_the_node_keeps_serving(client_node, fitted
     assert not result.success and "camera pose 3" in result.message
     # Still serving: a valid render succeeds.
     assert call(client_node, RenderViews, "/mira/render_views", top_down_request(fit.scene_id), 60.0).success
+    assert cell["nerf_node"].running()
+
+
+def test_a_saved_scene_loads_back_and_renders_the_same(client_node, fitted, cell, tmp_path):
+    fit, _ = fitted
+    path = tmp_path / "fits" / "seed-5.scene"
+    saved = call(
+        client_node, SaveScene, "/mira/save_scene",
+        SaveScene.Request(scene_id=fit.scene_id, path=str(path), info_json='{"fit_id": "f1"}'), 60.0,
+    )  # fmt: skip
+    assert saved.success, saved.message
+    assert path.is_file() and saved.size_bytes == path.stat().st_size
+    loaded = call(client_node, LoadScene, "/mira/load_scene", LoadScene.Request(path=str(path)), 60.0)
+    assert loaded.success, loaded.message
+    assert loaded.scene_id != fit.scene_id
+    info = json.loads(loaded.info_json)
+    assert info["fit_id"] == "f1" and info["iterations"] == fit.iterations
+    assert info["final_psnr_db"] == pytest.approx(fit.final_psnr_db, abs=1e-3)
+    renders = [
+        call(client_node, RenderViews, "/mira/render_views", top_down_request(scene_id), 60.0)
+        for scene_id in (fit.scene_id, loaded.scene_id)
+    ]
+    assert all(r.success for r in renders)
+    a, b = (image_from_msg(r.rgb[0]) for r in renders)
+    assert a.std() > 5.0 and np.array_equal(a, b)
+    a, b = (image_from_msg(r.depth[0]) for r in renders)
+    assert np.array_equal(a, b, equal_nan=True)
+
+    junk = tmp_path / "junk.scene"
+    junk.write_text("not a scene")
+    refused = {
+        "unknown scene id": (SaveScene, "/mira/save_scene", SaveScene.Request(scene_id="scene-9999", path=str(path))),
+        "no path": (SaveScene, "/mira/save_scene", SaveScene.Request(scene_id=fit.scene_id)),
+        "JSON object": (
+            SaveScene, "/mira/save_scene", SaveScene.Request(scene_id=fit.scene_id, path=str(path), info_json="[1]")
+        ),
+        "save failed": (
+            SaveScene, "/mira/save_scene", SaveScene.Request(scene_id=fit.scene_id, path=str(junk / "under-a-file"))
+        ),
+        "no scene file": (LoadScene, "/mira/load_scene", LoadScene.Request(path=str(tmp_path / "missing.scene"))),
+        "not a readable scene file": (LoadScene, "/mira/load_scene", LoadScene.Request(path=str(junk))),
+    }  # fmt: skip
+    for reason, (srv, name, request) in refused.items():
+        response = call(client_node, srv, name, request, 30.0)
+        assert not response.success and reason in response.message, (reason, response.message)
+    assert path.is_file() and json.loads(loaded.info_json)["fit_id"] == "f1"  # the good file is untouched
+    assert call(client_node, RenderViews, "/mira/render_views", top_down_request(loaded.scene_id), 60.0).success
     assert cell["nerf_node"].running()

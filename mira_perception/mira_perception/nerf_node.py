@@ -1,5 +1,7 @@
 """NeRF node: ``/mira/fit_scene`` fits a radiance field per capture, ``/mira/render_views`` renders it.
 
+``/mira/save_scene`` writes a fitted scene to a file and ``/mira/load_scene`` reads one back (its
+renders are the fit's, bit for bit): benchmarks run new policies on the fits earlier ones saw.
 The method lives in ``mira_perception.nerf`` (no ROS); this node converts messages, keeps
 the most recent scenes (a bounded number), and answers bad requests with
 ``success=false`` and the reason while it keeps serving.
@@ -8,6 +10,7 @@ the most recent scenes (a bounded number), and answers bad requests with
 from __future__ import annotations
 
 import itertools
+import json
 import threading
 import time
 from collections import OrderedDict
@@ -24,8 +27,9 @@ from mira_common.request_errors import unexpected_failure
 from mira_common.ros_conversions import capture_set_from_msg, depth_to_msg, rgb_to_msg, transforms_from_msgs
 from mira_common.views import OrthographicView
 from mira_interfaces.action import FitScene
-from mira_interfaces.srv import RenderViews
+from mira_interfaces.srv import LoadScene, RenderViews, SaveScene
 from mira_perception.nerf.scene import Scene
+from mira_perception.nerf.scene_file import load_scene, save_scene
 from mira_perception.nerf.trainer import FitConfig, fit_scene
 
 
@@ -43,6 +47,7 @@ class NerfNode(Node):
         device = p("device", "auto").value
         self.device = None if device == "auto" else device
         self.scenes: OrderedDict[str, Scene] = OrderedDict()
+        self.scene_info: dict[str, dict] = {}  # the fit's statistics, written with a saved scene
         self.scenes_lock = threading.Lock()
         self.fit_lock = threading.Lock()
         self.ids = itertools.count(1)
@@ -57,6 +62,9 @@ class NerfNode(Node):
         self.create_service(
             RenderViews, "/mira/render_views", self.on_render, callback_group=MutuallyExclusiveCallbackGroup()
         )
+        files = MutuallyExclusiveCallbackGroup()  # saves and loads one at a time, beside fits and renders
+        self.create_service(SaveScene, "/mira/save_scene", self.on_save, callback_group=files)
+        self.create_service(LoadScene, "/mira/load_scene", self.on_load, callback_group=files)
         self.get_logger().info(
             f"nerf node ready: fit budget {self.time_budget_s:.0f} s, keeps {self.max_scenes} scenes, "
             f"device {self.device or 'auto'}"
@@ -113,12 +121,14 @@ class NerfNode(Node):
                 result.success, result.message = False, unexpected_failure(self.get_logger(), "fit", exc)
                 goal_handle.abort()
                 return result
-            scene_id = f"scene-{next(self.ids):04d}"
-            with self.scenes_lock:
-                self.scenes[scene_id] = scene
-                while len(self.scenes) > self.max_scenes:
-                    dropped, _ = self.scenes.popitem(last=False)
-                    self.get_logger().info(f"dropped {dropped} (keeping {self.max_scenes} scenes)")
+            info = {
+                "iterations": stats.iterations,
+                "fit_s": round(stats.elapsed_s, 2),
+                "final_psnr_db": round(stats.final_psnr_db, 3),
+                "occupancy_fraction": round(stats.occupancy_fraction, 4),
+                "views": len(capture),
+            }
+            scene_id = self.keep(scene, info)
             result.success = True
             result.scene_id = scene_id
             result.iterations = stats.iterations
@@ -132,6 +142,68 @@ class NerfNode(Node):
             self.get_logger().info(f"fit {result.message}")
             goal_handle.succeed()
             return result
+
+    def keep(self, scene: Scene, info: dict) -> str:
+        """Store a scene under a new id, dropping the oldest beyond ``max_scenes``."""
+        scene_id = f"scene-{next(self.ids):04d}"
+        with self.scenes_lock:
+            self.scenes[scene_id] = scene
+            self.scene_info[scene_id] = info
+            while len(self.scenes) > self.max_scenes:
+                dropped, _ = self.scenes.popitem(last=False)
+                self.scene_info.pop(dropped, None)
+                self.get_logger().info(f"dropped {dropped} (keeping {self.max_scenes} scenes)")
+        return scene_id
+
+    # -- scene files -------------------------------------------------------------------------
+    def on_save(self, request: SaveScene.Request, response: SaveScene.Response) -> SaveScene.Response:
+        with self.scenes_lock:
+            scene = self.scenes.get(request.scene_id)
+            info = dict(self.scene_info.get(request.scene_id, {}))
+            known = list(self.scenes)
+        try:
+            if scene is None:
+                raise ValueError(f"unknown scene id {request.scene_id!r}; known: {known}")
+            if not request.path:
+                raise ValueError("no path given")
+            extra = json.loads(request.info_json) if request.info_json else {}
+            if not isinstance(extra, dict):
+                raise ValueError(f"info_json must be a JSON object, got {type(extra).__name__}")
+        except ValueError as exc:  # json.JSONDecodeError is a ValueError
+            response.success, response.message = False, f"save refused: {exc}"
+            self.get_logger().warning(response.message)
+            return response
+        try:
+            path = save_scene(scene, request.path, {**info, **extra})
+        except OSError as exc:
+            response.success, response.message = False, f"save failed: {exc}"
+            self.get_logger().error(response.message)
+            return response
+        except Exception as exc:  # answer instead of leaving the caller waiting
+            response.success, response.message = False, unexpected_failure(self.get_logger(), "save", exc)
+            return response
+        response.success, response.size_bytes = True, path.stat().st_size
+        response.message = f"{request.scene_id} written to {path} ({response.size_bytes / 1e6:.1f} MB)"
+        self.get_logger().info(f"save {response.message}")
+        return response
+
+    def on_load(self, request: LoadScene.Request, response: LoadScene.Response) -> LoadScene.Response:
+        try:
+            saved = load_scene(request.path, self.device)
+        except ValueError as exc:
+            response.success, response.message = False, f"load refused: {exc}"
+            self.get_logger().warning(response.message)
+            return response
+        except Exception as exc:
+            response.success, response.message = False, unexpected_failure(self.get_logger(), "load", exc)
+            return response
+        saved.scene.render_workers = int(self.render_workers)  # this machine's; the images do not depend on it
+        response.scene_id = self.keep(saved.scene, saved.info)
+        response.info_json = json.dumps(saved.info)
+        response.success = True
+        response.message = f"{response.scene_id}: read from {request.path}"
+        self.get_logger().info(f"load {response.message}")
+        return response
 
     # -- rendering -------------------------------------------------------------------------
     def parse_render(self, request: RenderViews.Request) -> tuple[Scene, str, list, CameraIntrinsics | None]:

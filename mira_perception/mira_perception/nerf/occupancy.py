@@ -17,6 +17,7 @@ class OccupancyGrid:
         if not cell_size_m > 0:
             raise ValueError(f"cell size must be positive, got {cell_size_m}")
         self.box = box
+        self.cell_size_m = float(cell_size_m)
         self.shape = tuple(max(1, round(float(s / cell_size_m))) for s in box.size)
         self.device = torch.device(device)
         self.lo = torch.tensor(box.lo, dtype=torch.float32, device=self.device)

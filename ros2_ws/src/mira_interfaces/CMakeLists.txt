@@ -15,6 +15,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/GetOraclePoses.srv"
   "srv/GetCameraPose.srv"
   "srv/RenderViews.srv"
+  "srv/SaveScene.srv"
+  "srv/LoadScene.srv"
   "srv/QueryPick.srv"
   "srv/QueryPlace.srv"
   "action/Capture.action"
