@@ -241,7 +241,9 @@ def main() -> int:
                         save_fit(save, scene_id, path, saved_fit_info(scene, budget_fields, slot_mm))
             except (ServiceError, TimeoutError) as exc:
                 scene.update(stage="graph", message=str(exc))
-            records, first = [], None
+            # The layout check compares with an arm that ran this seed before, if one did (a saved fit).
+            earlier = (done[a.name].get(seed, {}) for a in arms)
+            records, first = [], next((r for r in earlier if "oracle_T_base_tip_pick" in r), None)
             for arm in arms:
                 if seed in done[arm.name]:
                     continue

@@ -69,6 +69,7 @@ def save_scene(scene: Scene, path: str | Path, info: dict | None = None) -> Path
     try:
         with os.fdopen(fd, "wb") as out:
             torch.save(payload, out)
+        os.chmod(tmp, 0o644)  # mkstemp's 0600 would hide the file from other users of the cell
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
