@@ -105,13 +105,17 @@ def fit_key(record: dict) -> str:
     return json.dumps([record.get("fit_times_s"), record.get("fit_psnr_db")], sort_keys=True)
 
 
+# A record's fields that describe its fit: kept with a saved fit, copied into records that load it.
+FIT_FIELDS = ("fit_id", "fit_times_s", "fit_psnr_db", "fit_iterations")
+
+
 def saved_fit_path(fits_dir: Path, seed: int) -> Path:
     return fits_dir / f"seed-{seed:04d}.scene"
 
 
 def saved_fit_info(scene: dict, budget_fields: dict, slot_mm: float | None) -> dict:
     """What a saved fit keeps besides the field: the layout it shows and the fit's record fields."""
-    keep = ("task", "distribution", "seed", "fit_id", "fit_times_s", "fit_psnr_db", "fit_iterations")
+    keep = ("task", "distribution", "seed", *FIT_FIELDS)
     return {**{k: scene[k] for k in keep if k in scene}, "fit_budget": budget_fields, "slot_clearance_mm": slot_mm}
 
 
@@ -150,9 +154,8 @@ def load_saved_fit(client, path: Path, scene: dict, budget_fields: dict, slot_mm
     if why:
         print(f"ablation_graph: fitting seed {scene['seed']} anew, the saved fit does not serve: {why}", flush=True)
         return None
-    keep = ("fit_id", "fit_times_s", "fit_psnr_db", "fit_iterations")
     scene.update(
-        {k: info[k] for k in keep if k in info}, fit_file=str(path), fit_load_s=round(time.monotonic() - t0, 1)
+        {k: info[k] for k in FIT_FIELDS if k in info}, fit_file=str(path), fit_load_s=round(time.monotonic() - t0, 1)
     )
     return loaded.scene_id
 

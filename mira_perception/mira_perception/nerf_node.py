@@ -29,7 +29,7 @@ from mira_common.views import OrthographicView
 from mira_interfaces.action import FitScene
 from mira_interfaces.srv import LoadScene, RenderViews, SaveScene
 from mira_perception.nerf.scene import Scene
-from mira_perception.nerf.scene_file import load_scene, save_scene
+from mira_perception.nerf.scene_file import SavedScene, load_scene, save_scene
 from mira_perception.nerf.trainer import FitConfig, fit_scene
 
 
@@ -46,8 +46,8 @@ class NerfNode(Node):
         self.render_workers = p("render_workers", FitConfig().render_workers).value
         device = p("device", "auto").value
         self.device = None if device == "auto" else device
-        self.scenes: OrderedDict[str, Scene] = OrderedDict()
-        self.scene_info: dict[str, dict] = {}  # the fit's statistics, written with a saved scene
+        # Each scene with the fit's statistics (written with it by /mira/save_scene).
+        self.scenes: OrderedDict[str, SavedScene] = OrderedDict()
         self.scenes_lock = threading.Lock()
         self.fit_lock = threading.Lock()
         self.ids = itertools.count(1)
@@ -128,7 +128,7 @@ class NerfNode(Node):
                 "occupancy_fraction": round(stats.occupancy_fraction, 4),
                 "views": len(capture),
             }
-            scene_id = self.keep(scene, info)
+            scene_id = self.keep(SavedScene(scene, info))
             result.success = True
             result.scene_id = scene_id
             result.iterations = stats.iterations
@@ -143,27 +143,29 @@ class NerfNode(Node):
             goal_handle.succeed()
             return result
 
-    def keep(self, scene: Scene, info: dict) -> str:
+    def keep(self, saved: SavedScene) -> str:
         """Store a scene under a new id, dropping the oldest beyond ``max_scenes``."""
         scene_id = f"scene-{next(self.ids):04d}"
         with self.scenes_lock:
-            self.scenes[scene_id] = scene
-            self.scene_info[scene_id] = info
+            self.scenes[scene_id] = saved
             while len(self.scenes) > self.max_scenes:
                 dropped, _ = self.scenes.popitem(last=False)
-                self.scene_info.pop(dropped, None)
                 self.get_logger().info(f"dropped {dropped} (keeping {self.max_scenes} scenes)")
         return scene_id
 
+    def kept(self, scene_id: str) -> SavedScene:
+        """The scene stored under ``scene_id``; ValueError naming the known ones if there is none."""
+        with self.scenes_lock:
+            saved = self.scenes.get(scene_id)
+            known = list(self.scenes)
+        if saved is None:
+            raise ValueError(f"unknown scene id {scene_id!r}; known: {known}")
+        return saved
+
     # -- scene files -------------------------------------------------------------------------
     def on_save(self, request: SaveScene.Request, response: SaveScene.Response) -> SaveScene.Response:
-        with self.scenes_lock:
-            scene = self.scenes.get(request.scene_id)
-            info = dict(self.scene_info.get(request.scene_id, {}))
-            known = list(self.scenes)
         try:
-            if scene is None:
-                raise ValueError(f"unknown scene id {request.scene_id!r}; known: {known}")
+            kept = self.kept(request.scene_id)
             if not request.path:
                 raise ValueError("no path given")
             extra = json.loads(request.info_json) if request.info_json else {}
@@ -174,7 +176,7 @@ class NerfNode(Node):
             self.get_logger().warning(response.message)
             return response
         try:
-            path = save_scene(scene, request.path, {**info, **extra})
+            path = save_scene(kept.scene, request.path, {**kept.info, **extra})
         except OSError as exc:
             response.success, response.message = False, f"save failed: {exc}"
             self.get_logger().error(response.message)
@@ -198,7 +200,7 @@ class NerfNode(Node):
             response.success, response.message = False, unexpected_failure(self.get_logger(), "load", exc)
             return response
         saved.scene.render_workers = int(self.render_workers)  # this machine's; the images do not depend on it
-        response.scene_id = self.keep(saved.scene, saved.info)
+        response.scene_id = self.keep(saved)
         response.info_json = json.dumps(saved.info)
         response.success = True
         response.message = f"{response.scene_id}: read from {request.path}"
@@ -208,11 +210,7 @@ class NerfNode(Node):
     # -- rendering -------------------------------------------------------------------------
     def parse_render(self, request: RenderViews.Request) -> tuple[Scene, str, list, CameraIntrinsics | None]:
         """The scene and the cameras of a render request; ValueError with the reason if it is bad."""
-        with self.scenes_lock:
-            scene = self.scenes.get(request.scene_id)
-            known = list(self.scenes)
-        if scene is None:
-            raise ValueError(f"unknown scene id {request.scene_id!r}; known: {known}")
+        scene = self.kept(request.scene_id).scene
         if request.projection not in ("orthographic", "perspective"):
             raise ValueError(f"projection must be 'orthographic' or 'perspective', got {request.projection!r}")
         if not request.view_poses:

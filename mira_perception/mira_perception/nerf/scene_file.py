@@ -30,13 +30,6 @@ class SavedScene:
     info: dict = field(default_factory=dict)  # what the writer recorded (fit statistics, ids)
 
 
-def _config_dict(config: FieldConfig) -> dict:
-    out = dataclasses.asdict(config)
-    out["box"] = {"lo": list(config.box.lo), "hi": list(config.box.hi)}
-    out["env_map_size"] = list(config.env_map_size)
-    return out
-
-
 def _config_from_dict(values: dict) -> FieldConfig:
     values = dict(values)
     box = values.pop("box")
@@ -51,7 +44,7 @@ def save_scene(scene: Scene, path: str | Path, info: dict | None = None) -> Path
     grid = scene.occupancy
     payload = {
         "format": FORMAT,
-        "field_config": _config_dict(f.config),
+        "field_config": dataclasses.asdict(f.config),  # plain dicts, tuples and numbers
         "voxel_size_m": f.voxel_size_m,
         "density_scale": f.density_scale,
         "field_state": {k: v.detach().cpu() for k, v in f.state_dict().items()},
