@@ -24,7 +24,6 @@ import argparse
 import contextlib
 import dataclasses
 import functools
-import hashlib
 import json
 import os
 import signal
@@ -59,6 +58,7 @@ from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner
 from mira_interfaces.action import Capture, FitScene  # noqa: E402
 from mira_interfaces.srv import EvaluateTask, GetOraclePoses, QueryPick, QueryPlace, ResetTask  # noqa: E402
 from mira_policy.checkpoints import (  # noqa: E402
+    checkpoint_digest,
     data_root,
     default_checkpoint,
     evaluation_summary_path,
@@ -216,7 +216,7 @@ def pose_list(T: np.ndarray) -> list[list[float]]:
 
 
 def file_digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    return checkpoint_digest(path.read_bytes())
 
 
 def same_budget(record: dict, budget: FitBudget) -> bool:

@@ -47,6 +47,9 @@ def main(argv: list[str] | None = None) -> dict:
         default=AgentConfig().transport.n_rotations,
         help="place rotations searched (bench/policy_fit.py --place-rotations: more need no retraining)",
     )
+    parser.add_argument(
+        "--pick-ensemble", type=int, default=1, help="pick networks averaged (mira_policy.assemble; 1: the paper's)"
+    )
     parser.add_argument("--repeats", type=int, default=2, help="timed runs; the fastest is reported")
     parser.add_argument("--device", default="cpu", help="cpu or cuda")
     args = parser.parse_args(argv)
@@ -61,7 +64,8 @@ def main(argv: list[str] | None = None) -> dict:
     transport = dataclasses.replace(
         base.transport, coarse_networks=args.coarse_networks, n_rotations=args.place_rotations
     )
-    agent = MiraAgent(AgentConfig(transport=transport, fine_pairs=args.fine_pairs)).to(args.device)
+    config = AgentConfig(transport=transport, fine_pairs=args.fine_pairs, pick_ensemble=args.pick_ensemble)
+    agent = MiraAgent(config).to(args.device)
     load_before = _loadavg()
     agent.act(rgb[:11], depth[:11], views[:11])  # warm-up: allocator, kernels
     best: dict[str, float] | None = None
@@ -86,7 +90,12 @@ def main(argv: list[str] | None = None) -> dict:
     )
     rows = [
         ("view inputs (normalise RGB-D)", best["inputs"], "-"),
-        (f"pick FCN w{cfg.pick.fcn.base_width} L{cfg.pick.fcn.levels} + argmax, {n} views", pick_s, params["pick"]),
+        (
+            f"pick FCN{f' x{cfg.pick_ensemble}' * (cfg.pick_ensemble > 1)} w{cfg.pick.fcn.base_width} "
+            f"L{cfg.pick.fcn.levels} + argmax, {n} views",
+            pick_s,
+            params["pick"],
+        ),
         (
             f"place query FCN{'s' * tcfg.coarse_networks} (pick view) + 2x{tcfg.n_rotations} rotated crops",
             best["place_query_kernels"],
@@ -127,6 +136,7 @@ def main(argv: list[str] | None = None) -> dict:
         "n_rotations": tcfg.n_rotations,
         "crop_px": 2 * tcfg.crop_radius_px + 1,
         "fine_pairs": cfg.fine_pairs,
+        "pick_ensemble": cfg.pick_ensemble,
         "coarse_networks": tcfg.coarse_networks,
         "fine_views": cfg.fine_views if tcfg.coarse_networks else 0,
         "device": args.device,

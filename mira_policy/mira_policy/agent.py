@@ -36,8 +36,13 @@ class AgentConfig:
     fine_views: int = 1
     view_batch: int = 11
     channels_last: bool = True  # about 3x faster convolutions on CPU
+    # Pick networks whose action values are averaged (1: the paper's one network). More than one
+    # come only from ``mira_policy.assemble``: networks trained apart err on different layouts.
+    pick_ensemble: int = 1
 
     def __post_init__(self) -> None:
+        if self.pick_ensemble < 1:
+            raise ValueError(f"pick_ensemble must be at least 1, not {self.pick_ensemble}")
         for name, fcn, wanted in (
             ("pick", self.pick.fcn, self.inputs.pick_channels),
             ("transport", self.transport.fcn, self.inputs.transport_channels),
@@ -86,11 +91,17 @@ class MiraAgent(nn.Module):
         super().__init__()
         self.config = config
         self.pick_net = PickNet(config.pick)
+        # Empty for one network, so that a single network's checkpoint has the same keys as ever.
+        self.extra_pick_nets = nn.ModuleList(PickNet(config.pick) for _ in range(config.pick_ensemble - 1))
         self.transport = TransportNet(config.transport)
+
+    @property
+    def pick_nets(self) -> list[PickNet]:
+        return [self.pick_net, *self.extra_pick_nets]
 
     def parameter_counts(self) -> dict[str, int]:
         counts = {
-            "pick": parameter_count(self.pick_net),
+            "pick": sum(parameter_count(net) for net in self.pick_nets),
             "transport_query": parameter_count(self.transport.query),
             "transport_key": parameter_count(self.transport.key),
         }
@@ -143,8 +154,11 @@ class MiraAgent(nn.Module):
 
     @torch.inference_mode()
     def pick_logits(self, x: torch.Tensor) -> torch.Tensor:
-        """(V, C, H, W) view inputs -> (V, H, W) pick action values."""
-        return self.run_batched(self.pick_net, x)
+        """(V, C, H, W) view inputs -> (V, H, W) pick action values: of an ensemble, the mean of its
+        networks' values (a product of their softmax distributions over all pixels of all views)."""
+        if not self.extra_pick_nets:
+            return self.run_batched(self.pick_net, x)
+        return torch.stack([self.run_batched(net, x) for net in self.pick_nets]).mean(0)
 
     @torch.inference_mode()
     def place_logits_in_view(self, x: torch.Tensor, pick_view_index: int, pick_uv: tuple[int, int], view_index: int):

@@ -9,6 +9,7 @@ without knowing how it was trained. Default places under the repository's ignore
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -53,6 +54,11 @@ def resolve_checkpoint(path: str) -> str:
 
 def default_checkpoint(task: str, demos: int) -> Path:
     return data_root() / "checkpoints" / f"{task}-{demos}demos" / CHECKPOINT_NAME
+
+
+def checkpoint_digest(data: bytes) -> str:
+    """The 16-hex SHA-256 prefix that names a checkpoint's weights in run.json and evaluation records."""
+    return hashlib.sha256(data).hexdigest()[:16]
 
 
 def agent_config_to_dict(config: AgentConfig) -> dict:

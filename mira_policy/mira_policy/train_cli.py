@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
 import io
 import os
 import shlex
@@ -28,7 +27,7 @@ import torch
 
 from mira_policy.agent import AgentConfig, MiraAgent
 from mira_policy.augment import ROTATION_FILLS
-from mira_policy.checkpoints import agent_config_from_dict, read_run_info, write_run_info
+from mira_policy.checkpoints import agent_config_from_dict, checkpoint_digest, read_run_info, write_run_info
 from mira_policy.dataset import DemoDataset
 from mira_policy.episodes import EpisodeDirectory, load_episode, seeds_of_other_splits, surface_offset_m
 from mira_policy.inputs import InputConfig
@@ -149,7 +148,7 @@ def copy_initial_weights(path: Path, out: Path, config: AgentConfig) -> dict | s
     os.replace(tmp, out / INIT_NAME)
     return {
         "checkpoint": str(path),
-        "sha256": hashlib.sha256(data).hexdigest()[:16],  # the prefix evaluate.py records too
+        "sha256": checkpoint_digest(data),
         "step": int(state["step"]),
         "command": source.get("command"),
     }

@@ -128,6 +128,11 @@ def save_checkpoint(
         "numpy_rng": rng.bit_generator.state,  # training draws only from this Generator
         "hard_views": {int(k): [list(p), list(q)] for k, (p, q) in (hard_views or {}).items()},
     }
+    save_state_atomic(path, state)
+
+
+def save_state_atomic(path: Path, state: dict) -> None:
+    """``torch.save`` through a synced temporary file and a rename: never a torn checkpoint."""
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
         with open(tmp, "wb") as f:
@@ -288,6 +293,8 @@ def train(
     config: TrainConfig = TrainConfig(),
     progress: Callable[[TrainProgress], None] | None = None,
 ) -> TrainResult:
+    if agent.config.pick_ensemble > 1:
+        raise ValueError("an assembled pick ensemble is not trained: train its members, then assemble them again")
     device = resolve_device(config.device)
     agent.to(device=device, memory_format=_memory_format(agent, device))
     agent.train()
