@@ -43,6 +43,7 @@ class Source:
     config: AgentConfig
     weights: dict[str, torch.Tensor]
     record: dict  # what run.json keeps of it
+    projection: str  # of the views it was trained on: the policy node renders its grid the same way
 
     def pick_networks(self) -> list[dict[str, torch.Tensor]]:
         """Each of its pick networks' weights, keyed as ``pick_net.*`` keys them."""
@@ -67,7 +68,8 @@ def read_source(path: Path | str) -> Source:
     except Exception as exc:  # a torn or foreign file: say which
         raise AssemblyRefused(f"{path}: unreadable checkpoint ({exc})") from exc
     record = {"checkpoint": str(path), "sha256": checkpoint_digest(data), "step": step, "command": info.get("command")}
-    return Source(path, agent_config_from_dict(info["agent_config"]), weights, record)
+    projection = str(info.get("projection", "orthographic"))
+    return Source(path, agent_config_from_dict(info["agent_config"]), weights, record, projection)
 
 
 def assemble(pick_sources: Sequence[Source], transport_source: Source) -> MiraAgent:
@@ -80,6 +82,11 @@ def assemble(pick_sources: Sequence[Source], transport_source: Source) -> MiraAg
         if source.config.pick != base.pick or source.config.inputs != base.inputs:
             raise AssemblyRefused(
                 f"{source.path}: its pick network or inputs differ from those of {transport_source.path}"
+            )
+        if source.projection != transport_source.projection:
+            raise AssemblyRefused(
+                f"{source.path}: trained on {source.projection} views, {transport_source.path} on "
+                f"{transport_source.projection} ones"
             )
     nets = [net for source in pick_sources for net in source.pick_networks()]
     agent = MiraAgent(dataclasses.replace(base, pick_ensemble=len(nets)))
@@ -111,6 +118,7 @@ def write_assembled(
         },
         # The depth offsets at the labels belong to the data and renderer the Transport's run used.
         "surface_offsets_m": transport_info.get("surface_offsets_m"),
+        "projection": transport_source.projection,
         "data": transport_info.get("data"),
     }
     write_run_info(out_dir, info, agent.config)

@@ -73,6 +73,7 @@ def test_an_ensemble_picks_by_the_mean_of_its_networks_and_keeps_one_transport(t
     ]
     assert info["assembled_from"]["transport"]["command"] == "train --seed 2"
     assert info["surface_offsets_m"] == {"pick": 0.002}  # the Transport's run's
+    assert info["projection"] == "orthographic"
 
     policy = Policy.from_checkpoint(tmp_path / "ab" / "last.pt")
     prepared = policy.prepare(*scene_inputs())
@@ -134,6 +135,13 @@ def test_sources_that_cannot_make_one_agent_are_refused_with_a_reason(tmp_path, 
     wide_path, _ = trained_run(w_dir, 2, wide)
     with pytest.raises(AssemblyRefused, match="pick network or inputs differ"):
         assemble([read_source(wide_path)], read_source(a_path))
+    (p_dir := tmp_path / "persp").mkdir()
+    persp_path, _ = trained_run(p_dir, 3)
+    info = json.loads((p_dir / "run.json").read_text())
+    (p_dir / "run.json").write_text(json.dumps({**info, "projection": "perspective"}))
+    with pytest.raises(AssemblyRefused, match="perspective"):
+        assemble([read_source(persp_path)], read_source(a_path))
+    assert assemble([read_source(persp_path)], read_source(persp_path)).config == SMALL
     (tmp_path / "junk").mkdir()
     (tmp_path / "junk" / "last.pt").write_bytes(b"not a checkpoint")
     (tmp_path / "junk" / "run.json").write_text((a_dir / "run.json").read_text())
