@@ -25,7 +25,7 @@ import torch
 from bench_common import machine
 from policy_fit import measure
 
-from mira_policy.checkpoints import read_run_info
+from mira_policy.checkpoints import read_run_info, views_projection
 
 REPO = Path(__file__).resolve().parent.parent
 CANDIDATES = REPO / "checkpoints" / "candidates"
@@ -91,7 +91,7 @@ def main() -> int:
             **summary,
             "data": str(episodes),
             "multiview_negatives": info.get("multiview_negatives", True),
-            "projection": info.get("projection", "orthographic"),
+            "projection": views_projection(info),
         })  # fmt: skip
     print("\n| checkpoint | multi-view negatives | projection | step | pick axis deg | pick axis within 15 deg "
           "| pick mm | place yaw given the pick deg | replay picked | replay seated |")  # fmt: skip

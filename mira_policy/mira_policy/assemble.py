@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import io
 import shlex
 import sys
 from collections.abc import Sequence
@@ -24,8 +23,14 @@ from pathlib import Path
 
 import torch
 
-from mira_policy.agent import AgentConfig, MiraAgent
-from mira_policy.checkpoints import agent_config_from_dict, checkpoint_digest, read_run_info, write_run_info
+from mira_policy.agent import MiraAgent
+from mira_policy.checkpoints import (
+    CheckpointUnusable,
+    TrainedCheckpoint,
+    read_trained_checkpoint,
+    views_projection,
+    write_run_info,
+)
 from mira_policy.training import CHECKPOINT_NAME, save_state_atomic
 
 PICK_PREFIX = "pick_net."
@@ -37,42 +42,21 @@ class AssemblyRefused(ValueError):
     """The sources cannot make one agent (the message says why)."""
 
 
-@dataclasses.dataclass(frozen=True)
-class Source:
-    path: Path
-    config: AgentConfig
-    weights: dict[str, torch.Tensor]
-    record: dict  # what run.json keeps of it
-    projection: str  # of the views it was trained on: the policy node renders its grid the same way
-
-    def pick_networks(self) -> list[dict[str, torch.Tensor]]:
-        """Each of its pick networks' weights, keyed as ``pick_net.*`` keys them."""
-        nets = [{k[len(PICK_PREFIX) :]: v for k, v in self.weights.items() if k.startswith(PICK_PREFIX)}]
-        for i in range(self.config.pick_ensemble - 1):
-            prefix = f"{EXTRA_PICK_PREFIX}{i}."
-            nets.append({k[len(prefix) :]: v for k, v in self.weights.items() if k.startswith(prefix)})
-        return nets
-
-
-def read_source(path: Path | str) -> Source:
-    path = Path(path)
-    if not path.is_file():
-        raise AssemblyRefused(f"{path}: no such checkpoint")
-    info = read_run_info(path)
-    if info is None or "agent_config" not in info:
-        raise AssemblyRefused(f"{path}: no run.json with its network sizes next to it")
-    data = path.read_bytes()
+def read_source(path: Path | str) -> TrainedCheckpoint:
     try:
-        state = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
-        weights, step = state["agent"], int(state["step"])
-    except Exception as exc:  # a torn or foreign file: say which
-        raise AssemblyRefused(f"{path}: unreadable checkpoint ({exc})") from exc
-    record = {"checkpoint": str(path), "sha256": checkpoint_digest(data), "step": step, "command": info.get("command")}
-    projection = str(info.get("projection", "orthographic"))
-    return Source(path, agent_config_from_dict(info["agent_config"]), weights, record, projection)
+        return read_trained_checkpoint(path)
+    except CheckpointUnusable as exc:
+        raise AssemblyRefused(f"{path}: {exc}") from exc
 
 
-def assemble(pick_sources: Sequence[Source], transport_source: Source) -> MiraAgent:
+def pick_networks(source: TrainedCheckpoint) -> list[dict[str, torch.Tensor]]:
+    """Each of the source's pick networks' weights, keyed as ``pick_net.*`` keys them."""
+    weights = source.state["agent"]
+    prefixes = [PICK_PREFIX, *(f"{EXTRA_PICK_PREFIX}{i}." for i in range(source.config.pick_ensemble - 1))]
+    return [{k[len(prefix) :]: v for k, v in weights.items() if k.startswith(prefix)} for prefix in prefixes]
+
+
+def assemble(pick_sources: Sequence[TrainedCheckpoint], transport_source: TrainedCheckpoint) -> MiraAgent:
     """The agent with every pick network of ``pick_sources`` (in order) and ``transport_source``'s Transport."""
     if not pick_sources:
         raise AssemblyRefused("no pick source")
@@ -83,32 +67,34 @@ def assemble(pick_sources: Sequence[Source], transport_source: Source) -> MiraAg
             raise AssemblyRefused(
                 f"{source.path}: its pick network or inputs differ from those of {transport_source.path}"
             )
-        if source.projection != transport_source.projection:
+        if views_projection(source.info) != views_projection(transport_source.info):
             raise AssemblyRefused(
-                f"{source.path}: trained on {source.projection} views, {transport_source.path} on "
-                f"{transport_source.projection} ones"
+                f"{source.path}: trained on {views_projection(source.info)} views, {transport_source.path} on "
+                f"{views_projection(transport_source.info)} ones"
             )
-    nets = [net for source in pick_sources for net in source.pick_networks()]
+    nets = [net for source in pick_sources for net in pick_networks(source)]
     agent = MiraAgent(dataclasses.replace(base, pick_ensemble=len(nets)))
     agent.pick_net.load_state_dict(nets[0])
-    for module, weights in zip(agent.extra_pick_nets, nets[1:]):
-        module.load_state_dict(weights)
-    transport = {
-        k[len(TRANSPORT_PREFIX) :]: v for k, v in transport_source.weights.items() if k.startswith(TRANSPORT_PREFIX)
-    }
+    for module, net in zip(agent.extra_pick_nets, nets[1:]):
+        module.load_state_dict(net)
+    weights = transport_source.state["agent"]
+    transport = {k[len(TRANSPORT_PREFIX) :]: v for k, v in weights.items() if k.startswith(TRANSPORT_PREFIX)}
     agent.transport.load_state_dict(transport)
     return agent.eval()
 
 
 def write_assembled(
-    out_dir: Path | str, agent: MiraAgent, pick_sources: Sequence[Source], transport_source: Source, command: str
+    out_dir: Path | str,
+    agent: MiraAgent,
+    pick_sources: Sequence[TrainedCheckpoint],
+    transport_source: TrainedCheckpoint,
+    command: str,
 ) -> Path:
     """``out_dir/last.pt`` (step 0, no optimiser state: it is not trained further) and its run.json."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / CHECKPOINT_NAME
     save_state_atomic(path, {"step": 0, "agent": agent.state_dict()})
-    transport_info = read_run_info(transport_source.path) or {}
     info = {
         "command": command,
         "status": "assembled",
@@ -117,9 +103,9 @@ def write_assembled(
             "transport": transport_source.record,
         },
         # The depth offsets at the labels belong to the data and renderer the Transport's run used.
-        "surface_offsets_m": transport_info.get("surface_offsets_m"),
-        "projection": transport_source.projection,
-        "data": transport_info.get("data"),
+        "surface_offsets_m": transport_source.info.get("surface_offsets_m"),
+        "projection": views_projection(transport_source.info),
+        "data": transport_source.info.get("data"),
     }
     write_run_info(out_dir, info, agent.config)
     return path
@@ -145,8 +131,8 @@ def main(argv: list[str] | None = None) -> int:
     counts = agent.parameter_counts()
     print(
         f"assemble: {path}: {agent.config.pick_ensemble} pick network(s) "
-        f"({counts['pick']} parameters) from {', '.join(s.record['sha256'] for s in picks)}, "
-        f"Transport from {transport.record['sha256']}",
+        f"({counts['pick']} parameters) from {', '.join(s.sha256 for s in picks)}, "
+        f"Transport from {transport.sha256}",
         flush=True,
     )
     return 0

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import io
 import json
 import os
 from pathlib import Path
@@ -120,9 +121,63 @@ def write_run_info(checkpoint_dir: Path | str, info: dict, config: AgentConfig) 
     )
 
 
+def views_projection(info: dict) -> str:
+    """The projection of a run's views, from its run.json (runs from before the switch: orthographic);
+    the policy node renders its grid the same way."""
+    return str(info.get("projection", "orthographic"))
+
+
 def read_run_info(checkpoint_path: Path | str) -> dict | None:
     path = Path(checkpoint_path).parent / RUN_INFO_NAME
     return json.loads(path.read_text()) if path.is_file() else None
+
+
+class CheckpointUnusable(ValueError):
+    """A checkpoint another command cannot build on (the message says why)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainedCheckpoint:
+    """A checkpoint read whole, with its run.json: what a run started from it or an assembly needs."""
+
+    path: Path
+    info: dict  # its run.json
+    config: AgentConfig
+    data: bytes  # the file as read: its digest is that of the weights used
+    state: dict
+    sha256: str  # checkpoint_digest(data)
+
+    @property
+    def record(self) -> dict:
+        """What the run.json of a checkpoint made from this one records of it."""
+        return {
+            "checkpoint": str(self.path),
+            "sha256": self.sha256,
+            "step": self.step,
+            "command": self.info.get("command"),
+        }
+
+    @property
+    def step(self) -> int:
+        return int(self.state["step"])
+
+
+def read_trained_checkpoint(path: Path | str) -> TrainedCheckpoint:
+    """The checkpoint at ``path`` and its run.json; ``CheckpointUnusable`` if either is missing or unreadable."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointUnusable("no such checkpoint")
+    info = read_run_info(path)
+    if info is None or "agent_config" not in info:
+        raise CheckpointUnusable("no run.json with its network sizes next to it")
+    data = path.read_bytes()
+    try:
+        state = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+        int(state["step"]), state["agent"]
+    except Exception as exc:  # a torn or foreign file: say so rather than fail mid-run
+        raise CheckpointUnusable(f"unreadable checkpoint ({exc})") from exc
+    config = agent_config_from_dict(info["agent_config"])
+    return TrainedCheckpoint(path, info, config, data, state, checkpoint_digest(data))
 
 
 def load_agent(checkpoint_path: Path | str, device: str | torch.device = "cpu") -> tuple[MiraAgent, int]:

@@ -25,7 +25,7 @@ from mira_common.ros_conversions import pose_to_msg, rgb_to_msg
 from mira_common.service_call import ServiceError, call_service, create_client
 from mira_common.views import PROJECTIONS, View, view_grid
 from mira_interfaces.srv import QueryPick, QueryPlace, RenderViews
-from mira_policy.checkpoints import read_run_info, resolve_checkpoint
+from mira_policy.checkpoints import read_run_info, resolve_checkpoint, views_projection
 from mira_policy.inference import Policy, PolicyAnswer, PreparedViews, heat_map
 from mira_policy.ros_views import render_arrays, render_request
 
@@ -58,7 +58,7 @@ class PolicyNode(Node):
         self.load_error = "no checkpoint configured (parameter 'checkpoint' is empty)"
         if self.projection == "auto":
             info = (read_run_info(self.checkpoint) if self.checkpoint else None) or {}
-            self.projection = str(info.get("projection", "orthographic"))
+            self.projection = views_projection(info)
         if self.projection not in PROJECTIONS:
             self.load_error = f"projection must be auto or one of {sorted(PROJECTIONS)}, got {self.projection!r}"
             self.get_logger().error(self.load_error)

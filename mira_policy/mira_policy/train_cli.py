@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import io
 import os
 import shlex
 import sys
@@ -27,7 +26,13 @@ import torch
 
 from mira_policy.agent import AgentConfig, MiraAgent
 from mira_policy.augment import ROTATION_FILLS
-from mira_policy.checkpoints import agent_config_from_dict, checkpoint_digest, read_run_info, write_run_info
+from mira_policy.checkpoints import (
+    CheckpointUnusable,
+    agent_config_from_dict,
+    read_run_info,
+    read_trained_checkpoint,
+    write_run_info,
+)
 from mira_policy.dataset import DemoDataset
 from mira_policy.episodes import EpisodeDirectory, load_episode, seeds_of_other_splits, surface_offset_m
 from mira_policy.inputs import InputConfig
@@ -114,12 +119,11 @@ def copy_initial_weights(path: Path, out: Path, config: AgentConfig) -> dict | s
     """Copy the checkpoint a new run starts from into ``out`` and return what run.json records of
     it (or why the run cannot start from it). The copy is what training loads, so the recorded
     digest and step are those of the weights used even while the source run goes on writing."""
-    if not path.is_file():
-        return "no such checkpoint"
-    source = read_run_info(path)
-    if source is None or "agent_config" not in source:
-        return "no run.json with its network sizes next to it"
-    source_config = agent_config_from_dict(source["agent_config"])
+    try:
+        source = read_trained_checkpoint(path)
+    except CheckpointUnusable as exc:
+        return str(exc)
+    source_config = source.config
     if source_config.transport.coarse_networks and not config.transport.coarse_networks:
         return "it has coarse Transport networks of its own (--coarse-networks)"
     # A run may give a trained agent coarse networks: they start as copies (training.load_checkpoint);
@@ -137,21 +141,11 @@ def copy_initial_weights(path: Path, out: Path, config: AgentConfig) -> dict | s
     )
     if with_input_channels(dataclasses.replace(source_config, transport=added), inputs) != config:
         return "its networks are of another configuration (the --transport-* sizes, or the inputs)"
-    data = path.read_bytes()
-    try:
-        state = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
-    except Exception as exc:  # a torn or foreign file: say so rather than fail mid-run
-        return f"unreadable checkpoint ({exc})"
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / f".{INIT_NAME}.tmp{os.getpid()}"
-    tmp.write_bytes(data)
+    tmp.write_bytes(source.data)
     os.replace(tmp, out / INIT_NAME)
-    return {
-        "checkpoint": str(path),
-        "sha256": checkpoint_digest(data),
-        "step": int(state["step"]),
-        "command": source.get("command"),
-    }
+    return source.record
 
 
 def main(argv: list[str] | None = None) -> int:
