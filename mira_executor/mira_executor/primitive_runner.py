@@ -22,7 +22,7 @@ from rclpy.node import Node
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool
 
-from mira_common.arm_client import ArmClient
+from mira_common.arm_client import ArmClient, MotionResult
 from mira_common.on_demand_subscription import OnDemandSubscription
 from mira_common.primitive_planning import PrimitivePlanner, PrimitivePlanningConfig, PrimitivePlanningError
 from mira_common.service_call import ServiceError, call_service, create_client
@@ -62,6 +62,11 @@ class SuctionClient:
             node, Bool, grasped_topic, self._on_grasped, 10, self.callback_group, on_demand
         )
         self.service = service
+
+    def signal_age_s(self) -> float | None:
+        """Seconds since the last grasp signal arrived (None: none yet)."""
+        with self._cond:
+            return time.monotonic() - self._grasped_stamp if self._grasped_stamp > 0.0 else None
 
     def _on_grasped(self, msg: Bool) -> None:
         with self._cond:
@@ -107,6 +112,16 @@ class SuctionClient:
         except ServiceError as exc:
             return False, str(exc)
         return bool(response.success), response.message
+
+
+def motion_failure(result: MotionResult, suction: SuctionClient) -> str:
+    """A failed motion's message; for joint states that stopped, when the grasp signal (another
+    stream of the same driver) last came: recently, only the state stream stalled; long ago, the
+    whole driver did."""
+    if not result.states_stopped:
+        return result.message
+    age = suction.signal_age_s()
+    return f"{result.message}; the grasp signal last arrived {'never' if age is None else f'{age:.1f} s ago'}"
 
 
 class SuctionPrimitiveRunner:
@@ -188,7 +203,7 @@ class SuctionPrimitiveRunner:
                     return self._abort(f"{wp.name}: suction on failed: {msg}", times)
                 result = self.arm.move_along(path, self.contact_speed, until=lambda: self.suction.grasped)
                 if not result.success:
-                    return self._abort(f"{wp.name}: {result.message}", times)
+                    return self._abort(f"{wp.name}: {motion_failure(result, self.suction)}", times)
                 if not self.suction.wait_grasped(True, 0.5):
                     return self._abort(f"{wp.name}: descended to the end of the approach without contact", times)
             else:
@@ -198,7 +213,7 @@ class SuctionPrimitiveRunner:
                     else self.arm.move_to(path[-1], self.transfer_speed)
                 )
                 if not result.success:
-                    return self._abort(f"{wp.name}: {result.message}", times)
+                    return self._abort(f"{wp.name}: {motion_failure(result, self.suction)}", times)
             if holding and not self.suction.grasped:
                 return self._abort(f"{wp.name}: grasp lost", times)
             if wp.suction is True:

@@ -51,6 +51,7 @@ class MotionResult:
     message: str
     final: JointSample | None = None
     stopped_early: bool = False  # ``until`` fired before the target was reached
+    states_stopped: bool = False  # failed because joint states stopped arriving mid-move
 
 
 class MotionCancelled(Exception):
@@ -73,6 +74,18 @@ def quintic_trajectory(q_start: np.ndarray, q_goal: np.ndarray, duration_s: floa
         )
         msg.points.append(point)
     return msg
+
+
+def stopped_arriving_message(timeout_s: float, received: int, last: JointSample | None) -> str:
+    """Why a move failed when its joint states stopped: with what arrived before, so that a stall
+    can be told apart from a driver that never answered (and matched against the driver's log by
+    the last state's stamp, publisher's clock)."""
+    if last is None:
+        return f"{JOINT_STATES_TOPIC} stopped arriving for {timeout_s:.1f} s (none received before)"
+    return (
+        f"{JOINT_STATES_TOPIC} stopped arriving for {timeout_s:.1f} s ({received} received during this move; "
+        f"the last {time.monotonic() - last.received_s:.1f} s ago, stamped {last.stamp_s:.3f} s)"
+    )
 
 
 class ArmClient:
@@ -230,6 +243,7 @@ class ArmClient:
         last = self.latest()
         self._pub.publish(msg)
         deadline = time.monotonic() + duration_s + settle_timeout_s
+        received = 0  # states of this move, for the report of a stream that stops
         while True:
             if self._cancel.is_set():
                 self.stop()
@@ -237,8 +251,11 @@ class ArmClient:
             sample = self.wait_for_joint_state(state_timeout_s, newer_than_s=last.received_s if last else -np.inf)
             if sample is None:
                 self.stop()
-                return MotionResult(False, f"{JOINT_STATES_TOPIC} stopped arriving for {state_timeout_s:.1f} s", last)
+                return MotionResult(
+                    False, stopped_arriving_message(state_timeout_s, received, last), last, states_stopped=True
+                )
             last = sample
+            received += 1
             if until is not None and until():
                 self.stop()
                 return MotionResult(True, "stopped on condition", self._settle(state_timeout_s), stopped_early=True)
