@@ -45,7 +45,6 @@ from evaluate import (
     append_result,
     evaluator_node,
     exit_on_sigterm,
-    file_digest,
     read_results,
     running_slot_matches,
 )
@@ -54,7 +53,7 @@ from mira_bringup.stack import node_instance, stack_with
 from mira_common.fit_budget import add_fit_budget_arguments, fit_budget_from_arguments
 from mira_common.service_call import ServiceError, call_service, create_client
 from mira_interfaces.srv import LoadScene, SaveScene
-from mira_policy.checkpoints import data_root, repository_root
+from mira_policy.checkpoints import checkpoint_digest, data_root, repository_root
 from mira_policy.seeds import split_seed
 
 # The arms by default: what each one switches off (checkpoints/README.md has their commands).
@@ -193,7 +192,10 @@ def main() -> int:
     if missing or not named:
         print(f"ablation_graph: no checkpoint for {missing or 'any arm'}", file=sys.stderr)
         return 1
-    arms = [Arm(name, path.resolve(), file_digest(path), f"/mira/arm{i}") for i, (name, path) in enumerate(named)]
+    arms = [
+        Arm(name, path.resolve(), checkpoint_digest(path.read_bytes()), f"/mira/arm{i}")
+        for i, (name, path) in enumerate(named)
+    ]
     if len({arm.digest for arm in arms}) != len(arms):  # records are told apart by the weights' digest
         print("ablation_graph: two arms have the same weights", file=sys.stderr)
         return 1

@@ -215,10 +215,6 @@ def pose_list(T: np.ndarray) -> list[list[float]]:
     return np.round(np.asarray(T, dtype=float), 6).tolist()
 
 
-def file_digest(path: Path) -> str:
-    return checkpoint_digest(path.read_bytes())
-
-
 def same_budget(record: dict, budget: FitBudget) -> bool:
     """Whether ``record`` was fitted with ``budget``. Records before ``fit_budget`` was written
     carry only the iterations a fit ran: those of a fixed-iteration budget must match it; an
@@ -378,7 +374,7 @@ def main() -> int:
     if not checkpoint.is_file():
         print(f"evaluate: no checkpoint at {checkpoint} (train one with `ros2 run mira_policy train`)", file=sys.stderr)
         return 1
-    digest = file_digest(checkpoint)
+    digest = checkpoint_digest(checkpoint.read_bytes())
     # One results file per checkpoint directory (ablations do not mix with the shipped model) and
     # per iteration budget (resuming must not mix fixed-iteration fits with time-budgeted ones).
     budget_tag = f"-fit{budget.iterations}it" if budget.iterations else ""

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import torch
 
+from mira_common.atomic_file import atomic_write
 from mira_policy.agent import AgentConfig, MiraAgent
 from mira_policy.inputs import InputConfig
 from mira_policy.models.fcn import FCNConfig
@@ -87,10 +88,8 @@ def agent_config_from_dict(d: dict) -> AgentConfig:
 def write_json_atomic(path: Path | str, record: dict) -> Path:
     """Write ``record`` as JSON so that a reader sees the old file or the new one, never part of one."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(record, indent=1))
-    os.replace(tmp, path)
+    with atomic_write(path, "w") as f:
+        json.dump(record, f, indent=1)
     return path
 
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import shlex
 import sys
 import time
@@ -24,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from mira_common.atomic_file import atomic_write
 from mira_policy.agent import AgentConfig, MiraAgent
 from mira_policy.augment import ROTATION_FILLS
 from mira_policy.checkpoints import (
@@ -141,10 +141,8 @@ def copy_initial_weights(path: Path, out: Path, config: AgentConfig) -> dict | s
     )
     if with_input_channels(dataclasses.replace(source_config, transport=added), inputs) != config:
         return "its networks are of another configuration (the --transport-* sizes, or the inputs)"
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = out / f".{INIT_NAME}.tmp{os.getpid()}"
-    tmp.write_bytes(source.data)
-    os.replace(tmp, out / INIT_NAME)
+    with atomic_write(out / INIT_NAME) as f:
+        f.write(source.data)
     return source.record
 
 

@@ -10,7 +10,6 @@ same ``checkpoint_dir`` resumes from it and reaches the same state as an uninter
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -19,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from mira_common.atomic_file import atomic_write
 from mira_policy.agent import MiraAgent
 from mira_policy.dataset import DemoDataset, TrainingExample
 from mira_policy.models.losses import pick_loss, place_loss
@@ -133,16 +133,8 @@ def save_checkpoint(
 
 def save_state_atomic(path: Path, state: dict) -> None:
     """``torch.save`` through a synced temporary file and a rename: never a torn checkpoint."""
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            torch.save(state, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_write(path) as f:
+        torch.save(state, f)
 
 
 def load_checkpoint(

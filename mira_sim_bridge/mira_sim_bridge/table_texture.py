@@ -13,7 +13,6 @@ to a cache file (pybullet loads textures from files) and identical in every proc
 from __future__ import annotations
 
 import hashlib
-import os
 import tempfile
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import cv2
 import numpy as np
 import pybullet as p
 
+from mira_common.atomic_file import atomic_write
 from mira_sim_bridge.objects import set_contact_friction
 
 TEXTURE_SIZE_PX = 1024  # ~1.3 mm per texel on the 1.3 m x 1.4 m table
@@ -61,15 +61,11 @@ def table_texture_path(size_px: int = TEXTURE_SIZE_PX, seed: int = TEXTURE_SEED)
     digest = hashlib.sha1(image.tobytes()).hexdigest()[:12]
     path = Path(tempfile.gettempdir()) / f"mira_table_texture_{digest}.png"
     if not path.exists():
-        fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent)
-        os.close(fd)
-        try:
-            if not cv2.imwrite(tmp, image[:, :, ::-1]):
-                raise OSError(f"could not write the table texture to {tmp}")
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
+        encoded, png = cv2.imencode(".png", image[:, :, ::-1])
+        if not encoded:
+            raise OSError(f"could not encode the table texture for {path}")
+        with atomic_write(path) as f:
+            f.write(png.tobytes())
     return path
 
 

@@ -9,13 +9,12 @@ the scene a pick was chosen in. A file is a ``torch.save`` dict of tensors and p
 from __future__ import annotations
 
 import dataclasses
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
 
+from mira_common.atomic_file import atomic_write
 from mira_perception.nerf.field import FieldConfig, RadianceField
 from mira_perception.nerf.occupancy import OccupancyGrid
 from mira_perception.nerf.rays import Box
@@ -57,16 +56,8 @@ def save_scene(scene: Scene, path: str | Path, info: dict | None = None) -> Path
         "render_workers": scene.render_workers,
         "info": dict(info or {}),
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as out:
-            torch.save(payload, out)
-        os.chmod(tmp, 0o644)  # mkstemp's 0600 would hide the file from other users of the cell
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_write(path) as out:
+        torch.save(payload, out)
     return path
 
 
