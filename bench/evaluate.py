@@ -436,6 +436,7 @@ def main() -> int:
         print(f"| {r['seed']} | {int(r['success'])} | {r.get('stage', '')} | {r.get('pick_error_mm', '')} | "
               f"{r.get('place_error_mm', '')} | {r.get('wall_s', '')} |")  # fmt: skip
     print(f"\n{args.task} {args.distribution}, {args.demos} demos: {successes}/{len(rows)} succeeded")
+    walls = [r["wall_s"] for r in rows if "wall_s" in r]
     summary = {
         "bench": "evaluate",
         "task": args.task,
@@ -452,7 +453,8 @@ def main() -> int:
         "fit_iterations": args.fit_iterations,
         "grid_k": args.grid_k,
         "slot_clearance_mm": slot_mm,
-        "mean_wall_s": round(float(np.mean([r.get("wall_s", 0) for r in rows])), 1) if rows else None,
+        # episodes resumed from bench/ablation_graph.py's records carry no wall_s: not timed here
+        "mean_wall_s": round(float(np.mean(walls)), 1) if walls else None,
         "machine": machine(),
     }
     # The score is recorded next to the checkpoint it belongs to (with run.json: command and seed).

@@ -2,7 +2,9 @@
 
 Run: ``. ./env.sh && nice -n 10 python bench/policy_speed.py``. Prints a stage table and ends with one
 JSON line (views, pick_s, place_s, ..., machine). Inputs are random images over a flat table depth,
-which costs the same as real renderings: no stage depends on the image content.
+which costs the same as real renderings: no stage depends on the image content. ``--checkpoint
+PATH`` times that checkpoint's networks as they are (sizes, inputs, pick ensemble: the shipped
+one is ``checkpoints/block-insertion-10demos/last.pt``) instead of the size options.
 """
 
 from __future__ import annotations
@@ -13,12 +15,14 @@ import json
 import os
 import platform
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from mira_common.views import view_grid
 from mira_policy.agent import AgentConfig, MiraAgent
+from mira_policy.checkpoints import checkpoint_digest, load_agent
 from mira_policy.inputs import view_inputs
 
 
@@ -50,6 +54,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument(
         "--pick-ensemble", type=int, default=1, help="pick networks averaged (mira_policy.assemble; 1: the paper's)"
     )
+    parser.add_argument(
+        "--checkpoint", type=Path, default=None, help="time this checkpoint's networks (the size options are ignored)"
+    )
     parser.add_argument("--repeats", type=int, default=2, help="timed runs; the fastest is reported")
     parser.add_argument("--device", default="cpu", help="cpu or cuda")
     args = parser.parse_args(argv)
@@ -60,12 +67,15 @@ def main(argv: list[str] | None = None) -> dict:
     rng = np.random.default_rng(0)
     rgb = rng.random((n, h, w, 3), dtype=np.float32)
     depth = np.stack([np.full((h, w), v.point_to_pixel(np.array([0.5, 0.0, 0.0]))[2], np.float32) for v in views])
-    base = AgentConfig()
-    transport = dataclasses.replace(
-        base.transport, coarse_networks=args.coarse_networks, n_rotations=args.place_rotations
-    )
-    config = AgentConfig(transport=transport, fine_pairs=args.fine_pairs, pick_ensemble=args.pick_ensemble)
-    agent = MiraAgent(config).to(args.device)
+    if args.checkpoint is not None:
+        agent, _ = load_agent(args.checkpoint, args.device)
+    else:
+        base = AgentConfig()
+        transport = dataclasses.replace(
+            base.transport, coarse_networks=args.coarse_networks, n_rotations=args.place_rotations
+        )
+        config = AgentConfig(transport=transport, fine_pairs=args.fine_pairs, pick_ensemble=args.pick_ensemble)
+        agent = MiraAgent(config).to(args.device)
     load_before = _loadavg()
     agent.act(rgb[:11], depth[:11], views[:11])  # warm-up: allocator, kernels
     best: dict[str, float] | None = None
@@ -139,6 +149,8 @@ def main(argv: list[str] | None = None) -> dict:
         "pick_ensemble": cfg.pick_ensemble,
         "coarse_networks": tcfg.coarse_networks,
         "fine_views": cfg.fine_views if tcfg.coarse_networks else 0,
+        "checkpoint": str(args.checkpoint) if args.checkpoint else None,
+        "checkpoint_sha256": checkpoint_digest(args.checkpoint.read_bytes()) if args.checkpoint else None,
         "device": args.device,
         "machine": {
             "node": platform.node(),
