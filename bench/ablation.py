@@ -4,8 +4,9 @@ that differ in one setting (multi-view negatives, projection), side by side.
 Run: ``. ./env.sh && python bench/ablation.py [--checkpoints A B ...] [--data DIR]``. Each
 checkpoint is measured as ``bench/policy_fit.py`` measures one (no ROS, no rendering: the stored
 grid views of each episode stand in for the capture and fit, and the node's answer is executed in
-the episode's scene rebuilt in pybullet); the default pair is the committed
-``checkpoints/candidates/ablation-*`` and the default data the validation set they were chosen on
+the episode's scene rebuilt in pybullet); the default pair is ``data/checkpoints/ablation-*-800``
+(trained by the commands in ``results/candidates/ablation-*-800/run.json``, or restored from git
+history as ``results/README.md`` says) and the default data the validation set they were chosen on
 (``collect_demos --split validation``: seeds never trained on). The run.json settings in which the
 checkpoints differ are printed first, so a pair that differs in more than the ablated setting shows.
 
@@ -28,7 +29,7 @@ from policy_fit import measure
 from mira_policy.checkpoints import read_run_info, views_projection
 
 REPO = Path(__file__).resolve().parent.parent
-CANDIDATES = REPO / "checkpoints" / "candidates"
+CANDIDATES = REPO / "data" / "checkpoints"
 DEFAULT_CHECKPOINTS = [
     CANDIDATES / "ablation-full-800" / "last.pt",
     CANDIDATES / "ablation-no-multiview-800" / "last.pt",

@@ -2,7 +2,11 @@
 every checkpoint acts on the same test scenes and the same NeRF fit of each.
 
     python bench/ablation_graph.py --distribution in-distribution --episodes 50 \
-        [--arm NAME=CHECKPOINT ...] [--seed-offset 0] [--fit-iterations 800]
+        [--arm NAME=CHECKPOINT[@PARAM=VALUE,...] ...] [--split test|validation] [--seed-offset 0] \
+        [--fit-iterations 800]
+
+An arm is a checkpoint and, after ``@``, policy-node parameters of its own (a search setting such
+as ``coarse_render_factor=2``): two arms may share weights if their parameters differ.
 
 Per seed: reset the task, capture, fit the NeRF once; then for each arm, reset the task again (a
 seed is one layout: ``oracle_shift_mm`` records how far the oracle's pick moved from the first
@@ -22,7 +26,7 @@ and costs ~40 s a seed. Records (one JSON line per seed and arm, appended as eac
 by checkpoint content: a seed runs again only for the arms it lacks; each record keeps its fit's
 ``fit_id``, and seeds two arms ran on different fits (no saved fit, or ``--no-saved-fits``) are not
 counted as pairs (the JSON's ``other_fit`` counts them). Arms default
-to the shipped checkpoint and the ablations trained beside it (``checkpoints/candidates/ablation-*``).
+to the shipped checkpoint and the paper's ablations under ``data/checkpoints/`` (``DEFAULT_ARMS``).
 Ends with a table per arm, the pairs' agreement and one JSON line.
 """
 
@@ -36,15 +40,14 @@ import time
 import uuid
 from pathlib import Path
 
-from bench_common import default_slot_clearance_mm, machine
-
-# evaluate sets this run's own DDS domain when imported, before anything imports rclpy
-from evaluate import (
+from bench_common import default_slot_clearance_mm, machine, private_dds_domain
+from graph_evaluation import (
     Laps,
     NodeProcesses,
     append_result,
     evaluator_node,
     exit_on_sigterm,
+    parse_parameters,
     read_results,
     running_slot_matches,
 )
@@ -56,12 +59,14 @@ from mira_interfaces.srv import LoadScene, SaveScene
 from mira_policy.checkpoints import checkpoint_digest, data_root, repository_root
 from mira_policy.seeds import split_seed
 
-# The arms by default: what each one switches off (checkpoints/README.md has their commands).
+# The arms by default: the shipped checkpoint and the paper's ablations, trained under data/
+# (each one's command is in results/candidates/<name>/run.json; the weights are in git history).
 DEFAULT_ARMS = {
     "shipped": "checkpoints/block-insertion-10demos/last.pt",
-    "no-multiview-negatives": "checkpoints/candidates/ablation-nomv-2000/last.pt",
-    "perspective": "checkpoints/candidates/ablation-perspective/last.pt",
+    "no-multiview-negatives": "data/checkpoints/ablation-nomv-2000/last.pt",
+    "perspective": "data/checkpoints/ablation-perspective/last.pt",
 }
+ARCHIVE_COMMIT = "153402373f17a9ee9d38080722c464d3472fcff6"  # the last commit with the ablations' weights
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,20 +75,31 @@ class Arm:
     checkpoint: Path
     digest: str
     namespace: str  # of its policy node's services
+    parameters: dict = dataclasses.field(default_factory=dict)  # its policy node's own (on top of cell.yaml)
 
 
-def parse_arms(values: list[str] | None) -> list[tuple[str, Path]]:
-    """``NAME=CHECKPOINT`` arguments, or the default arms whose checkpoints exist."""
+def parse_arms(values: list[str] | None) -> list[tuple[str, Path, dict]]:
+    """``NAME=CHECKPOINT[@PARAM=VALUE,...]`` arguments, or the default arms whose checkpoints exist."""
     if not values:
         root = repository_root()
-        return [(name, root / path) for name, path in DEFAULT_ARMS.items() if (root / path).is_file()]
+        missing = [path for path in DEFAULT_ARMS.values() if not (root / path).is_file()]
+        if missing:
+            restore = "; ".join(
+                f"git show {ARCHIVE_COMMIT}:checkpoints/candidates/{Path(p).parent.name}/last.pt > {p}" for p in missing
+            )
+            raise ValueError(
+                f"default arms missing: {missing}. Train them (results/candidates/<name>/run.json has the "
+                f"command), restore them (mkdir -p the folders, then {restore}), or name arms with --arm"
+            )
+        return [(name, root / path, {}) for name, path in DEFAULT_ARMS.items()]
     arms = []
     for value in values:
-        name, sep, path = value.partition("=")
+        name, sep, rest = value.partition("=")
+        path, _, params = rest.partition("@")
         if not sep or not name or not path:
-            raise ValueError(f"--arm takes NAME=CHECKPOINT, got {value!r}")
-        arms.append((name, Path(path)))
-    if len({name for name, _ in arms}) != len(arms):
+            raise ValueError(f"--arm takes NAME=CHECKPOINT[@PARAM=VALUE,...], got {value!r}")
+        arms.append((name, Path(path), parse_parameters(params.split(",") if params else [])))
+    if len({name for name, _, _ in arms}) != len(arms):
         raise ValueError("arm names must differ")
     return arms
 
@@ -174,7 +190,8 @@ def main() -> int:
     parser.add_argument("--distribution", default="in-distribution", help="in-distribution | out-of-distribution")
     parser.add_argument("--demos", type=int, default=10, help="demonstrations behind the checkpoints (recorded)")
     parser.add_argument("--episodes", type=int, default=50)
-    parser.add_argument("--seed-offset", type=int, default=0, help="first test seed index (seed = 2 (offset + i) + 1)")
+    parser.add_argument("--seed-offset", type=int, default=0, help="first seed index in --split")
+    parser.add_argument("--split", choices=("test", "validation"), default="test", help="validation: to choose on")
     parser.add_argument("--arm", action="append", help="NAME=CHECKPOINT, repeated (default: shipped + ablations)")
     parser.add_argument("--results", type=Path, default=None, help="JSON lines file (default under data/results/)")
     add_fit_budget_arguments(parser, "scores then do not depend on the machine's speed")
@@ -184,38 +201,45 @@ def main() -> int:
     args = parser.parse_args()
     budget = fit_budget_from_arguments(parser, args)
     exit_on_sigterm()
+    private_dds_domain()  # before any node or rclpy starts
     try:
         named = parse_arms(args.arm)
     except ValueError as exc:
         parser.error(str(exc))
-    missing = [f"{name}: {path}" for name, path in named if not path.is_file()]
+    missing = [f"{name}: {path}" for name, path, _ in named if not path.is_file()]
     if missing or not named:
         print(f"ablation_graph: no checkpoint for {missing or 'any arm'}", file=sys.stderr)
         return 1
     arms = [
-        Arm(name, path.resolve(), checkpoint_digest(path.read_bytes()), f"/mira/arm{i}")
-        for i, (name, path) in enumerate(named)
+        Arm(name, path.resolve(), checkpoint_digest(path.read_bytes()), f"/mira/arm{i}", params)
+        for i, (name, path, params) in enumerate(named)
     ]
-    if len({arm.digest for arm in arms}) != len(arms):  # records are told apart by the weights' digest
-        print("ablation_graph: two arms have the same weights", file=sys.stderr)
+    # records are told apart by the weights' digest and the policy node's own parameters
+    if len({(arm.digest, json.dumps(arm.parameters, sort_keys=True)) for arm in arms}) != len(arms):
+        print("ablation_graph: two arms have the same weights and parameters", file=sys.stderr)
         return 1
     slot_mm = default_slot_clearance_mm() if args.task == "block-insertion" else None
     budget_tag = f"-fit{budget.iterations}it" if budget.iterations else ""
+    split_tag = "" if args.split == "test" else f"-{args.split}"
     results_path = args.results or (
-        data_root() / "results" / f"ablation_graph-{args.task}-{args.distribution}{budget_tag}.jsonl"
+        data_root() / "results" / f"ablation_graph-{args.task}-{args.distribution}{budget_tag}{split_tag}.jsonl"
     )
     slot_tag = f"-slot{slot_mm:g}mm" if slot_mm is not None else ""
-    fits_dir = (args.fits or data_root() / "fits" / f"{args.task}-{args.distribution}{budget_tag}{slot_tag}").resolve()
+    fits_name = f"{args.task}-{args.distribution}{budget_tag}{slot_tag}{split_tag}"
+    fits_dir = (args.fits or data_root() / "fits" / fits_name).resolve()
     budget_fields = dataclasses.asdict(budget)
-    seeds = [split_seed("test", args.seed_offset + i) for i in range(args.episodes)]
-    done = {arm.name: read_results(results_path, arm.digest, slot_mm, budget) for arm in arms}
+    seeds = [split_seed(args.split, args.seed_offset + i) for i in range(args.episodes)]
+    done = {
+        arm.name: read_results(results_path, arm.digest, slot_mm, budget, policy_parameters=arm.parameters)
+        for arm in arms
+    }
 
     # The bridge, capture and NeRF nodes once; a policy node per arm, each with its checkpoint.
     base = stack_with("sim-full", {}, without=("executor_node", "policy_node"))
     (policy,) = stack_with("sim-full", {}, without=("sim_bridge", "capture_node", "nerf_node", "executor_node"))
     specs = base + [
         node_instance(
-            dataclasses.replace(policy, parameters={"checkpoint": str(arm.checkpoint)}),
+            dataclasses.replace(policy, parameters={**arm.parameters, "checkpoint": str(arm.checkpoint)}),
             f"policy_node_arm{i}",
             {"/mira/query_pick": f"{arm.namespace}/query_pick", "/mira/query_place": f"{arm.namespace}/query_place"},
         )
@@ -266,6 +290,8 @@ def main() -> int:
                     arm=arm.name,
                     checkpoint=str(arm.checkpoint),
                     checkpoint_sha256=arm.digest,
+                    policy_parameters=arm.parameters,
+                    split=args.split,
                     demos=args.demos,
                     slot_clearance_mm=slot_mm,
                     fit_budget=dataclasses.asdict(budget),
@@ -294,8 +320,8 @@ def main() -> int:
         got = rows[arm.name]
         wins = sum(r["success"] for r in got.values())
         rate = round(wins / len(got), 4) if got else None
-        figures[arm.name] = {"checkpoint_sha256": arm.digest, "episodes": len(got), "successes": wins,
-                             "success_rate": rate}  # fmt: skip
+        figures[arm.name] = {"checkpoint_sha256": arm.digest, "policy_parameters": arm.parameters,
+                             "episodes": len(got), "successes": wins, "success_rate": rate}  # fmt: skip
         print(f"| {arm.name} | {arm.digest} | {len(got)} | {wins} | {rate} |")
     print("\nper seed (1 seated, 0 not, - not run):")
     print("| seed | " + " | ".join(arm.name for arm in arms) + " |")
@@ -310,6 +336,8 @@ def main() -> int:
         "task": args.task,
         "distribution": args.distribution,
         "demos": args.demos,
+        "split": args.split,
+        "seeds": seeds,
         "episodes": len(seeds),
         "arms": figures,
         "pairs": pairs,

@@ -30,6 +30,36 @@ def machine() -> dict:
         "cpus": os.cpu_count(),
         "python": platform.python_version(),
         "load_1min_at_end": round(load, 2),
+        "speed": machine_speed(),
+    }
+
+
+def machine_speed() -> dict:
+    """Two quick readings of how fast this machine is now (the same machine kind has run 2-3x
+    slower on some days): pure-Python loop iterations and float32 matrix-multiply throughput of
+    one thread. Figures taken on different days compare only with these beside them."""
+    import time
+
+    import torch
+
+    t0 = time.perf_counter()
+    total = 0
+    for i in range(1_000_000):
+        total += i
+    loop_s = time.perf_counter() - t0
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        a = torch.randn(256, 256)
+        t0 = time.perf_counter()
+        for _ in range(50):
+            a @ a
+        matmul_s = time.perf_counter() - t0
+    finally:
+        torch.set_num_threads(threads)
+    return {
+        "python_loop_mops": round(1.0 / loop_s, 2),
+        "matmul_gflops_1thread": round(50 * 2 * 256**3 / matmul_s / 1e9, 1),
     }
 
 

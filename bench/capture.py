@@ -14,22 +14,19 @@ import json
 import sys
 import time
 
+import numpy as np
 from bench_common import machine, private_dds_domain, spin_in_background
+from geometry_msgs.msg import PoseStamped
+from rclpy.qos import QoSProfile
 
-private_dds_domain()
-
-import numpy as np  # noqa: E402
-from geometry_msgs.msg import PoseStamped  # noqa: E402
-from rclpy.qos import QoSProfile  # noqa: E402
-
-from mira_bringup.executables import config_file  # noqa: E402
-from mira_bringup.processes import NodeSpec, ProcessGroup  # noqa: E402
-from mira_common.action_call import run_action  # noqa: E402
-from mira_common.frames import pose_error  # noqa: E402
-from mira_common.ros_conversions import capture_set_from_msg, time_from_msg, transform_from_msg  # noqa: E402
-from mira_common.service_call import call_service, create_client  # noqa: E402
-from mira_interfaces.action import Capture  # noqa: E402
-from mira_interfaces.srv import ResetTask  # noqa: E402
+from mira_bringup.executables import config_file
+from mira_bringup.processes import NodeSpec, ProcessGroup
+from mira_common.action_call import run_action
+from mira_common.frames import pose_error
+from mira_common.ros_conversions import capture_set_from_msg, time_from_msg, transform_from_msg
+from mira_common.service_call import call_service, create_client
+from mira_interfaces.action import Capture
+from mira_interfaces.srv import ResetTask
 
 
 def main() -> int:
@@ -37,6 +34,7 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=1, help="block-insertion scene seed")
     parser.add_argument("--repeats", type=int, default=1, help="captures to run (figures are the mean)")
     args = parser.parse_args()
+    private_dds_domain()  # before any node or rclpy starts
     params = [config_file("cell.yaml")]
     specs = [
         NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params),

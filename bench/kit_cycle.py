@@ -1,90 +1,139 @@
-"""Kit-cycle benchmark: one `kit_once` in the simulated cell, split into its stages.
+"""Kit-cycle benchmark: `kit_once` in the simulated cell at the cell's defaults, split into its stages.
 
-    python bench/kit_cycle.py [--seed 1] [--checkpoint PATH | --pose-source oracle] [--fit-seconds S] [--grid-k K]
+    python bench/kit_cycle.py [--episodes 1] [--seed 201] [--distribution in-distribution]
+        [--checkpoint PATH | --pose-source oracle] [--grid-k K] [--device cpu|cuda|auto]
 
 Brings up the whole graph (sim bridge, capture, NeRF, policy, executor), each node its own
-process, resets block-insertion with a test (odd) seed, runs `ros2 run mira_executor kit_once`
-and reports capture, fit, render, policy and motion time next to the paper's real-cell
-timings (about 1 min capture, 10 s NeRF, 2 s action optimisation on a GPU).
+process, with the shipped `cell.yaml` (its fit budget included), and for each episode resets
+block-insertion with a test (odd) seed (``--seed``, then every second seed) and runs
+`ros2 run mira_executor kit_once --json`: capture, fit, render, policy and motion time next to the
+paper's real-cell timings (about 1 min capture, 10 s NeRF, 2 s action optimisation on a GPU).
+``--device`` runs the NeRF and policy nodes there (``cuda``: refused at start where there is none).
+The JSON line has ``success`` and ``total_s`` of the first episode, and over all of them
+``episodes``, ``successes``, ``median_total_s`` and ``median_<stage>_s``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import sys
 
 from bench_common import machine, private_dds_domain, spin_in_background
 
-private_dds_domain()
-
-from mira_bringup.processes import NodeProcess, NodeSpec, ProcessGroup  # noqa: E402
-from mira_bringup.stack import stack_with  # noqa: E402
-from mira_common.service_call import call_service, create_client  # noqa: E402
-from mira_interfaces.srv import ResetTask  # noqa: E402
-from mira_policy.checkpoints import shipped_checkpoint  # noqa: E402
+from mira_bringup.processes import NodeProcess, NodeSpec, ProcessGroup
+from mira_bringup.stack import stack_with
+from mira_common.service_call import call_service, create_client
+from mira_interfaces.srv import ResetTask
+from mira_policy.checkpoints import shipped_checkpoint
 
 PAPER_S = {"capture_s": 60.0, "fit_s": 10.0, "render_s": None, "policy_s": 2.0, "motion_s": None}
+STAGE_KEYS = ("capture_s", "fit_s", "render_s", "policy_s", "motion_s", "total_s")
+
+
+def run_episode(node, reset, seed: int, distribution: str) -> dict | None:
+    """Reset the scene and run one `kit_once --json`; its record (None: it printed none)."""
+    request = ResetTask.Request(task="block-insertion", seed=seed, distribution=distribution)
+    response = call_service(reset, request, 30.0, 15.0)
+    if not response.success:
+        raise RuntimeError(response.message)
+    kit = NodeProcess(NodeSpec("mira_executor", "kit_once", arguments=["--json"]), echo=False)
+    kit.process.wait()
+    kit.stop()
+    lines = [line for line in kit.lines if line.startswith("{")]
+    print("\n".join(line for line in kit.lines if not line.startswith("{")), flush=True)
+    if not lines:
+        print(kit.output, file=sys.stderr)
+        return None
+    return {**json.loads(lines[-1]), "seed": seed}
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seed", type=int, default=1, help="block-insertion scene seed (odd: a test seed)")
+    parser.add_argument("--episodes", type=int, default=1, help="cycles, each on a fresh scene")
+    parser.add_argument("--seed", type=int, default=201, help="first block-insertion seed (odd: a test seed)")
     parser.add_argument("--distribution", default="in-distribution")
     parser.add_argument("--checkpoint", default="", help="policy checkpoint (default: the shipped 10-demo one)")
     parser.add_argument("--pose-source", choices=("policy", "oracle"), default="policy")
-    parser.add_argument(
-        "--fit-seconds", type=float, default=20.0, help="NeRF fit budget (the checkpoint saw 20 s fits)"
-    )
-    parser.add_argument("--grid-k", type=int, default=11, help="k x k view grid")
+    parser.add_argument("--grid-k", type=int, default=0, help="k x k view grid (0: the policy node's default)")
+    parser.add_argument("--device", default="", help="NeRF and policy nodes' device (default: cell.yaml's)")
     args = parser.parse_args()
+    private_dds_domain()  # before any node or rclpy starts
+    if args.episodes < 1 or args.seed % 2 == 0:
+        parser.error("need --episodes >= 1 and an odd --seed (even seeds are demonstrations)")
     checkpoint = args.checkpoint or str(shipped_checkpoint("block-insertion", 10))
-    executor = {"pose_source": args.pose_source, "fit_time_budget_s": args.fit_seconds, "view_grid_size": args.grid_k}
-    specs = stack_with("sim-full", {"policy_node": {"checkpoint": checkpoint}, "executor_node": executor})
-    with ProcessGroup(specs, echo=False) as group:
+    overrides: dict[str, dict[str, object]] = {
+        "policy_node": {"checkpoint": checkpoint},
+        "executor_node": {"pose_source": args.pose_source, "view_grid_size": args.grid_k},
+    }
+    if args.device:
+        overrides["policy_node"]["device"] = args.device
+        overrides["nerf_node"] = {"device": args.device}
+    records: list[dict] = []
+    with ProcessGroup(stack_with("sim-full", overrides), echo=False) as group:
         try:
             group.wait_ready(120.0)
         except RuntimeError as exc:
             print(exc, file=sys.stderr)
             return 1
         node, spinner = spin_in_background("bench_kit_cycle")
-        reset = create_client(node, ResetTask, "/mira_sim/reset_task")
-        request = ResetTask.Request(task="block-insertion", seed=args.seed, distribution=args.distribution)
-        response = call_service(reset, request, 30.0, 15.0)
-        if not response.success:
-            print(response.message, file=sys.stderr)
+        try:
+            reset = create_client(node, ResetTask, "/mira_sim/reset_task")
+            for i in range(args.episodes):
+                record = run_episode(node, reset, args.seed + 2 * i, args.distribution)
+                if record is None:
+                    return 1
+                records.append(record)
+        except RuntimeError as exc:
+            print(f"kit_cycle: the sim refused the scene: {exc}", file=sys.stderr)
             return 1
-        kit = NodeProcess(NodeSpec("mira_executor", "kit_once", arguments=["--json"]), echo=False)
-        kit.process.wait()
-        kit.stop()
-        spinner.stop()
-    lines = [line for line in kit.lines if line.startswith("{")]
-    if not lines:
-        print(kit.output, file=sys.stderr)
-        return 1
-    record = json.loads(lines[-1])
-    print("\n".join(line for line in kit.lines if not line.startswith("{")))
+        finally:
+            spinner.stop()
     print()
-    print("| stage | this machine (s) | paper, real cell (s) |")
-    print("|---|---|---|")
-    for key in ("capture_s", "fit_s", "render_s", "policy_s", "motion_s", "total_s"):
-        paper = PAPER_S.get(key)
-        print(f"| {key[:-2]} | {record[key]:.1f} | {'' if paper is None else f'~{paper:.0f}'} |")
-    figures = {k: round(record[k], 2) for k in ("capture_s", "fit_s", "render_s", "policy_s", "motion_s", "total_s")}
+    print("| seed | success | " + " | ".join(k[:-2] for k in STAGE_KEYS) + " | failure reason |")
+    print("|---|---|" + "---|" * len(STAGE_KEYS) + "---|")
+    for r in records:
+        cells = " | ".join(f"{r[k]:.1f}" for k in STAGE_KEYS)
+        print(f"| {r['seed']} | {int(r['success'])} | {cells} | {r.get('failure_reason', '')} |")
+    medians = {f"median_{k}": round(statistics.median(r[k] for r in records), 2) for k in STAGE_KEYS}
+    print("| median | | " + " | ".join(f"{medians[f'median_{k}']:.1f}" for k in STAGE_KEYS) + " | |")
+    print(
+        "| paper, real cell | | "
+        + " | ".join(f"~{PAPER_S[k]:.0f}" if PAPER_S.get(k) else "" for k in STAGE_KEYS)
+        + " | |"
+    )
+    first = records[0]
     line = {
         "bench": "kit_cycle",
-        "success": record["success"],
-        "task_solved": record.get("task_solved"),
-        **figures,
-        "seed": args.seed,
+        "success": first["success"],
+        "task_solved": first.get("task_solved"),
+        **{k: round(first[k], 2) for k in STAGE_KEYS},
+        "episodes": len(records),
+        "successes": sum(bool(r["success"]) for r in records),
+        **medians,
+        "fit_iterations": [r.get("fit_iterations") for r in records],
+        "failures_by_reason": failure_counts(records),
+        "max_joint_states_gap_s": max(r.get("max_joint_states_gap_s", 0.0) for r in records),
+        "seeds": [r["seed"] for r in records],
+        "distribution": args.distribution,
         "pose_source": args.pose_source,
         "checkpoint": checkpoint if args.pose_source == "policy" else None,
         "grid_k": args.grid_k,
-        "fit_seconds": args.fit_seconds,
+        "device": args.device or "cell.yaml",
         "machine": machine(),
     }
     print(json.dumps(line))
     return 0
+
+
+def failure_counts(records: list[dict]) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for r in records:
+        if not r["success"]:
+            reason = r.get("failure_reason") or "unrecorded"
+            counts[reason] = counts.get(reason, 0) + 1
+    return counts
 
 
 if __name__ == "__main__":

@@ -16,10 +16,8 @@ import time
 
 from bench_common import machine, private_dds_domain
 
-private_dds_domain()
-
-from mira_bringup.executables import config_file  # noqa: E402
-from mira_bringup.processes import NodeProcess, NodeSpec, ProcessGroup  # noqa: E402
+from mira_bringup.executables import config_file
+from mira_bringup.processes import NodeProcess, NodeSpec, ProcessGroup
 
 DISTRIBUTIONS = ("in-distribution", "out-of-distribution")
 
@@ -30,6 +28,7 @@ def main() -> int:
     parser.add_argument("--speed", type=float, default=4.0, help="simulated seconds per wall second")
     parser.add_argument("--tasks", nargs="+", default=["block-insertion", "place-red-in-green"])
     args = parser.parse_args()
+    private_dds_domain()  # before any node or rclpy starts
     bridge = NodeSpec(
         "mira_sim_bridge",
         "sim_bridge",

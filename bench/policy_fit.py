@@ -280,7 +280,7 @@ def main() -> int:
         type=float,
         default=default_slot_clearance_mm(),
         help="replay block-insertion with this slot clearance per side (default: the task's, 9 mm as Ravens' "
-        "fixture; 3: the tighter slot of the scores before 2026-12-19; the renders keep theirs)",
+        "fixture; 3: the tighter slot of the oldest records; the renders keep theirs)",
     )
     args = parser.parse_args()
     torch.set_num_threads(min(2, torch.get_num_threads()))

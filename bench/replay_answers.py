@@ -156,7 +156,7 @@ def main() -> int:
     if not records:
         print(
             f"replay_answers: no episode in {args.results} records its answers (T_base_tip_pick/place): "
-            "evaluate.py writes them since 2026-12-21",
+            "records from bench/evaluate.py carry them",
             file=sys.stderr,
         )
         return 1

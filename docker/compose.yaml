@@ -9,6 +9,7 @@ x-mira: &mira
   image: mira-cell
   network_mode: host
   ipc: host
+  restart: unless-stopped  # a node that exits comes back, the others run on
   environment:
     ROS_AUTOMATIC_DISCOVERY_RANGE: LOCALHOST
     ROS_DOMAIN_ID: "${ROS_DOMAIN_ID:-42}"
@@ -33,4 +34,5 @@ services:
   kit_once:  # one cycle against the services above
     <<: *mira
     profiles: [cycle]
+    restart: "no"
     command: ["ros2", "run", "mira_executor", "kit_once"]

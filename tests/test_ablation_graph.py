@@ -14,15 +14,26 @@ def ablation_graph():
         yield module
 
 
-def test_arms_are_named_checkpoints_and_bad_ones_are_refused(ablation_graph, tmp_path):
-    arms = ablation_graph.parse_arms(["full=a/last.pt", "nomv=b/last.pt"])
-    assert arms == [("full", Path("a/last.pt")), ("nomv", Path("b/last.pt"))]
-    for bad in (["a/last.pt"], ["=a.pt"], ["full="], ["x=a.pt", "x=b.pt"]):
+def test_arms_are_named_checkpoints_and_bad_ones_are_refused(ablation_graph, tmp_path, monkeypatch):
+    arms = ablation_graph.parse_arms(["full=a/last.pt", "nomv=b/last.pt", "c2f=a/last.pt@coarse_render_factor=2,x=y"])
+    assert arms == [
+        ("full", Path("a/last.pt"), {}),
+        ("nomv", Path("b/last.pt"), {}),
+        ("c2f", Path("a/last.pt"), {"coarse_render_factor": 2, "x": "y"}),
+    ]
+    for bad in (["a/last.pt"], ["=a.pt"], ["full="], ["x=a.pt", "x=b.pt"], ["x=a.pt@oops"]):
         with pytest.raises(ValueError):
             ablation_graph.parse_arms(bad)
-    # by default: the shipped checkpoint and those ablations that exist in this checkout
-    default = dict(ablation_graph.parse_arms(None))
-    assert "shipped" in default and all(path.is_file() for path in default.values())
+    # by default: the shipped checkpoint and the ablations, which a clean clone lacks: the refusal
+    # says how to get them
+    monkeypatch.setenv("MIRA_ROOT", str(tmp_path))
+    with pytest.raises(ValueError, match=r"default arms missing.*git show .*ablation-nomv-2000/last.pt"):
+        ablation_graph.parse_arms(None)
+    for path in ablation_graph.DEFAULT_ARMS.values():
+        (tmp_path / path).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / path).write_bytes(b"weights")
+    default = {name: path for name, path, _ in ablation_graph.parse_arms(None)}
+    assert set(default) == set(ablation_graph.DEFAULT_ARMS) and all(p.is_file() for p in default.values())
 
 
 def test_the_pairs_are_counted_on_the_seeds_both_arms_ran(ablation_graph):

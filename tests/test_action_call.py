@@ -220,7 +220,7 @@ def test_a_caller_whose_server_leaves_the_graph_gives_up_within_seconds(client_n
         caller.join(timeout=action_call.SERVER_GONE_S + 10.0)
         assert not caller.is_alive(), "the caller still waits for a server that has gone"
         assert outcome and isinstance(outcome[0], action_call.ActionServerGone), outcome
-        assert "left the graph" in str(outcome[0])
+        assert "left the graph" in str(outcome[0]) and "/server_that_goes_away" in str(outcome[0]), outcome[0]
         assert time.monotonic() - stopped_at < 30.0
     finally:
         if server.poll() is None:

@@ -103,6 +103,52 @@ def test_stack_starts_the_nodes_and_stops_them_all_on_sigint():
             os.killpg(stack.pid, signal.SIGKILL)
 
 
+@pytest.mark.graph
+def test_stack_starts_a_node_that_died_again_and_leaves_the_others_running():
+    domain = str(int(os.environ["ROS_DOMAIN_ID"]) + 51)
+    env = {**os.environ, "ROS_DOMAIN_ID": domain, "MIRA_STACK_TEST": "1"}
+    stack = subprocess.Popen(
+        [sys.executable, "-m", "mira_bringup.stack", "sim-capture"],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    lines: list[str] = []
+
+    def read_until(text: str, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not any(text in line for line in lines):
+            assert time.monotonic() < deadline, f"no {text!r} within {timeout_s:.0f} s:\n" + "".join(lines[-40:])
+            lines.append(stack.stdout.readline())
+
+    try:
+        read_until("capture node ready", 60)
+        read_until("sim cell ready", 60)
+        bridge = next(
+            p for p in processes_in_domain(domain) if b"sim_bridge" in Path(f"/proc/{p}/cmdline").read_bytes()
+        )
+        capture = next(
+            p for p in processes_in_domain(domain) if b"capture_node" in Path(f"/proc/{p}/cmdline").read_bytes()
+        )
+        os.kill(capture, signal.SIGKILL)
+        n = len(lines)
+        read_until("capture_node exited (code -9); starting it again", 30)
+        del lines[:n]
+        read_until("capture node ready", 60)  # the new one
+        assert stack.poll() is None, "the stack stopped"
+        assert Path(f"/proc/{bridge}").exists(), "the bridge was stopped with the node that died"
+        again = [p for p in processes_in_domain(domain) if b"capture_node" in Path(f"/proc/{p}/cmdline").read_bytes()]
+        assert again and capture not in again
+        stack.send_signal(signal.SIGINT)
+        stack.communicate(timeout=30)
+        assert stack.returncode == 0
+    finally:
+        if stack.poll() is None:
+            os.killpg(stack.pid, signal.SIGKILL)
+
+
 class StubbornProcess(NodeSpec):
     """A real process that ignores SIGINT, as a node busy in a long render sometimes does."""
 

@@ -23,11 +23,22 @@ pytestmark = pytest.mark.graph
 
 
 @pytest.fixture(scope="module")
-def cell(client_node):
+def data_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("cell-data")
+
+
+@pytest.fixture(scope="module")
+def cell(client_node, data_dir):
     params = [config_file("cell.yaml")]
     specs = [
         NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params),
-        NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=params),
+        NodeSpec(
+            "mira_perception",
+            "capture_node",
+            "capture_node",
+            parameter_files=params,
+            parameters={"data_dir": str(data_dir)},
+        ),
         # A second capture node wired to a camera topic nobody publishes: a camera that went silent.
         NodeSpec(
             "mira_perception",
@@ -53,7 +64,7 @@ def run_goal(node, goal: Capture.Goal, action: str = "/mira/capture", timeout_s:
     return outcome.result, outcome.feedback
 
 
-def test_default_capture_records_30_views_at_their_true_poses(client_node, cell, tmp_path):
+def test_default_capture_records_30_views_at_their_true_poses(client_node, cell, data_dir):
     assert call(
         client_node,
         ResetTask,
@@ -62,7 +73,7 @@ def test_default_capture_records_30_views_at_their_true_poses(client_node, cell,
         30.0,
     ).success
     truth = TopicRecorder(client_node, PoseStamped, "/mira_sim/true_camera_pose", depth=1000)
-    result, feedback = run_goal(client_node, Capture.Goal(save_dir=str(tmp_path / "capture")))
+    result, feedback = run_goal(client_node, Capture.Goal(save_dir=str(data_dir / "capture")))
     truth.close()
     assert result.success, result.message
     capture = capture_set_from_msg(result.capture_set)
@@ -82,19 +93,25 @@ def test_default_capture_records_30_views_at_their_true_poses(client_node, cell,
     centres = capture.T_base_camera[:, :3, 3]
     np.testing.assert_allclose(np.hypot(centres[:, 0] - 0.5, centres[:, 1]), 0.25, atol=2e-3)
     np.testing.assert_allclose(centres[:, 2], 0.4, atol=2e-3)
-    saved = CaptureSet.load(tmp_path / "capture")
+    saved = CaptureSet.load(data_dir / "capture")
     np.testing.assert_allclose(saved.T_base_camera, capture.T_base_camera)
     np.testing.assert_array_equal(saved.images[7], capture.images[7])
     assert result.planning_s + result.motion_s + result.image_wait_s > 0
 
 
-def test_unreachable_path_is_refused_before_motion(client_node, cell):
+def test_unreachable_path_is_refused_before_motion(client_node, cell, data_dir):
     joints = TopicRecorder(client_node, JointState, "/joint_states", depth=2000)
     time.sleep(0.5)
     for goal, words in ((Capture.Goal(radius_m=0.6), "beyond reach"), (Capture.Goal(height_m=0.03), "below the table")):
         result, _ = run_goal(client_node, goal)
         assert not result.success
         assert "refused before motion" in result.message and words in result.message
+    # A save_dir outside the cell's data directory: refused before the arm moves, nothing written.
+    for save_dir in ("../escaped", str(data_dir.parent / "elsewhere"), "/tmp"):
+        result, _ = run_goal(client_node, Capture.Goal(save_dir=save_dir))
+        assert not result.success and "save_dir" in result.message and "outside" in result.message, result.message
+        assert result.failure_reason == "capture_failed"
+    assert not (data_dir.parent / "escaped").exists() and not (data_dir.parent / "elsewhere").exists()
     joints.close()
     positions = np.array([m.position for m in joints.snapshot()])
     assert np.abs(positions - positions[0]).max() < 1e-4, "the arm moved"

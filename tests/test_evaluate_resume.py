@@ -1,4 +1,4 @@
-"""bench/evaluate.py resumes only the episodes of the same weights, slot and NeRF fit budget."""
+"""bench/evaluate.py (its records: bench/graph_evaluation.py) resumes only the episodes of the same weights, slot and NeRF fit budget."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from mira_common.fit_budget import FitBudget
 
 @pytest.fixture(scope="module")
 def evaluate():
-    with bench_module("evaluate") as module:
+    with bench_module("graph_evaluation") as module:
         yield module
 
 

@@ -22,6 +22,7 @@ from sensor_msgs.msg import JointState
 from mira_bringup.executables import config_file, resolve_executable
 from mira_bringup.processes import NodeSpec
 from mira_common.action_call import run_action
+from mira_common.cycle_failure import PLUMBING
 from mira_common.frames import make_transform, rotation_x
 from mira_common.node_runner import BackgroundSpinner
 from mira_common.ros_conversions import pose_to_msg
@@ -89,6 +90,9 @@ def test_kit_cycle_runs_every_stage_and_solves_the_scene(client_node, cell):
         "done",
     ]
     assert result.capture_s > 1.0 and result.fit_s > 1.0 and result.motion_s > 1.0
+    assert result.failure_reason == "" and result.fit_iterations > 0 and result.fit_psnr_db > 10.0
+    # The stream the motion waits on kept coming: a stalled executor froze it for seconds.
+    assert 0.0 < result.max_joint_states_gap_s < 1.0, result.max_joint_states_gap_s
     assert result.total_s >= result.capture_s + result.fit_s + result.motion_s
     evaluation = call(client_node, EvaluateTask, "/mira_sim/evaluate")
     assert evaluation.success and evaluation.task_succeeded, evaluation.message
@@ -108,6 +112,7 @@ def test_cancelling_the_cycle_stops_the_arm(client_node, cell):
     joints.close()
     assert cancelled_at, "never saw the capture moving"
     assert not outcome.result.success and "cancel" in outcome.result.message
+    assert outcome.result.failure_reason == "cancelled", outcome.result.failure_reason
     moving = [
         t for m, t in zip(joints.snapshot(), joints.times) if t > cancelled_at[0] and np.abs(m.velocity).max() > 0.02
     ]
@@ -211,6 +216,8 @@ def test_killing_the_bridge_mid_cycle_ends_kit_once_with_a_clear_error():
         assert kit_once.returncode == 1
         # The reason depends on where the cycle was (no joint states, target not reached, service gone).
         assert "FAILURE - capturing:" in out, out
+        # Whatever the stage, a robot that went away is plumbing, never blamed on the policy.
+        assert any(f"[{r}]" in out for r in PLUMBING), out
         assert elapsed < 10.0, f"took {elapsed:.1f} s to notice"
         for name in ("capture_node", "nerf_node", "executor_node"):
             assert group[name].running(), f"{name} died with the bridge"

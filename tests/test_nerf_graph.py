@@ -27,12 +27,23 @@ FIT_BUDGET = FitBudget(seconds=150.0, iterations=100)
 
 
 @pytest.fixture(scope="module")
-def cell(client_node):
+def data_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("cell-data")
+
+
+@pytest.fixture(scope="module")
+def cell(client_node, data_dir):
     params = [config_file("cell.yaml")]
     specs = [
         NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params),
         NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=params),
-        NodeSpec("mira_perception", "nerf_node", "nerf_node", parameter_files=params, parameters={"max_scenes": 2}),
+        NodeSpec(
+            "mira_perception",
+            "nerf_node",
+            "nerf_node",
+            parameter_files=params,
+            parameters={"max_scenes": 2, "data_dir": str(data_dir)},
+        ),
     ]
     group = start_graph(specs)
     yield group
@@ -135,8 +146,9 @@ def test_bad_requests_get_reasons_and_the_node_keeps_serving(client_node, fitted
     assert cell["nerf_node"].running()
 
 
-def test_a_saved_scene_loads_back_and_renders_the_same(client_node, fitted, cell, tmp_path):
+def test_a_saved_scene_loads_back_and_renders_the_same(client_node, fitted, cell, data_dir):
     fit, _ = fitted
+    tmp_path = data_dir
     path = tmp_path / "fits" / "seed-5.scene"
     saved = call(
         client_node, SaveScene, "/mira/save_scene",
@@ -173,10 +185,30 @@ def test_a_saved_scene_loads_back_and_renders_the_same(client_node, fitted, cell
         ),
         "no scene file": (LoadScene, "/mira/load_scene", LoadScene.Request(path=str(tmp_path / "missing.scene"))),
         "not a readable scene file": (LoadScene, "/mira/load_scene", LoadScene.Request(path=str(junk))),
+        # Paths confined to the node's data directory: names under it, nothing outside.
+        "path: '../out.scene' is outside": (
+            SaveScene, "/mira/save_scene", SaveScene.Request(scene_id=fit.scene_id, path="../out.scene")
+        ),
+        "is outside the cell's data directory": (
+            SaveScene, "/mira/save_scene",
+            SaveScene.Request(scene_id=fit.scene_id, path=str(data_dir.parent / "out.scene")),
+        ),
+        "path: '/etc/hostname' is outside": (LoadScene, "/mira/load_scene", LoadScene.Request(path="/etc/hostname")),
+        "capture_dir: '/tmp' is outside": (
+            FitScene, "/mira/fit_scene", FitScene.Goal(capture_dir="/tmp")
+        ),
     }  # fmt: skip
     for reason, (srv, name, request) in refused.items():
-        response = call(client_node, srv, name, request, 30.0)
+        if srv is FitScene:
+            response = run_action(client_node, srv, name, request, 30.0).result
+        else:
+            response = call(client_node, srv, name, request, 30.0)
         assert not response.success and reason in response.message, (reason, response.message)
+    assert not (data_dir.parent / "out.scene").exists()
+    # A name is a path under the data directory.
+    by_name = SaveScene.Request(scene_id=fit.scene_id, path="fits/by-name.scene")
+    assert call(client_node, SaveScene, "/mira/save_scene", by_name, 60.0).success
+    assert (data_dir / "fits" / "by-name.scene").is_file()
     assert path.is_file() and json.loads(loaded.info_json)["fit_id"] == "f1"  # the good file is untouched
     assert call(client_node, RenderViews, "/mira/render_views", top_down_request(loaded.scene_id), 60.0).success
     assert cell["nerf_node"].running()

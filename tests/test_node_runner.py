@@ -54,10 +54,10 @@ CLIENT_EXITS = {
     # a bench's early return that skips spinner.stop()
     "spinner never stopped": """
         import rclpy
-        from rclpy.executors import MultiThreadedExecutor
         from mira_common.node_runner import BackgroundSpinner
+        from mira_common.pooled_executor import PooledExecutor
         rclpy.init()
-        executor = MultiThreadedExecutor(num_threads=2)
+        executor = PooledExecutor(2)
         executor.add_node(rclpy.create_node("exit_check"))
         BackgroundSpinner(executor)
     """,

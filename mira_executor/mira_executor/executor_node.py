@@ -8,6 +8,7 @@ only) the poses come from ``/mira_sim/oracle`` instead of the policy, to test ex
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 
@@ -17,25 +18,46 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 
-from mira_common.action_call import run_action
+from mira_common.action_call import ActionServerGone, ActionServerUnavailable, run_action
 from mira_common.arm_client import ArmClient
+from mira_common.cycle_failure import FailureReason, parse_reason
+from mira_common.fit_budget import fit_budget_problems
 from mira_common.node_runner import finish_goal, run_node, wait_for_goal_to_end
 from mira_common.ros_conversions import pose_to_msg, transform_from_msg, transform_from_xyz_rpy
-from mira_common.service_call import ServiceError, call_service, create_client
+from mira_common.service_call import ServiceError, ServiceUnavailable, call_service, create_client
 from mira_common.suction_primitive import (
     SuctionPrimitiveConfig,
     cup_turn_deg,
     cup_turned_primitives,
     plan_suction_primitive,
 )
+from mira_common.views import MAX_GRID_K
 from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner
 from mira_executor.safety import SafetyConfig, check_speeds, check_waypoints, planning_config
 from mira_interfaces.action import Capture, ExecutePickPlace, FitScene, Kit
-from mira_interfaces.srv import GetOraclePoses, QueryPick, QueryPlace
+from mira_interfaces.srv import GetOraclePoses, LoadScene, QueryPick, QueryPlace
+
+# How long a cycle waits for a fit whose time budget is the NeRF node's own (its guard for an
+# iteration budget is ITERATION_FIT_TIME_LIMIT_S, 1800 s).
+FIT_WAIT_GUARD_S = 1800.0
+
+
+def named_transform(request, field: str) -> np.ndarray:
+    """``request.<field>`` as a 4x4; the ValueError names the field."""
+    try:
+        return transform_from_msg(getattr(request, field))
+    except ValueError as exc:
+        raise ValueError(f"{field}: {exc}") from None
 
 
 class CycleFailed(Exception):
-    pass
+    def __init__(self, message: str, reason: FailureReason) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+def service_failure_reason(exc: ServiceError) -> FailureReason:
+    return FailureReason.NODE_LEFT if isinstance(exc, ServiceUnavailable) else FailureReason.NO_ANSWER
 
 
 class ExecutorNode(Node):
@@ -44,6 +66,7 @@ class ExecutorNode(Node):
         p = self.declare_parameter
         self.pose_source = p("pose_source", "policy").value
         self.fit_seconds = p("fit_time_budget_s", 0.0).value  # 0: the NeRF node's default
+        self.fit_iterations = p("fit_max_iterations", 0).value  # 0: the NeRF node's default
         self.view_grid_size = p("view_grid_size", 0).value
         self.T_flange_tip = transform_from_xyz_rpy(p("T_flange_tip_xyz_rpy", [0.0, 0.0, 0.10, 0.0, 0.0, 0.0]).value)
         self.safety = SafetyConfig.from_lists(
@@ -85,6 +108,7 @@ class ExecutorNode(Node):
         self.pick_client = create_client(self, QueryPick, "/mira/query_pick", callback_group=self.group)
         self.place_client = create_client(self, QueryPlace, "/mira/query_place", callback_group=self.group)
         self.oracle_client = create_client(self, GetOraclePoses, "/mira_sim/oracle", callback_group=self.group)
+        self.load_client = create_client(self, LoadScene, "/mira/load_scene", callback_group=self.group)
         self.busy = threading.Lock()
         self.cancelled = threading.Event()
         self.sub_goal = None  # the capture/fit goal handle in flight, to cancel it with the cycle
@@ -150,14 +174,17 @@ class ExecutorNode(Node):
             result = Kit.Result()
             t_start = time.monotonic()
             times = {"capture": 0.0, "fit": 0.0, "render": 0.0, "policy": 0.0, "motion": 0.0}
+            self.arm.take_max_state_gap_s()  # this cycle's moves only
             try:
                 self.cycle(goal_handle, result, times)
                 result.success = True
             except CycleFailed as exc:
                 result.success = False
                 result.message = str(exc)
+                result.failure_reason = exc.reason
             finally:
                 self.sub_goal = None
+            result.max_joint_states_gap_s = max(result.max_joint_states_gap_s, self.arm.take_max_state_gap_s())
             result.capture_s, result.fit_s = times["capture"], times["fit"]
             result.render_s, result.policy_s, result.motion_s = times["render"], times["policy"], times["motion"]
             result.total_s = time.monotonic() - t_start
@@ -180,8 +207,7 @@ class ExecutorNode(Node):
                 goal_handle.publish_feedback(ExecutePickPlace.Feedback(waypoint=detail or stage, progress=fraction))
 
             try:
-                T_pick = transform_from_msg(goal_handle.request.pick_pose)
-                T_place = transform_from_msg(goal_handle.request.place_pose)
+                T_pick, T_place = (named_transform(goal_handle.request, field) for field in ("pick_pose", "place_pose"))
                 result.message = self.execute_poses(progress, T_pick, T_place)
                 result.success = True
             except (CycleFailed, ValueError) as exc:
@@ -196,9 +222,22 @@ class ExecutorNode(Node):
 
     def check_cancel(self, stage: str) -> None:
         if self.cancelled.is_set():
-            raise CycleFailed(f"cancelled while {stage}; the robot was stopped")
+            raise CycleFailed(f"cancelled while {stage}; the robot was stopped", FailureReason.CANCELLED)
 
-    def sub_action(self, goal_handle, stage: str, action_type, name: str, goal, timeout_s: float, progress_of):
+    def sub_action(
+        self,
+        goal_handle,
+        stage: str,
+        action_type,
+        name: str,
+        goal,
+        timeout_s: float,
+        progress_of,
+        failed: FailureReason,
+    ):
+        """Run a stage's action; CycleFailed with the stage's own reason (``failed``, or the one its
+        result names) or a plumbing one."""
+
         def forward(fb, _handle) -> None:
             fraction, detail = progress_of(fb)
             self.feedback(goal_handle, stage, fraction, detail)
@@ -210,51 +249,33 @@ class ExecutorNode(Node):
 
         try:
             outcome = run_action(self, action_type, name, goal, timeout_s, forward, on_accepted=accepted)
+        except (ActionServerGone, ActionServerUnavailable) as exc:
+            raise CycleFailed(f"{stage}: {exc}", FailureReason.NODE_LEFT) from None
         except TimeoutError as exc:
-            raise CycleFailed(f"{stage}: {exc}") from None
+            raise CycleFailed(f"{stage}: {exc}", FailureReason.NO_ANSWER) from None
         self.sub_goal = None
         self.check_cancel(stage)
         if not outcome.accepted:
-            raise CycleFailed(f"{stage}: {name} refused the goal (busy?)")
+            raise CycleFailed(f"{stage}: {name} refused the goal (busy?)", failed)
         if outcome.status != GoalStatus.STATUS_SUCCEEDED or not outcome.result.success:
-            raise CycleFailed(f"{stage}: {outcome.result.message}")
+            reason = parse_reason(getattr(outcome.result, "failure_reason", "")) or failed
+            raise CycleFailed(f"{stage}: {outcome.result.message}", reason)
         return outcome.result
 
     def cycle(self, goal_handle, result: Kit.Result, times: dict[str, float]) -> None:
         request = goal_handle.request
+        problems = fit_budget_problems(request.fit_time_budget_s, request.fit_max_iterations, prefix="fit_")
+        if request.view_grid_size > MAX_GRID_K:
+            problems.append(f"view_grid_size must be 0..{MAX_GRID_K}, got {request.view_grid_size}")
+        if problems:  # before anything moves
+            raise CycleFailed("refused: " + "; ".join(problems), FailureReason.BAD_REQUEST)
+        if request.scene_file:
+            scene_id = self.load_scene(request.scene_file, result)
+        else:
+            scene_id = self.capture_and_fit(goal_handle, request, result, times)
+        result.scene_id = scene_id
         t0 = time.monotonic()
-        self.feedback(goal_handle, "capturing", 0.0)
-        capture = self.sub_action(
-            goal_handle,
-            "capturing",
-            Capture,
-            "/mira/capture",
-            Capture.Goal(),
-            600.0,
-            lambda fb: (fb.views_done / max(1, fb.views_total), f"{fb.stage} {fb.views_done}/{fb.views_total}"),
-        )
-        times["capture"] = time.monotonic() - t0
-        t0 = time.monotonic()
-        self.feedback(goal_handle, "fitting", 0.0)
-        budget = self.fit_seconds
-        fit = self.sub_action(
-            goal_handle,
-            "fitting",
-            FitScene,
-            "/mira/fit_scene",
-            FitScene.Goal(capture_set=capture.capture_set, time_budget_s=budget),
-            900.0,
-            lambda fb: (
-                fb.elapsed_s / budget if budget else 0.0,
-                f"iteration {fb.iteration}, PSNR {fb.psnr_db:.1f} dB",
-            ),
-        )
-        times["fit"] = time.monotonic() - t0
-        result.scene_id = fit.scene_id
-        t0 = time.monotonic()
-        T_pick, T_place = self.choose_poses(
-            goal_handle, fit.scene_id, request.view_grid_size or self.view_grid_size, times
-        )
+        T_pick, T_place = self.choose_poses(goal_handle, scene_id, request.view_grid_size or self.view_grid_size, times)
         times["policy"] = time.monotonic() - t0
         result.pick_pose, result.place_pose = pose_to_msg(T_pick), pose_to_msg(T_place)
         self.check_cancel("choosing poses")
@@ -266,6 +287,57 @@ class ExecutorNode(Node):
         times["motion"] = time.monotonic() - t0
         result.message = message
 
+    def capture_and_fit(self, goal_handle, request: Kit.Goal, result: Kit.Result, times: dict[str, float]) -> str:
+        """Capture the scene and fit the NeRF to it: the fitted scene's id."""
+        t0 = time.monotonic()
+        self.feedback(goal_handle, "capturing", 0.0)
+        capture = self.sub_action(
+            goal_handle,
+            "capturing",
+            Capture,
+            "/mira/capture",
+            Capture.Goal(),
+            600.0,
+            lambda fb: (fb.views_done / max(1, fb.views_total), f"{fb.stage} {fb.views_done}/{fb.views_total}"),
+            FailureReason.CAPTURE_FAILED,
+        )
+        result.max_joint_states_gap_s = capture.max_joint_states_gap_s
+        times["capture"] = time.monotonic() - t0
+        t0 = time.monotonic()
+        self.feedback(goal_handle, "fitting", 0.0)
+        seconds = request.fit_time_budget_s or self.fit_seconds
+        iterations = request.fit_max_iterations or self.fit_iterations
+        fit = self.sub_action(
+            goal_handle,
+            "fitting",
+            FitScene,
+            "/mira/fit_scene",
+            FitScene.Goal(capture_set=capture.capture_set, time_budget_s=seconds, max_iterations=iterations),
+            # the NeRF node's own time limit guards the fit; this only catches a node that never answers
+            (seconds or FIT_WAIT_GUARD_S) + 300.0,
+            lambda fb: (fb.progress, f"iteration {fb.iteration}, PSNR {fb.psnr_db:.1f} dB"),
+            FailureReason.FIT_FAILED,
+        )
+        times["fit"] = time.monotonic() - t0
+        result.fit_iterations, result.fit_psnr_db = fit.iterations, fit.final_psnr_db
+        return fit.scene_id
+
+    def load_scene(self, path: str, result: Kit.Result) -> str:
+        """A saved fit loaded into the NeRF node (paired comparisons act on one fit): its scene id."""
+        try:
+            loaded = call_service(self.load_client, LoadScene.Request(path=path), 120.0)
+        except ServiceError as exc:
+            raise CycleFailed(f"loading {path}: {exc}", service_failure_reason(exc)) from None
+        if not loaded.success:
+            raise CycleFailed(f"loading {path}: {loaded.message}", FailureReason.FIT_FAILED)
+        try:
+            info = json.loads(loaded.info_json or "{}")
+        except ValueError:
+            info = {}
+        result.fit_iterations = int(info.get("iterations", 0))
+        result.fit_psnr_db = float(info.get("final_psnr_db", 0.0))
+        return loaded.scene_id
+
     def choose_poses(
         self, goal_handle, scene_id: str, grid: int, times: dict[str, float]
     ) -> tuple[np.ndarray, np.ndarray]:
@@ -274,13 +346,15 @@ class ExecutorNode(Node):
                 self.feedback(goal_handle, "picking", 0.0, "oracle")
                 oracle = call_service(self.oracle_client, GetOraclePoses.Request(), 30.0)
                 if not oracle.success:
-                    raise CycleFailed(f"picking: {oracle.message}")
+                    raise CycleFailed(f"picking: {oracle.message}", FailureReason.POLICY_REFUSED)
                 self.feedback(goal_handle, "placing", 1.0, "oracle")
                 return transform_from_msg(oracle.pick_pose), transform_from_msg(oracle.place_pose)
             self.feedback(goal_handle, "picking", 0.0)
             pick = call_service(self.pick_client, QueryPick.Request(scene_id=scene_id, view_grid_size=grid), 300.0)
             if not pick.success:
-                raise CycleFailed(f"picking: {pick.message}")
+                raise CycleFailed(
+                    f"picking: {pick.message}", parse_reason(pick.failure_reason) or FailureReason.POLICY_REFUSED
+                )
             self.feedback(goal_handle, "placing", 0.0, f"pick score {pick.score:.3f} in view {pick.view_index}")
             place = call_service(
                 self.place_client,
@@ -295,18 +369,19 @@ class ExecutorNode(Node):
                 300.0,
             )
             if not place.success:
-                raise CycleFailed(f"placing: {place.message}")
+                reason = parse_reason(place.failure_reason) or FailureReason.POLICY_REFUSED
+                raise CycleFailed(f"placing: {place.message}", reason)
             times["render"] = pick.render_s + place.render_s
             return transform_from_msg(pick.pick_pose), transform_from_msg(place.place_pose)
         except ServiceError as exc:
-            raise CycleFailed(f"choosing poses: {exc}") from None
+            raise CycleFailed(f"choosing poses: {exc}", service_failure_reason(exc)) from None
 
     def execute_poses(self, progress, T_pick: np.ndarray, T_place: np.ndarray) -> str:
         """Plan, check and run the primitive; ``progress(stage, fraction, detail)``."""
         waypoints = plan_suction_primitive(T_pick, T_place, self.primitive)
         problems = check_waypoints(waypoints, self.safety)
         if problems:
-            raise CycleFailed("executing: refused before motion: " + "; ".join(problems))
+            raise CycleFailed("executing: refused before motion: " + "; ".join(problems), FailureReason.SAFETY_REFUSED)
         names = [wp.name for wp in waypoints]
         # The cup-turned alternatives have the same tip positions: the safety check above holds for them.
         outcome = self.runner.run_first(
@@ -315,7 +390,9 @@ class ExecutorNode(Node):
         )
         self.check_cancel("executing")
         if not outcome.success:
-            raise CycleFailed(f"executing: {outcome.message}")
+            raise CycleFailed(
+                f"executing: {outcome.message}", parse_reason(outcome.reason) or FailureReason.MOTION_BLOCKED
+            )
         progress("done", 1.0)
         turn_deg = cup_turn_deg(outcome.alternative)
         turn = f"; cup turned {turn_deg:+d} deg to reach it" if turn_deg else ""

@@ -16,6 +16,7 @@ import rclpy
 from rclpy.utilities import remove_ros_args
 
 from mira_common.action_call import run_action
+from mira_common.cycle_failure import FailureReason
 from mira_common.node_runner import node_in_background
 from mira_common.ros_conversions import transform_from_msg
 from mira_common.service_call import ServiceError, call_service, create_client
@@ -71,8 +72,9 @@ def run_cycle(node, args: argparse.Namespace) -> int:
             evaluation = None
     solved = evaluation.task_succeeded if evaluation is not None and evaluation.success else None
     ok = r.success and solved is not False
+    reason = r.failure_reason if not r.success else ("" if ok else FailureReason.PLACE_MISSED)
     print()
-    print(f"kit cycle: {'SUCCESS' if ok else 'FAILURE'} - {r.message}")
+    print(f"kit cycle: {'SUCCESS' if ok else 'FAILURE'} - {r.message}" + (f" [{reason}]" if reason else ""))
     if r.scene_id:
         print(f"  scene: {r.scene_id}")
     if r.success:
@@ -82,8 +84,8 @@ def run_cycle(node, args: argparse.Namespace) -> int:
         verdict = "solved" if evaluation.task_succeeded else "NOT solved"
         print(f"  simulator: task {verdict} ({evaluation.message})")
     print(
-        f"  stages: capture {r.capture_s:.1f} s, fit {r.fit_s:.1f} s, render {r.render_s:.1f} s, "
-        f"policy {r.policy_s - r.render_s:.1f} s, "
+        f"  stages: capture {r.capture_s:.1f} s, fit {r.fit_s:.1f} s ({r.fit_iterations} iterations), "
+        f"render {r.render_s:.1f} s, policy {r.policy_s - r.render_s:.1f} s, "
         f"motion {r.motion_s:.1f} s, total {r.total_s:.1f} s"
     )
     if args.json:
@@ -92,6 +94,10 @@ def run_cycle(node, args: argparse.Namespace) -> int:
             "cycle_success": bool(r.success),
             "task_solved": solved,
             "message": r.message,
+            "failure_reason": str(reason),
+            "fit_iterations": r.fit_iterations,
+            "fit_psnr_db": r.fit_psnr_db,
+            "max_joint_states_gap_s": r.max_joint_states_gap_s,
             "capture_s": r.capture_s,
             "fit_s": r.fit_s,
             "render_s": r.render_s,

@@ -23,9 +23,10 @@ from std_msgs.msg import Bool
 from std_srvs.srv import SetBool
 
 from mira_common.arm_client import ArmClient, MotionResult
+from mira_common.cycle_failure import FailureReason
 from mira_common.on_demand_subscription import OnDemandSubscription
 from mira_common.primitive_planning import PrimitivePlanner, PrimitivePlanningConfig, PrimitivePlanningError
-from mira_common.service_call import ServiceError, call_service, create_client
+from mira_common.service_call import ServiceError, ServiceUnavailable, call_service, create_client
 from mira_common.suction_primitive import Waypoint
 from mira_common.ur5 import UR5Model
 
@@ -37,6 +38,7 @@ class PrimitiveResult:
     stage_times_s: dict[str, float] = field(default_factory=dict)
     grasped: bool = False
     alternative: int = -1  # which of run_first's alternatives ran (-1: none; cup_turned_primitives: its turn)
+    reason: str = ""  # a FailureReason when it failed
 
 
 class SuctionClient:
@@ -106,12 +108,15 @@ class SuctionClient:
             time.sleep(0.01)
         return self.grasped == value
 
-    def set(self, on: bool, timeout_s: float = 5.0) -> tuple[bool, str]:
+    def set(self, on: bool, timeout_s: float = 5.0) -> tuple[bool, str, str]:
+        """(done, message, the FailureReason of a service that did not answer or is gone, else '')."""
         try:
             response = call_service(self._client, SetBool.Request(data=on), timeout_s)
+        except ServiceUnavailable as exc:
+            return False, str(exc), FailureReason.NODE_LEFT
         except ServiceError as exc:
-            return False, str(exc)
-        return bool(response.success), response.message
+            return False, str(exc), FailureReason.NO_ANSWER
+        return bool(response.success), response.message, ""
 
 
 def motion_failure(result: MotionResult, suction: SuctionClient) -> str:
@@ -122,6 +127,19 @@ def motion_failure(result: MotionResult, suction: SuctionClient) -> str:
         return result.message
     age = suction.signal_age_s()
     return f"{result.message}; the grasp signal last arrived {'never' if age is None else f'{age:.1f} s ago'}"
+
+
+def motion_failure_reason(result: MotionResult, holding: bool, picking: bool) -> FailureReason:
+    """Why a move failed, for a move made ``holding`` a part (or not), ``picking`` (the descent onto it)."""
+    if result.states_stopped:
+        return FailureReason.TOPIC_STALLED
+    if result.cancelled:
+        return FailureReason.CANCELLED
+    if result.refused:
+        return FailureReason.SAFETY_REFUSED
+    if holding:
+        return FailureReason.PLACEMENT_BLOCKED
+    return FailureReason.PICK_MISSED if picking else FailureReason.MOTION_BLOCKED
 
 
 class SuctionPrimitiveRunner:
@@ -176,11 +194,13 @@ class SuctionPrimitiveRunner:
         times: dict[str, float] = {}
         state = self.arm.wait_for_joint_state(2.0, newer_than_s=time.monotonic())
         if state is None:
-            return PrimitiveResult(False, "no /joint_states: is the robot driver running?")
+            return PrimitiveResult(
+                False, "no /joint_states: is the robot driver running?", reason=FailureReason.TOPIC_STALLED
+            )
         alternative, waypoints, paths, error = self.solve(alternatives, state.positions)
         times["ik"] = time.monotonic() - t_start
         if error:
-            return PrimitiveResult(False, f"refused before motion: {error}", times)
+            return PrimitiveResult(False, f"refused before motion: {error}", times, reason=FailureReason.SAFETY_REFUSED)
         result = self._move(waypoints, paths, progress, times, t_start)
         return dataclasses.replace(result, alternative=alternative)
 
@@ -198,14 +218,18 @@ class SuctionPrimitiveRunner:
             if progress:
                 progress(wp.name)
             if wp.until_contact and not self.suction.grasped:
-                ok, msg = self.suction.set(True)
+                ok, msg, plumbing = self.suction.set(True)
                 if not ok:
-                    return self._abort(f"{wp.name}: suction on failed: {msg}", times)
+                    return self._abort(
+                        f"{wp.name}: suction on failed: {msg}", times, plumbing or FailureReason.PICK_MISSED
+                    )
                 result = self.arm.move_along(path, self.contact_speed, until=lambda: self.suction.grasped)
                 if not result.success:
-                    return self._abort(f"{wp.name}: {motion_failure(result, self.suction)}", times)
+                    reason = motion_failure_reason(result, holding, picking=True)
+                    return self._abort(f"{wp.name}: {motion_failure(result, self.suction)}", times, reason)
                 if not self.suction.wait_grasped(True, 0.5):
-                    return self._abort(f"{wp.name}: descended to the end of the approach without contact", times)
+                    message = f"{wp.name}: descended to the end of the approach without contact"
+                    return self._abort(message, times, FailureReason.PICK_MISSED)
             else:
                 result = (
                     self.arm.move_along(path, self.linear_speed)
@@ -213,25 +237,29 @@ class SuctionPrimitiveRunner:
                     else self.arm.move_to(path[-1], self.transfer_speed)
                 )
                 if not result.success:
-                    return self._abort(f"{wp.name}: {motion_failure(result, self.suction)}", times)
+                    reason = motion_failure_reason(result, holding, picking=False)
+                    return self._abort(f"{wp.name}: {motion_failure(result, self.suction)}", times, reason)
             if holding and not self.suction.grasped:
-                return self._abort(f"{wp.name}: grasp lost", times)
+                return self._abort(f"{wp.name}: grasp lost", times, FailureReason.PART_DROPPED)
             if wp.suction is True:
                 if not self.suction.grasped:
-                    ok, msg = self.suction.set(True)
+                    ok, msg, plumbing = self.suction.set(True)
                     if not ok or not self.suction.wait_grasped(True, 0.5):
-                        return self._abort(f"{wp.name}: no grasp ({msg or 'vacuum did not seal'})", times)
+                        message = f"{wp.name}: no grasp ({msg or 'vacuum did not seal'})"
+                        return self._abort(message, times, plumbing or FailureReason.PICK_MISSED)
                 holding = True
             elif wp.suction is False:
-                ok, msg = self.suction.set(False)
+                ok, msg, plumbing = self.suction.set(False)
                 if not ok:
-                    return self._abort(f"{wp.name}: release failed: {msg}", times)
+                    return self._abort(
+                        f"{wp.name}: release failed: {msg}", times, plumbing or FailureReason.PLACE_MISSED
+                    )
                 holding = False
             times[wp.name] = time.monotonic() - t0
         times["total"] = time.monotonic() - t_start
         return PrimitiveResult(True, "primitive complete", times, grasped=self.suction.grasped)
 
-    def _abort(self, message: str, times: dict[str, float]) -> PrimitiveResult:
+    def _abort(self, message: str, times: dict[str, float], reason: FailureReason) -> PrimitiveResult:
         """Stop the arm and make the vacuum safe before reporting the failure.
 
         Safe means: off when nothing is held; on while a part hangs from the cup, because
@@ -242,4 +270,4 @@ class SuctionPrimitiveRunner:
         if not held:
             self.suction.set(False)
         note = "; part still held, suction left on" if held else ""
-        return PrimitiveResult(False, message + note, times, grasped=held)
+        return PrimitiveResult(False, message + note, times, grasped=held, reason=reason)

@@ -23,6 +23,8 @@ from sensor_msgs.msg import CameraInfo, Image
 from mira_common.arm_client import ArmClient
 from mira_common.camera import CameraIntrinsics
 from mira_common.capture_set import CaptureSet
+from mira_common.cycle_failure import FailureReason
+from mira_common.data_dir import PathRefused, cell_data_dir, confined_path
 from mira_common.node_runner import finish_goal, run_node, wait_for_goal_to_end
 from mira_common.ros_conversions import (
     capture_set_to_msg,
@@ -43,7 +45,9 @@ class Frame:
 
 
 class CaptureFailed(Exception):
-    pass
+    def __init__(self, message: str, reason: FailureReason = FailureReason.CAPTURE_FAILED) -> None:
+        super().__init__(message)
+        self.reason = reason
 
 
 class CaptureNode(Node):
@@ -65,6 +69,7 @@ class CaptureNode(Node):
         self.image_timeout_s = p("image_timeout_s", 3.0).value
         self.table_z_m = p("table_z_m", 0.0).value
         self.clearance_m = p("table_clearance_m", 0.05).value
+        self.data_dir = cell_data_dir(p("data_dir", "").value)  # a goal's save_dir stays inside it
         self.image_topic = p("image_topic", "/wrist_camera/image_raw").value
         self.info_topic = p("camera_info_topic", "/wrist_camera/camera_info").value
         action_name = p("action_name", "/mira/capture").value
@@ -125,8 +130,18 @@ class CaptureNode(Node):
         )
 
     def execute(self, goal_handle) -> Capture.Result:
+        save_dir = None
+        if goal_handle.request.save_dir:
+            try:  # refused before the arm moves
+                save_dir = confined_path(goal_handle.request.save_dir, self.data_dir, "save_dir")
+            except PathRefused as exc:
+                self.get_logger().warning(f"capture refused: {exc}")
+                finish_goal(goal_handle, False)
+                message = f"capture refused: {exc}"
+                return Capture.Result(success=False, message=message, failure_reason=FailureReason.CAPTURE_FAILED)
         with self.busy:
             self.arm.clear_cancel()
+            self.arm.take_max_state_gap_s()  # this capture's moves only
             if self.stopping.is_set():  # checked after clearing: a stop that came in between holds
                 self.arm.cancel()
             result = Capture.Result()
@@ -141,6 +156,7 @@ class CaptureNode(Node):
             except CaptureFailed as exc:
                 result.success = False
                 result.message = str(exc)
+                result.failure_reason = exc.reason
             finally:
                 for sub in subs:
                     self.destroy_subscription(sub)
@@ -148,13 +164,15 @@ class CaptureNode(Node):
             if images and intrinsics is not None:
                 capture = CaptureSet(images, np.array(poses), intrinsics, np.array(joints), np.array(stamps))
                 result.capture_set = capture_set_to_msg(capture)
-                if goal_handle.request.save_dir:
+                if save_dir is not None:
                     try:
-                        capture.save(goal_handle.request.save_dir)
-                        result.message += f"; saved to {goal_handle.request.save_dir}"
+                        capture.save(save_dir)
+                        result.message += f"; saved to {save_dir}"
                     except OSError as exc:
                         result.success = False
-                        result.message += f"; saving to {goal_handle.request.save_dir} failed: {exc}"
+                        result.message += f"; saving to {save_dir} failed: {exc}"
+                        result.failure_reason = FailureReason.CAPTURE_FAILED
+            result.max_joint_states_gap_s = self.arm.take_max_state_gap_s()
             result.planning_s, result.motion_s, result.image_wait_s = (
                 times["planning"],
                 times["motion"],
@@ -180,7 +198,7 @@ class CaptureNode(Node):
         feedback("planning", 0, 0)
         state = self.arm.wait_for_joint_state(2.0, newer_than_s=time.monotonic())
         if state is None:
-            raise CaptureFailed("no /joint_states: is the robot driver running?")
+            raise CaptureFailed("no /joint_states: is the robot driver running?", FailureReason.TOPIC_STALLED)
         try:
             path = self.path_for(goal_handle.request)
             plan = plan_capture(
@@ -194,10 +212,13 @@ class CaptureNode(Node):
             feedback("moving", k, total)
             t_move = time.monotonic()
             motion = self.arm.move_to(q_view, self.speed_fraction, settle_timeout_s=self.settle_timeout_s)
-            if goal_handle.is_cancel_requested:
-                raise CaptureFailed(f"cancelled at view {k + 1} of {total}; the arm was stopped")
+            if goal_handle.is_cancel_requested or motion.cancelled:
+                raise CaptureFailed(
+                    f"cancelled at view {k + 1} of {total}; the arm was stopped", FailureReason.CANCELLED
+                )
             if not motion.success:
-                raise CaptureFailed(f"view {k + 1} of {total}: {motion.message}")
+                reason = FailureReason.TOPIC_STALLED if motion.states_stopped else FailureReason.CAPTURE_FAILED
+                raise CaptureFailed(f"view {k + 1} of {total}: {motion.message}", reason)
             feedback("settling", k, total)
             settled = self.wait_settled()
             times["motion"] += time.monotonic() - t_move
@@ -219,7 +240,7 @@ class CaptureNode(Node):
         while time.monotonic() < deadline:
             sample = self.arm.wait_for_joint_state(1.0, newer_than_s=last.received_s)
             if sample is None:
-                raise CaptureFailed("/joint_states stopped arriving while settling")
+                raise CaptureFailed("/joint_states stopped arriving while settling", FailureReason.TOPIC_STALLED)
             if (
                 np.abs(sample.velocities).max() < self.settle_velocity
                 and np.abs(sample.positions - last.positions).max() < 1e-5
@@ -256,7 +277,8 @@ class CaptureNode(Node):
                 remaining = deadline - time.monotonic()
                 if remaining <= 0 or not self.frame_cond.wait(remaining):
                     raise CaptureFailed(
-                        f"no {self.image_topic} frame stamped after settling within {self.image_timeout_s:.1f} s"
+                        f"no {self.image_topic} frame stamped after settling within {self.image_timeout_s:.1f} s",
+                        FailureReason.TOPIC_STALLED,
                     )
             if self.frame.rgb_msg.encoding not in ("rgb8", "bgr8"):
                 raise CaptureFailed(f"{self.image_topic} has encoding {self.frame.rgb_msg.encoding}; need rgb8")

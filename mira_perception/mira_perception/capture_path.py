@@ -20,6 +20,8 @@ from mira_common.ur5 import UR5Model
 # spacing on the circle) mean the IK switched branch (a wrist flip): the arm would swing
 # through the workspace between two photos.
 MAX_JOINT_STEP_RAD = 1.5
+# More views than this is a malformed request, not a capture (each is a move and a photo).
+MAX_VIEWS = 360
 
 
 @dataclass(frozen=True)
@@ -30,12 +32,16 @@ class CirclePath:
     num_views: int = 30
 
     def validate(self) -> None:
-        if self.num_views < 1:
-            raise ValueError(f"num_views must be >= 1, got {self.num_views}")
-        if not np.all(np.isfinite([*self.center_m, self.radius_m, self.height_m])):
-            raise ValueError("path parameters must be finite")
+        """ValueError naming the goal's field (``num_views``, ``radius_m``, ``height_m``, ``center``)."""
+        if not 1 <= self.num_views <= MAX_VIEWS:
+            raise ValueError(f"num_views must be 1..{MAX_VIEWS}, got {self.num_views}")
+        if not np.all(np.isfinite(self.center_m)):
+            raise ValueError(f"center must be finite, got {list(self.center_m)}")
+        for name, value in (("radius_m", self.radius_m), ("height_m", self.height_m)):
+            if not np.isfinite(value):
+                raise ValueError(f"{name} must be finite, got {value}")
         if self.radius_m <= 0.0:
-            raise ValueError(f"radius must be positive, got {self.radius_m} m")
+            raise ValueError(f"radius_m must be positive, got {self.radius_m} m")
 
     def camera_targets(self) -> list[np.ndarray]:
         """T_base_camera targets around the circle (angle 0 on base +x of the centre, counter-clockwise)."""

@@ -22,9 +22,12 @@ from rclpy.node import Node
 
 from mira_common.camera import CameraIntrinsics
 from mira_common.capture_set import CaptureSet
+from mira_common.data_dir import cell_data_dir, confined_path
+from mira_common.fit_budget import DEFAULT_FIT_ITERATIONS, ITERATION_FIT_TIME_LIMIT_S, fit_budget_problems
 from mira_common.node_runner import run_node
 from mira_common.request_errors import unexpected_failure
 from mira_common.ros_conversions import capture_set_from_msg, depth_to_msg, rgb_to_msg, transforms_from_msgs
+from mira_common.torch_device import torch_device
 from mira_common.views import OrthographicView
 from mira_interfaces.action import FitScene
 from mira_interfaces.srv import LoadScene, RenderViews, SaveScene
@@ -37,15 +40,17 @@ class NerfNode(Node):
     def __init__(self) -> None:
         super().__init__("nerf_node")
         p = self.declare_parameter
-        self.time_budget_s = p("time_budget_s", 60.0).value
-        self.max_iterations = p("max_iterations", 100000).value
+        self.time_budget_s = p("time_budget_s", ITERATION_FIT_TIME_LIMIT_S).value
+        self.max_iterations = p("max_iterations", DEFAULT_FIT_ITERATIONS).value
         self.max_scenes = p("max_scenes", 3).value
         self.max_render_pixels = p("max_render_pixels", 20_000_000).value
         self.depth_estimator = p("depth_estimator", "median").value
         self.render_haze_opacity = p("render_haze_opacity", FitConfig().render_haze_opacity).value
         self.render_workers = p("render_workers", FitConfig().render_workers).value
-        device = p("device", "auto").value
-        self.device = None if device == "auto" else device
+        # Scene files and capture sets named in requests stay inside it (mira_common.data_dir).
+        self.data_dir = cell_data_dir(p("data_dir", "").value)
+        # A device that is not there stops the node at start with the reason.
+        self.device = str(torch_device(p("device", "auto").value))
         # Each scene with the fit's statistics (written with it by /mira/save_scene).
         self.scenes: OrderedDict[str, SavedScene] = OrderedDict()
         self.scenes_lock = threading.Lock()
@@ -66,8 +71,9 @@ class NerfNode(Node):
         self.create_service(SaveScene, "/mira/save_scene", self.on_save, callback_group=files)
         self.create_service(LoadScene, "/mira/load_scene", self.on_load, callback_group=files)
         self.get_logger().info(
-            f"nerf node ready: fit budget {self.time_budget_s:.0f} s, keeps {self.max_scenes} scenes, "
-            f"device {self.device or 'auto'}"
+            f"nerf node ready: fit budget {self.max_iterations} iterations (at most {self.time_budget_s:.0f} s), "
+            f"keeps {self.max_scenes} scenes, scene files under {self.data_dir}, "
+            f"device {self.device}"
         )
 
     # -- fitting ---------------------------------------------------------------------------
@@ -81,7 +87,7 @@ class NerfNode(Node):
         if len(goal.capture_set.images) == 0:
             if not goal.capture_dir:
                 raise ValueError("capture set is empty and no capture_dir was given")
-            return CaptureSet.load(goal.capture_dir)
+            return CaptureSet.load(confined_path(goal.capture_dir, self.data_dir, "capture_dir"))
         capture = capture_set_from_msg(goal.capture_set)
         capture.validate()
         return capture
@@ -91,6 +97,9 @@ class NerfNode(Node):
         with self.fit_lock:
             goal = goal_handle.request
             try:
+                problems = fit_budget_problems(goal.time_budget_s, goal.max_iterations)
+                if problems:
+                    raise ValueError("; ".join(problems))
                 capture = self.load_capture(goal)
             except (ValueError, OSError, KeyError) as exc:
                 result.success, result.message = False, f"bad capture set: {exc}"
@@ -106,8 +115,11 @@ class NerfNode(Node):
             )
 
             def progress(iteration: int, loss: float, psnr_db: float, elapsed_s: float) -> None:
+                done = min(1.0, max(elapsed_s / config.time_budget_s, iteration / config.max_iterations))
                 goal_handle.publish_feedback(
-                    FitScene.Feedback(iteration=iteration, loss=loss, psnr_db=psnr_db, elapsed_s=elapsed_s)
+                    FitScene.Feedback(
+                        iteration=iteration, loss=loss, psnr_db=psnr_db, elapsed_s=elapsed_s, progress=done
+                    )
                 )
 
             try:
@@ -166,9 +178,11 @@ class NerfNode(Node):
     def on_save(self, request: SaveScene.Request, response: SaveScene.Response) -> SaveScene.Response:
         try:
             kept = self.kept(request.scene_id)
-            if not request.path:
-                raise ValueError("no path given")
-            extra = json.loads(request.info_json) if request.info_json else {}
+            path = confined_path(request.path, self.data_dir, "path")
+            try:
+                extra = json.loads(request.info_json) if request.info_json else {}
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"info_json is not JSON: {exc}") from None
             if not isinstance(extra, dict):
                 raise ValueError(f"info_json must be a JSON object, got {type(extra).__name__}")
         except ValueError as exc:  # json.JSONDecodeError is a ValueError
@@ -176,7 +190,7 @@ class NerfNode(Node):
             self.get_logger().warning(response.message)
             return response
         try:
-            path = save_scene(kept.scene, request.path, {**kept.info, **extra})
+            path = save_scene(kept.scene, path, {**kept.info, **extra})
         except OSError as exc:
             response.success, response.message = False, f"save failed: {exc}"
             self.get_logger().error(response.message)
@@ -191,7 +205,7 @@ class NerfNode(Node):
 
     def on_load(self, request: LoadScene.Request, response: LoadScene.Response) -> LoadScene.Response:
         try:
-            saved = load_scene(request.path, self.device)
+            saved = load_scene(confined_path(request.path, self.data_dir, "path"), self.device)
         except ValueError as exc:
             response.success, response.message = False, f"load refused: {exc}"
             self.get_logger().warning(response.message)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -189,10 +189,18 @@ class MiraAgent(nn.Module):
 
     @torch.inference_mode()
     def choose_place(
-        self, x: torch.Tensor, pick: PickChoice, place_views: Sequence[int] | None = None
+        self,
+        x: torch.Tensor,
+        pick: PickChoice,
+        place_views: Sequence[int] | None = None,
+        full_resolution: Callable[[list[int]], None] | None = None,
     ) -> tuple[PlaceChoice, dict[str, float]]:
         """The place for ``pick`` searched over every view of ``x`` (or only ``place_views``; the
-        choice's view_index is then into ``place_views``)."""
+        choice's view_index is then into ``place_views``).
+
+        ``full_resolution(indices)``, when given, makes those views of ``x`` full-resolution renders
+        in place (``mira_policy.inference.PreparedViews.fill``): the others may be upsampled coarse
+        renders, which only the coarse pass reads."""
         t0 = time.perf_counter()
         tr = self.transport
         pick_view = x[pick.view_index : pick.view_index + 1]
@@ -201,8 +209,11 @@ class MiraAgent(nn.Module):
         coarse_query = query if tr.coarse_query is None else self.run_batched(tr.coarse_query, pick_view)
         kernels_coarse = tr.kernels(coarse_query, (pick.u, pick.v), coarse=True)
         t1 = time.perf_counter()
-        candidates = x if place_views is None else x[list(place_views)]
         cfg = self.config
+        indices = list(range(x.shape[0])) if place_views is None else list(place_views)
+        if full_resolution is not None and (tr.coarse_key is None or cfg.fine_views <= 0):
+            full_resolution(indices)  # the full-resolution keys of every view are searched
+        candidates = x if place_views is None else x[indices]
         if tr.coarse_key is None or cfg.fine_views <= 0:
             keys = self.run_batched(tr.key, candidates)
             coarse_keys = None if tr.coarse_key is None else self.run_batched(tr.coarse_key, candidates)
@@ -214,6 +225,9 @@ class MiraAgent(nn.Module):
         t2 = time.perf_counter()
         chosen = tr.best_coarse_views(kernels_coarse, coarse_keys, cfg.fine_views, cfg.view_batch)
         t3 = time.perf_counter()
+        if full_resolution is not None:
+            full_resolution([indices[i] for i in chosen])
+            candidates = x if place_views is None else x[indices]
         keys = self.run_batched(tr.key, candidates[chosen])
         t4 = time.perf_counter()
         timings = {"place_query_kernels": t1 - t0, "place_key_fcn": (t2 - t1) + (t4 - t3)}

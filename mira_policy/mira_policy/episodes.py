@@ -4,7 +4,7 @@ Layout of ``<root>/seed_000042/`` (``episode_name(seed)``)::
 
     episode.json        format_version, task, distribution, seed, the oracle tip poses, the labels,
                         one entry per rendered view and free-form ``info`` (fit statistics, timings;
-                        block-insertion's ``slot_clearance_mm``, absent before 2026-12-19: 3 mm)
+                        block-insertion's ``slot_clearance_mm``; absent: 3 mm)
     capture/            the capture set the NeRF was fitted to (``CaptureSet.save``), so the views
                         can be rendered again with a better NeRF
     views/view_000.png  rendered RGB (8 bit), one per view

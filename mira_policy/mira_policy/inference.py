@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,17 +35,67 @@ from mira_policy.checkpoints import load_agent, read_run_info
 from mira_policy.inputs import view_inputs
 from mira_policy.surface_depth import reference_depth_m
 
+# render(indices) -> (rgb (N, H, W, 3) uint8, depth (N, H, W) float32) of those views at full resolution
+RenderFn = Callable[[list[int]], tuple[np.ndarray, np.ndarray]]
+
 
 @dataclass
 class PreparedViews:
+    """The view grid as the networks read it. Views may come from coarse renders upsampled to the
+    full size (``full_resolution`` False): the search ranks views on those and ``fill`` renders at
+    full resolution the ones that can still win; answers are only ever read off full-resolution views."""
+
     rgb: np.ndarray  # (V, H, W, 3) uint8
     depth_m: np.ndarray  # (V, H, W) float32
     views: Sequence[View]
     x: torch.Tensor  # (V, C, H, W) network inputs (mira_policy.inputs)
+    full_resolution: np.ndarray | None = None  # (V,) bool; None: every view is
+    render_full: RenderFn | None = None  # renders views at full resolution (needed while some are coarse)
+    inputs: Callable[[np.ndarray, np.ndarray, Sequence[View]], torch.Tensor] | None = None  # rgb, depth -> x
+    fill_s: float = 0.0  # time spent in ``fill`` (rendering and inputs)
 
     @property
     def valid(self) -> np.ndarray:
         return np.isfinite(self.depth_m)
+
+    def is_full(self, index: int) -> bool:
+        return self.full_resolution is None or bool(self.full_resolution[index])
+
+    def fill(self, indices: Sequence[int]) -> None:
+        """Make these views full-resolution renders (rendered now unless they are already)."""
+        missing = sorted({int(i) for i in indices if not self.is_full(int(i))})
+        if not missing:
+            return
+        if self.render_full is None or self.inputs is None:
+            raise ValueError("coarse views without a way to render them at full resolution")
+        t0 = time.perf_counter()
+        rgb, depth = self.render_full(missing)
+        if rgb.shape[1:] != self.rgb.shape[1:] or depth.shape[1:] != self.depth_m.shape[1:]:
+            raise ValueError(f"full-resolution renders of {rgb.shape[1:3]}, expected {self.rgb.shape[1:3]}")
+        self.rgb[missing], self.depth_m[missing] = rgb, depth.astype(np.float32)
+        self.x[missing] = self.inputs(rgb, depth, [self.views[i] for i in missing]).to(self.x.dtype)
+        self.full_resolution[missing] = True
+        self.fill_s += time.perf_counter() - t0
+
+
+def upsample_views(rgb: np.ndarray, depth_m: np.ndarray, factor: int) -> tuple[np.ndarray, np.ndarray]:
+    """(V, h, w, 3) uint8 and (V, h, w) renders of views with ``factor`` times the pixel size -> the
+    full-size grid: coarse pixel (u, v) is full pixel (factor u, factor v) (the views' rays line up
+    there, ``mira_common.views``), RGB linear in between, depth that of the nearest coarse pixel
+    at or before (a surface edge stays an edge, NaN stays NaN)."""
+    _, h, w = depth_m.shape
+
+    def axis(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        pos = np.arange(n * factor) / factor
+        i0 = np.minimum(np.floor(pos).astype(int), n - 1)
+        return i0, np.minimum(i0 + 1, n - 1), (pos - i0).astype(np.float32)
+
+    r0, r1, wr = axis(h)
+    c0, c1, wc = axis(w)
+    f = rgb.astype(np.float32)
+    rows = f[:, r0] * (1 - wr)[None, :, None, None] + f[:, r1] * wr[None, :, None, None]
+    full = rows[:, :, c0] * (1 - wc)[None, None, :, None] + rows[:, :, c1] * wc[None, None, :, None]
+    return np.clip(np.round(full), 0, 255).astype(np.uint8), depth_m[:, r0][:, :, c0].astype(np.float32)
 
 
 @dataclass
@@ -88,8 +138,8 @@ def parabolic_peak_offset(left: float, centre: float, right: float) -> float:
 
 def refined_place_peak(logits: torch.Tensor, rot: int, v: int, u: int) -> tuple[float, float, float]:
     """(rotation bin, v, u) of the place peak between the samples: a parabola through each axis's
-    neighbours of the (R, H, W) values at the argmax. The slot forgives only ~3 deg of twist and
-    ~2 mm across (``bench/place_tolerance.py``), about a third of a 10 deg bin and of a 3 mm pixel."""
+    neighbours of the (R, H, W) values at the argmax: a tight slot forgives a fraction of a 10 deg
+    bin and of a 3 mm pixel (docs/design_notes.md)."""
     n_rot, h, w = logits.shape
     at = logits.float()
     centre = float(at[rot, v, u])
@@ -116,8 +166,14 @@ class Policy:
         source: str = "",
         surface_offsets_m: dict[str, float] | None = None,
         refine_place: bool = False,
+        pick_fine_views: int = 12,
     ):
         self.agent = agent.eval()
+        # With coarse views (PreparedViews): this many views, best by their coarse pick values,
+        # are rendered at full resolution and searched for the pick.
+        if pick_fine_views < 1:
+            raise ValueError(f"pick_fine_views must be at least 1, got {pick_fine_views}")
+        self.pick_fine_views = pick_fine_views
         self.refine_place = refine_place  # the place between rotation bins and pixels (refined_place_peak)
         offsets = surface_offsets_m or {}
         self.pick_offset_m = float(offsets.get("pick", 0.0))
@@ -128,27 +184,63 @@ class Policy:
         self.source = source
 
     @classmethod
-    def from_checkpoint(cls, path: Path | str, device: str = "cpu", refine_place: bool = False) -> Policy:
+    def from_checkpoint(
+        cls, path: Path | str, device: str = "cpu", refine_place: bool = False, pick_fine_views: int = 12
+    ) -> Policy:
         agent, step = load_agent(path, device)
         info = read_run_info(path) or {}
-        return cls(agent, step, str(path), info.get("surface_offsets_m"), refine_place)
+        return cls(agent, step, str(path), info.get("surface_offsets_m"), refine_place, pick_fine_views)
 
     @property
     def n_rotations(self) -> int:
         return self.agent.config.transport.n_rotations
 
+    def inputs(self, rgb: np.ndarray, depth_m: np.ndarray, views: Sequence[View]) -> torch.Tensor:
+        return view_inputs(rgb.astype(np.float32) / 255.0, depth_m, views, self.agent.config.inputs)
+
     def prepare(self, rgb: np.ndarray, depth_m: np.ndarray, views: Sequence[View]) -> PreparedViews:
-        x = view_inputs(rgb.astype(np.float32) / 255.0, depth_m, views, self.agent.config.inputs)
-        return PreparedViews(rgb, depth_m.astype(np.float32), list(views), x)
+        return PreparedViews(rgb, depth_m.astype(np.float32), list(views), self.inputs(rgb, depth_m, views))
+
+    def prepare_coarse(
+        self, rgb: np.ndarray, depth_m: np.ndarray, views: Sequence[View], factor: int, render_full: RenderFn
+    ) -> PreparedViews:
+        """Views rendered with ``factor`` times the pixel size, upsampled; ``render_full`` renders
+        the ones the search needs at full resolution."""
+        rgb_full, depth_full = upsample_views(rgb, depth_m, factor)
+        n = len(views)
+        return PreparedViews(
+            rgb_full,
+            depth_full,
+            list(views),
+            self.inputs(rgb_full, depth_full, views),
+            full_resolution=np.zeros(n, dtype=bool),
+            render_full=render_full,
+            inputs=self.inputs,
+        )
 
     @torch.inference_mode()
     def pick(self, prepared: PreparedViews) -> PolicyAnswer:
+        """The best pick over every pixel of every view. With coarse views, the ``pick_fine_views``
+        best of them (by their best valid value) are rendered at full resolution and valued again,
+        and the pick is the best of those; its score is over the values of all views as they stand."""
         t0 = time.perf_counter()
         logits = self.agent.pick_logits(prepared.x).cpu()
         valid = torch.from_numpy(prepared.valid)
         if not bool(valid.any()):
             raise ValueError("no rendered view shows any surface")
-        index, score, value = _masked_softmax_choice(logits, valid)
+        if prepared.full_resolution is not None and not prepared.full_resolution.all():
+            per_view = torch.where(valid, logits, torch.tensor(-torch.inf)).flatten(1).amax(1)
+            fine = torch.topk(per_view, min(self.pick_fine_views, len(per_view))).indices.tolist()
+            prepared.fill(fine)
+            logits[fine] = self.agent.pick_logits(prepared.x[fine]).cpu()
+            valid = torch.from_numpy(prepared.valid)
+            choosable = torch.zeros_like(valid)
+            choosable[fine] = valid[fine]
+            index, _, value = _masked_softmax_choice(logits, choosable)
+            flat = torch.where(valid, logits.float(), torch.tensor(-torch.inf)).flatten()
+            score = float(torch.exp(flat[index] - torch.logsumexp(flat, 0)))
+        else:
+            index, score, value = _masked_softmax_choice(logits, valid)
         _, h, w = logits.shape
         view, rest = divmod(index, h * w)
         v, u = divmod(rest, w)
@@ -166,7 +258,8 @@ class Policy:
             )
         t0 = time.perf_counter()
         pick = PickChoice(pick_view_index, pick_u, pick_v, 0.0)
-        choice, timings = self.agent.choose_place(prepared.x, pick)
+        prepared.fill([pick_view_index])  # the pick's crop is read at full resolution
+        choice, timings = self.agent.choose_place(prepared.x, pick, full_resolution=prepared.fill)
         t1 = time.perf_counter()
         # The chosen view at full resolution over all rotations: its value map, the score, and the
         # choice itself when the search's pixel has no surface.

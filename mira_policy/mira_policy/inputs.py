@@ -3,46 +3,21 @@ and the surface slope seen in the view.
 
 The slope channel is |grad depth| in metres per metre (the tangent of the angle between the view
 axis and the surface normal), from a 5 x 5 box-smoothed depth. It is what tells views apart: the
-view aligned with a part's face sees that face flat (slope ~0), while the normalised depth changes
-by only ~0.03 across a 2 cm face tilted by 9 degrees (one view-grid step), below the NeRF's noise
-for a network to difference out by itself. Being a magnitude it does not change when the view is
-turned about its axis, so rotation augmentation stays exact.
+view aligned with a part's face sees that face flat. Being a magnitude it does not change when the
+view is turned about its axis, so rotation augmentation stays exact.
 
-With ``table_relative`` the depth is instead the distance along each ray to the table plane (the
-cell's known ``z = table_height_m``), and the slope reads zero on the table: the table then looks
-the same from every view. Measured from the workspace centre, a view tilted by t sees the table as
-a depth ramp of slope tan t and a slope channel of tan t, a direct read-out of the view's tilt; a
-network trained on in-distribution positives (parts tilted <= 30 deg) learns that read-out, and the
-views aligned with parts tilted 40-55 deg show the table steeper than any positive it saw.
+Switches (each measured; the evidence is in docs/design_notes.md, "Network inputs"):
 
-With ``transport_relief`` one more channel is appended for the Transport to read in place of the
-depth: the relief, the depth's mean over a ``relief_window_px`` square minus the depth itself (raised
-parts positive, the slot's cavity negative), zero on any plane whatever its tilt. Measured from the
-table, the face of a part tilted by t ramps by tan t across the part, and measured from the view
-plane the table ramps instead: either way the Transport's crop of the part and its view of the slot
-each carry a ramp whose direction is set by that part's own random tilt, not by its shape, and
-matching the two ramps turns the part (out of distribution, half and quarter turns). The relief
-keeps the shapes and drops the ramps.
-
-With ``pick_relief`` the pick network reads that relief channel in the depth's place too. The
-table-relative depth marks a view's tilt: at the demonstrated pick, square on to the part's top face,
-it ramps by a median 0.64 m/m in the in-distribution demonstrations and 1.51 out of distribution
-(``bench/pick_face_ramp.py``), so a pick trained on the first learns "steep: not here" and takes a
-side face seen square on from a shallower view. The relief is the same for the top face at any tilt.
-
-With ``mask_table`` (needs ``table_relative``) every channel reads zero where the view sees the table
-(RGB mid-grey): the table is the one thing whose look changes with the view's tilt for a part seen
-square on (its texture foreshortened, and around the part its depth). Cropping the views to 64 px
-around the part changes none of the side-face picks out of distribution, so the cue is local.
-Fine-tuned with both switches, the replay seated 11 of 16 out-of-distribution validation layouts
-(2 side-face picks), with ``pick_relief`` alone 7 (5), before either 6 (5) (checkpoints/README.md).
-
-With ``no_surface_rgb`` the pixels where no surface was hit (non-finite depth: past the edge of the
-fitted box, in the tilted views) read that grey instead of the render's colour. That colour is the
-NeRF's background model, which a short fit leaves near its start and a longer one learns: in a
-45 deg corner view of the grid it read 0.41 (grey) after 200 iterations and 0.22 (dark) after 800,
-and a network trained on the first scored that view's dark band above every place it had seen.
-Nothing can be picked or placed there, so what it looks like is no cue.
+- ``table_relative``: depth is the distance along each ray to the table plane
+  (``z = table_height_m``), so the table looks the same from every view.
+- ``transport_relief``: one more channel for the Transport, the depth's mean over a
+  ``relief_window_px`` square minus the depth (raised parts positive, cavities negative), zero on
+  any plane whatever its tilt, so a part's own tilt does not turn the match.
+- ``pick_relief``: the pick network reads that relief in the depth's place too.
+- ``mask_table`` (needs ``table_relative``): every channel reads zero where the view sees the
+  table, whose look changes with the view's tilt.
+- ``no_surface_rgb``: pixels where no surface was hit read mid-grey instead of the NeRF's
+  background colour, which changes with fit length and is no cue.
 """
 
 from __future__ import annotations

@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from mira_common.atomic_file import atomic_write
+from mira_common.torch_device import torch_device
 from mira_policy.agent import AgentConfig, MiraAgent
 from mira_policy.augment import ROTATION_FILLS
 from mira_policy.checkpoints import (
@@ -36,7 +37,7 @@ from mira_policy.checkpoints import (
 from mira_policy.dataset import DemoDataset
 from mira_policy.episodes import EpisodeDirectory, load_episode, seeds_of_other_splits, surface_offset_m
 from mira_policy.inputs import InputConfig
-from mira_policy.training import CHECKPOINT_NAME, TrainConfig, TrainProgress, resolve_device, train
+from mira_policy.training import CHECKPOINT_NAME, TrainConfig, TrainProgress, train
 
 # A larger median offset means the renders are wrong, not that the parts are thick: never let
 # a broken fit move every answer by decimetres (the largest real one, a part seated in its
@@ -381,7 +382,7 @@ def main(argv: list[str] | None = None) -> int:
         "pick_view_switch_deg": args.pick_view_switch_deg,
         "freeze_pick": args.freeze_pick,
         "projection": projections.pop(),  # of the demonstrations' views; the policy node renders the same
-        "device": str(resolve_device(args.device)),
+        "device": str(torch_device(args.device)),
         # Median rendered surface beyond the demonstrated tip at the label pixels: the policy moves its
         # poses back by these along the rays (render depth bias at picks; goal surface below the
         # released part at places).

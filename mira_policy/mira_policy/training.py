@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from mira_common.atomic_file import atomic_write
+from mira_common.torch_device import torch_device
 from mira_policy.agent import MiraAgent
 from mira_policy.dataset import DemoDataset, TrainingExample
 from mira_policy.models.losses import pick_loss, place_loss
@@ -97,12 +98,6 @@ def learning_rate_at(config: TrainConfig, step: int) -> float:
         return config.learning_rate
     frac = min(1.0, step / (config.steps - 1))
     return config.learning_rate + frac * (config.final_learning_rate - config.learning_rate)
-
-
-def resolve_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
 
 
 def snapshot_path(last: Path, step: int) -> Path:
@@ -287,7 +282,7 @@ def train(
 ) -> TrainResult:
     if agent.config.pick_ensemble > 1:
         raise ValueError("an assembled pick ensemble is not trained: train its members, then assemble them again")
-    device = resolve_device(config.device)
+    device = torch_device(config.device)
     agent.to(device=device, memory_format=_memory_format(agent, device))
     agent.train()
     learnt = [p for name, p in agent.named_parameters() if config.train_pick or not name.startswith("pick_net.")]

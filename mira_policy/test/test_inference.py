@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import torch
 
+from mira_common.views import coarsened, view_grid
 from mira_policy.agent import AgentConfig, MiraAgent
 from mira_policy.checkpoints import agent_config_from_dict, agent_config_to_dict, write_run_info
-from mira_policy.inference import Policy, heat_map, parabolic_peak_offset, refined_place_peak
+from mira_policy.inference import Policy, heat_map, parabolic_peak_offset, refined_place_peak, upsample_views
 from mira_policy.models import FCNConfig, PickConfig, TransportConfig
 from mira_policy.synthetic import SyntheticConfig, synthetic_demonstration
 from mira_policy.training import save_checkpoint
@@ -121,3 +122,66 @@ def test_heat_map_colours_values_and_blacks_out_missing_ones():
     assert image.shape == (10, 20, 3) and image.dtype == np.uint8
     assert (image[:, 0] == 0).all()
     assert image[5, -1, 0] > image[5, -1, 2] and image[5, 1, 2] > image[5, 1, 0]  # high red, low blue
+
+
+def test_coarse_views_upsample_onto_the_full_grid():
+    rgb = np.arange(2 * 3 * 4 * 3, dtype=np.uint8).reshape(2, 3, 4, 3) * 2
+    depth = np.arange(2 * 3 * 4, dtype=np.float32).reshape(2, 3, 4)
+    depth[1, 1, 2] = np.nan
+    full_rgb, full_depth = upsample_views(rgb, depth, 2)
+    assert full_rgb.shape == (2, 6, 8, 3) and full_depth.shape == (2, 6, 8)
+    assert np.array_equal(full_rgb[:, ::2, ::2], rgb) and np.array_equal(full_depth[:, ::2, ::2], depth, equal_nan=True)
+    mid = (rgb[0, 0, 0].astype(float) + rgb[0, 0, 1]) / 2  # between coarse pixels: linear
+    assert np.allclose(full_rgb[0, 0, 1], np.round(mid))
+    assert full_depth[0, 1, 3] == depth[0, 0, 1]  # depth: the coarse pixel at or before
+    assert np.isnan(full_depth[1, 2:4, 4:6]).all()  # no surface stays no surface
+    views = view_grid(k=2, width=8, height=6, pixel_size_m=0.01)
+    coarse = coarsened(views[1], 2)
+    for u, v in ((0, 0), (3, 2)):  # coarse pixel (u, v) sees what full pixel (2u, 2v) sees
+        assert np.allclose(coarse.pixel_to_point(u, v, 0.3), views[1].pixel_to_point(2 * u, 2 * v, 0.3))
+    with pytest.raises(ValueError):
+        coarsened(views[0], 4)  # 6 rows do not split in 4
+
+
+def coarse_prepared(policy, rgb, depth, views, calls: list):
+    """The scene's views as coarse renders (every second pixel), with the full ones to render on demand."""
+
+    def render_full(indices):
+        calls.append(list(indices))
+        return rgb[indices], depth[indices]
+
+    return policy.prepare_coarse(rgb[:, ::2, ::2], depth[:, ::2, ::2], views, 2, render_full)
+
+
+def test_a_search_on_coarse_views_answers_from_full_renders_of_the_views_that_can_win(policy):
+    rgb, depth, views = scene(no_surface_fraction=0.3)
+    exhaustive = policy.pick(policy.prepare(rgb, depth, views))
+    calls: list = []
+    every = Policy(policy.agent, pick_fine_views=len(views))  # every view rendered again: the same answer
+    prepared = coarse_prepared(every, rgb, depth, views, calls)
+    pick = every.pick(prepared)
+    assert (pick.view_index, pick.u, pick.v) == (exhaustive.view_index, exhaustive.u, exhaustive.v)
+    assert np.allclose(pick.T_base_tip, exhaustive.T_base_tip)
+    assert sorted(calls[0]) == list(range(len(views))) and prepared.full_resolution.all()
+    # one view rendered again: the coarse values' best view, and its pixel read at full resolution
+    calls.clear()
+    one = Policy(policy.agent, pick_fine_views=1)
+    prepared = coarse_prepared(one, rgb, depth, views, calls)
+    coarse_logits = one.agent.pick_logits(prepared.x)
+    coarse_best = int(
+        torch.where(torch.from_numpy(prepared.valid), coarse_logits, -torch.inf).flatten(1).amax(1).argmax()
+    )
+    pick = one.pick(prepared)
+    assert calls == [[coarse_best]] and pick.view_index == coarse_best
+    assert np.isfinite(depth[pick.view_index, pick.v, pick.u])
+    assert np.array_equal(prepared.rgb[coarse_best], rgb[coarse_best])
+    # the place renders what it reads at full resolution, once, and agrees with the exhaustive search
+    place = one.place(prepared, pick.view_index, pick.u, pick.v)
+    exhaustive_place = one.place(one.prepare(rgb, depth, views), pick.view_index, pick.u, pick.v)
+    assert (place.view_index, place.u, place.v, place.rotation_bin) == (
+        exhaustive_place.view_index,
+        exhaustive_place.u,
+        exhaustive_place.v,
+        exhaustive_place.rotation_bin,
+    )
+    assert sum(len(c) for c in calls) == len(views)  # no view rendered twice

@@ -166,7 +166,7 @@ def twisted_about_goal(T_base_tip_place: np.ndarray, T_base_goal: np.ndarray, an
 
 def test_the_default_slot_forgives_a_twist_the_tight_one_does_not(cell):
     """The default slot (9 mm a side, as Ravens' fixture) takes the L turned 8 deg from the oracle's
-    place; the 3 mm slot of the earlier scores does not (bench/place_tolerance.py). Same seed, same
+    place; the 3 mm slot of the earlier scores does not (docs/design_notes.md). Same seed, same
     layout."""
     with pytest.raises(ValueError, match="slot_clearance_m"):
         make_task("block-insertion", slot_clearance_m=0.0)

@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from mira_common.capture_set import CaptureSet
+from mira_common.torch_device import torch_device
 from mira_perception.nerf.field import FieldConfig, RadianceField
 from mira_perception.nerf.occupancy import OccupancyGrid
 from mira_perception.nerf.rays import Box, RayBundle, intersect_box, perspective_rays
@@ -111,12 +112,6 @@ def rays_through_floor(rays: RayBundle, box: Box) -> torch.Tensor:
     return (t_exit > t_enter) & (z_exit <= box.lo[2] + 1e-4) & (rays.directions[:, 2] < 0)
 
 
-def resolve_device(device: str | None) -> torch.device:
-    if device is None:
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
-
-
 def fit_scene(
     capture_set: CaptureSet, config: FitConfig | None = None, progress: ProgressFn | None = None
 ) -> tuple[Scene, FitStats]:
@@ -133,7 +128,7 @@ def fit_scene(
     if not schedule or schedule[0][0] != 0.0:
         raise ValueError("voxel_schedule must start at fraction 0.0")
     start = time.perf_counter()
-    device = resolve_device(config.device)
+    device = torch_device(config.device)
     gen = torch.Generator(device="cpu").manual_seed(config.seed)
     dev_gen = torch.Generator(device=device).manual_seed(config.seed)
 

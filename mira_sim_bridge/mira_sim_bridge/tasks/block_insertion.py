@@ -23,8 +23,8 @@ ARM_WIDTH_M = 0.03  # wide enough for a 12 mm-radius cup on the corner square
 BLOCK_HEIGHT_M = 0.03
 BLOCK_MASS_KG = 0.1
 # Per side. The paper's block-insertion is built on Ravens, whose insertion fixture leaves a 48 mm
-# channel for the L's 30 mm arm: 9 mm a side. (Until 2026-12-19 this task's slot left 3 mm, which
-# seats only twists within 3 deg and tilts within 10 deg: bench/place_tolerance.py.)
+# channel for the L's 30 mm arm: 9 mm a side (a 3 mm slot seats only twists within 3 deg and tilts
+# within 10 deg: docs/design_notes.md).
 SLOT_CLEARANCE_M = 0.009
 SLOT_WALL_HEIGHT_M = 0.018
 SLOT_WALL_THICKNESS_M = 0.01

@@ -20,7 +20,7 @@ sim_bridge:
       seed: 0
       distribution: "in-distribution"
     block_insertion:
-      slot_clearance_m: 0.009   # per side, as Ravens' fixture; 0.003 is the tighter slot of the scores before 2026-12-19
+      slot_clearance_m: 0.009   # per side, as Ravens' fixture; 0.003 is the tighter slot of the oldest records
 
 capture_node:
   ros__parameters:
@@ -38,15 +38,15 @@ capture_node:
     table_clearance_m: 0.05         # every arm link stays this far above the table
     image_topic: /wrist_camera/image_raw
     camera_info_topic: /wrist_camera/camera_info
+    data_dir: ""                    # a goal's save_dir must lie here ("": $MIRA_DATA_DIR, else $MIRA_ROOT/data)
 
 nerf_node:
   ros__parameters:
-    # Fitting wall time per scene (default of /mira/fit_scene goals): about 100 iterations on the
-    # 2-core dev machine. The shipped checkpoint's scores are with 800-iteration fits
-    # (bench/evaluate.py --fit-iterations 800, about 130 s there); for that setting in kit_once set
-    # max_iterations: 800 and time_budget_s: 600. bench/nerf.py shows what longer fits give.
-    time_budget_s: 20.0
-    max_iterations: 100000
+    # The fit's budget (default of /mira/fit_scene goals) is a number of iterations, so that a fit
+    # and the score it gives do not depend on how fast the machine is; the shipped checkpoint is
+    # scored with these fits. The time budget only guards against a fit that never ends.
+    max_iterations: 800
+    time_budget_s: 1800.0
     max_scenes: 3                # most recent fitted scenes kept for /mira/render_views
     max_render_pixels: 20000000  # refuse bigger render requests (121 views of 160x320 are 6.2 M)
     depth_estimator: median      # median (weight crosses 0.5) | expected (termination)
@@ -56,6 +56,7 @@ nerf_node:
     # Threads marching ray chunks at once (CPU; a GPU renders on one): bench/render_workers.py.
     render_workers: 2
     device: auto                 # auto (CUDA when present) | cpu | cuda
+    data_dir: ""                 # scene files and capture dirs in requests must lie here ("": as capture_node)
 
 executor_node:
   ros__parameters:
@@ -97,3 +98,7 @@ policy_node:
     cache_size: 2                # rendered grids kept (per scene id and k) for /mira/query_place
     confidence_floor: 0.0        # refuse when the chosen action's softmax probability is below this
     refine_place: true           # place between the 36 rotation bins and the pixels (parabola through the peak's neighbours)
+    # Render the grid with this many times the pixel size, rank the views on those renders and
+    # render at full size only those that can still win (1: every view at full size).
+    coarse_render_factor: 1
+    pick_fine_views: 12          # views rendered at full size for the pick when the grid is coarse

@@ -27,6 +27,8 @@ def _mira_nodes(context, *args, **kwargs):
             name=spec.name,
             parameters=[str(f) for f in spec.parameter_files],  # cell.yaml, then real_cell.yaml
             output="screen",
+            respawn=True,  # a node that exits comes back, the others run on (as the stack launcher)
+            respawn_delay=2.0,
         )
         for spec in stack_nodes("real")
     ]

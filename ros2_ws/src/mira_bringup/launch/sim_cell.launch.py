@@ -23,6 +23,8 @@ def _nodes(context, *args, **kwargs):
             name=spec.name,
             parameters=[str(f) for f in spec.parameter_files],
             output="screen",
+            respawn=True,  # a node that exits comes back, the others run on (as the stack launcher)
+            respawn_delay=2.0,
         )
         for spec in stack_nodes(stack)
     ]

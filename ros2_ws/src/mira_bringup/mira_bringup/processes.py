@@ -166,6 +166,15 @@ class ProcessGroup:
     def failed(self) -> list[str]:
         return [name for name, node in self.nodes.items() if not node.running()]
 
+    def restart(self, name: str) -> NodeProcess:
+        """Start node ``name`` again (whatever it left behind is stopped first); the others run on."""
+        old = self.nodes[name]
+        stop_nodes([old])
+        clean_shared_memory()  # a killed node leaves its segments behind
+        node = NodeProcess(old.spec, self.env, self.echo)
+        self.nodes[name] = node
+        return node
+
     def stop(self, timeout_s: float = 5.0) -> dict[str, int | None]:
         """Every node at once (``stop_nodes``); returns their exit codes."""
         nodes = list(reversed(self.nodes.values()))

@@ -8,6 +8,12 @@
 
 The same node lists feed ``launch/sim_cell.launch.py`` on a real ROS 2 install, so the two
 ways of starting the cell cannot drift apart. Ctrl-C (or SIGTERM) stops every process.
+
+A node that exits is started again after ``RespawnPolicy.delay_s`` while the others run on (a
+cycle in flight fails with the reason; the next one finds the node back), as ``respawn=True``
+does in the launch files and ``restart: unless-stopped`` in the compose files. A node that keeps
+dying (``max_restarts`` within ``window_s``) stops the stack. ``--no-respawn`` stops every node
+when one exits instead.
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ import dataclasses
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 
 import yaml
@@ -93,6 +100,45 @@ def _flat(parameters: dict[str, object], prefix: str = "") -> dict[str, object]:
 STACK_NAMES = ("sim", "sim-capture", "sim-perception", "sim-full", "real")
 
 
+@dataclasses.dataclass(frozen=True)
+class RespawnPolicy:
+    delay_s: float = 2.0  # before a node that exited is started again
+    max_restarts: int = 5  # more restarts of one node than this within window_s stop the stack
+    window_s: float = 300.0
+
+
+def supervise(group: ProcessGroup, stop: threading.Event, policy: RespawnPolicy | None) -> bool:
+    """Watch the group until ``stop`` is set (True) or a node exits that may not come back (False):
+    with ``policy``, a node that exits is started again (reported on stderr); without, none may exit."""
+    restarts: dict[str, list[float]] = {}
+    while not stop.wait(0.5):
+        for name in group.failed():
+            code = group[name].process.poll()
+            if policy is None:
+                print(f"stack: {name} exited (code {code}); stopping the rest", file=sys.stderr, flush=True)
+                return False
+            now = time.monotonic()
+            recent = [t for t in restarts.get(name, []) if now - t < policy.window_s]
+            if len(recent) >= policy.max_restarts:
+                print(
+                    f"stack: {name} exited (code {code}) {len(recent) + 1} times within {policy.window_s:.0f} s; "
+                    "stopping the rest",
+                    file=sys.stderr,
+                    flush=True,
+                )
+                return False
+            print(
+                f"stack: {name} exited (code {code}); starting it again in {policy.delay_s:.0f} s",
+                file=sys.stderr,
+                flush=True,
+            )
+            if stop.wait(policy.delay_s):
+                return True
+            group.restart(name)
+            restarts[name] = [*recent, now]
+    return True
+
+
 def main(argv: list[str] | None = None) -> int:
     from rclpy.utilities import remove_ros_args
 
@@ -102,20 +148,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--params-file", type=Path, default=None, help="parameter YAML (default: mira_bringup's cell.yaml)"
     )
+    parser.add_argument(
+        "--no-respawn", action="store_true", help="stop every node when one exits (default: start it again)"
+    )
     args = parser.parse_args(args_in)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     group = ProcessGroup(stack_nodes(args.stack, args.params_file)).start()
     try:
-        while not stop.wait(0.5):
-            if group.failed():
-                print(f"stack: {group.failed()} exited; stopping the rest", file=sys.stderr)
-                break
+        stopped = supervise(group, stop, None if args.no_respawn else RespawnPolicy())
     finally:
         codes = group.stop()
     print(f"stack: stopped {codes}", file=sys.stderr)
-    return 0 if stop.is_set() else 1
+    return 0 if stopped else 1
 
 
 if __name__ == "__main__":

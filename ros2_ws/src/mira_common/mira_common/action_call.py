@@ -100,7 +100,7 @@ def action_client(node: Node, action_type: type, name: str, server_timeout_s: fl
         if fresh:
             client = per_node[(action_type, name)] = LockedActionClient(node, action_type, name)
     if not client.wait_for_server(timeout_sec=server_timeout_s):
-        raise TimeoutError(f"action server {name} is not available")
+        raise ActionServerUnavailable(f"action server {name} is not available")
     if fresh:
         time.sleep(DISCOVERY_SETTLE_S)
     return client
@@ -124,6 +124,24 @@ SERVER_GONE_S = 3.0
 
 class ActionServerGone(TimeoutError):
     """The action server left the graph while its goal ran: its result will never come."""
+
+
+class ActionServerUnavailable(TimeoutError):
+    """No server of the action came onto the graph in time (never started, stopped or died)."""
+
+
+def action_server_node(node: Node, name: str) -> str:
+    """The fully qualified name of the node serving action ``name`` ('' when none is on the graph):
+    what a message names when that server goes away (the action's name alone points at no process)."""
+    send_goal = f"{name}/_action/send_goal"
+    for node_name, namespace in node.get_node_names_and_namespaces():
+        try:
+            services = node.get_service_names_and_types_by_node(node_name, namespace)
+        except Exception:  # the node left between the two graph queries
+            continue
+        if any(service == send_goal for service, _ in services):
+            return f"{namespace.rstrip('/')}/{node_name}"
+    return ""
 
 
 def run_action(
@@ -170,11 +188,15 @@ def run_action(
         if not handle.accepted:
             return outcome
         outcome.accepted = True
+        server_node = action_server_node(node, name)
         handle_box.append(handle)
         if on_accepted is not None:
             on_accepted(handle)
         result = handle.get_result_async()
-        _wait(node, result, timeout_s, f"{name} did not finish within {timeout_s:.0f} s", (client, name))
+        gone = f"{name} left the graph before answering: " + (
+            f"its node {server_node} stopped or died" if server_node else "its node stopped or died"
+        )
+        _wait(node, result, timeout_s, f"{name} did not finish within {timeout_s:.0f} s", (client, gone))
     except ActionServerGone:
         raise  # nobody left to cancel
     except (TimeoutError, KeyboardInterrupt):
@@ -209,8 +231,8 @@ def _cancel(node: Node, name: str, handle) -> None:
 
 def _wait(node: Node, future, timeout_s: float, message: str, server: tuple[ActionClient, str] | None = None) -> None:
     """Until ``future`` is done; ``TimeoutError`` after ``timeout_s`` or on shutdown, and
-    ``ActionServerGone`` once ``server`` (client, action name) has been missing from the graph
-    for ``SERVER_GONE_S``."""
+    ``ActionServerGone`` (with ``server``'s message) once ``server`` (client, message) has been
+    missing from the graph for ``SERVER_GONE_S``."""
     deadline = time.monotonic() + timeout_s
     next_server_check = time.monotonic()
     server_seen = time.monotonic()
@@ -225,5 +247,5 @@ def _wait(node: Node, future, timeout_s: float, message: str, server: tuple[Acti
             if server[0].server_is_ready():
                 server_seen = now
             elif now - server_seen > SERVER_GONE_S and not future.done():
-                raise ActionServerGone(f"{server[1]} left the graph before answering (its node stopped or died)")
+                raise ActionServerGone(server[1])
         time.sleep(0.01)

@@ -7,7 +7,7 @@ Attach an ``ArmClient`` to a node (composition, as pymoveit2 does): it subscribe
 primitive open one around their motion; ``mira_common.on_demand_subscription`` says why).
 
 Its blocking calls wait on state that the subscription updates, so the node must spin in a
-``MultiThreadedExecutor`` and the caller must not be in the client's callback group.
+multi-threaded executor (``PooledExecutor``) and the caller must not be in the client's callback group.
 The same client drives the pybullet bridge and the real arm.
 """
 
@@ -52,6 +52,9 @@ class MotionResult:
     final: JointSample | None = None
     stopped_early: bool = False  # ``until`` fired before the target was reached
     states_stopped: bool = False  # failed because joint states stopped arriving mid-move
+    cancelled: bool = False  # failed because ``cancel()`` was called
+    refused: bool = False  # refused before motion (the path leaves the joint limits)
+    max_state_gap_s: float = 0.0  # longest wait between two joint states during this move
 
 
 class MotionCancelled(Exception):
@@ -105,6 +108,7 @@ class ArmClient:
         self._latest: JointSample | None = None
         self._history: deque[JointSample] = deque(maxlen=history_length)
         self._cancel = threading.Event()
+        self._max_state_gap_s = 0.0  # over the moves since the last take_max_state_gap_s()
         self.on_demand = on_demand
         self._joint_states = OnDemandSubscription(
             node,
@@ -166,6 +170,17 @@ class ArmClient:
                 if remaining <= 0 or not self._cond.wait(remaining):
                     return None
             return self._latest
+
+    def take_max_state_gap_s(self) -> float:
+        """The longest gap between two joint states inside any move since the last call (the
+        stream as this client saw it), and start counting again."""
+        with self._cond:
+            gap, self._max_state_gap_s = self._max_state_gap_s, 0.0
+        return gap
+
+    def _note_gap(self, gap_s: float) -> None:
+        with self._cond:
+            self._max_state_gap_s = max(self._max_state_gap_s, gap_s)
 
     def cancel(self) -> None:
         """Make the running motion stop the arm and return (thread-safe)."""
@@ -237,38 +252,48 @@ class ArmClient:
         state_timeout_s: float = 3.0,
     ) -> MotionResult:
         if not self.model.within_limits(q_goal) or not all(self.model.within_limits(p.positions) for p in msg.points):
-            return MotionResult(False, f"path to {np.round(q_goal, 3).tolist()} leaves the joint limits")
+            return MotionResult(False, f"path to {np.round(q_goal, 3).tolist()} leaves the joint limits", refused=True)
         if self._cancel.is_set():  # cancelled before this move began: it never starts
-            return MotionResult(False, "motion cancelled", self.latest())
+            return MotionResult(False, "motion cancelled", self.latest(), cancelled=True)
         last = self.latest()
         self._pub.publish(msg)
         deadline = time.monotonic() + duration_s + settle_timeout_s
         received = 0  # states of this move, for the report of a stream that stops
-        while True:
-            if self._cancel.is_set():
-                self.stop()
-                return MotionResult(False, "motion cancelled", last)
-            sample = self.wait_for_joint_state(state_timeout_s, newer_than_s=last.received_s if last else -np.inf)
-            if sample is None:
-                self.stop()
-                return MotionResult(
-                    False, stopped_arriving_message(state_timeout_s, received, last), last, states_stopped=True
-                )
-            last = sample
-            received += 1
-            if until is not None and until():
-                self.stop()
-                return MotionResult(True, "stopped on condition", self._settle(state_timeout_s), stopped_early=True)
-            err = np.abs(sample.positions - q_goal).max()
-            if err < position_tolerance_rad and np.abs(sample.velocities).max() < velocity_tolerance_rad_s:
-                return MotionResult(True, "reached", sample)
-            if time.monotonic() > deadline:
-                self.stop()
-                return MotionResult(
-                    False,
-                    f"target not reached within {duration_s + settle_timeout_s:.1f} s (error {err:.4f} rad)",
-                    sample,
-                )
+        max_gap_s = 0.0
+        try:
+            while True:
+                if self._cancel.is_set():
+                    self.stop()
+                    return MotionResult(False, "motion cancelled", last, cancelled=True, max_state_gap_s=max_gap_s)
+                sample = self.wait_for_joint_state(state_timeout_s, newer_than_s=last.received_s if last else -np.inf)
+                if sample is None:
+                    self.stop()
+                    max_gap_s = max(max_gap_s, time.monotonic() - last.received_s) if last else state_timeout_s
+                    message = stopped_arriving_message(state_timeout_s, received, last)
+                    return MotionResult(False, message, last, states_stopped=True, max_state_gap_s=max_gap_s)
+                if last is not None:
+                    max_gap_s = max(max_gap_s, sample.received_s - last.received_s)
+                last = sample
+                received += 1
+                if until is not None and until():
+                    self.stop()
+                    final = self._settle(state_timeout_s)
+                    return MotionResult(
+                        True, "stopped on condition", final, stopped_early=True, max_state_gap_s=max_gap_s
+                    )
+                err = np.abs(sample.positions - q_goal).max()
+                if err < position_tolerance_rad and np.abs(sample.velocities).max() < velocity_tolerance_rad_s:
+                    return MotionResult(True, "reached", sample, max_state_gap_s=max_gap_s)
+                if time.monotonic() > deadline:
+                    self.stop()
+                    return MotionResult(
+                        False,
+                        f"target not reached within {duration_s + settle_timeout_s:.1f} s (error {err:.4f} rad)",
+                        sample,
+                        max_state_gap_s=max_gap_s,
+                    )
+        finally:
+            self._note_gap(max_gap_s)
 
     def _settle(
         self, state_timeout_s: float, velocity_tolerance_rad_s: float = 1e-2, max_wait_s: float = 2.0

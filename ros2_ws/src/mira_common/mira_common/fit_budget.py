@@ -1,20 +1,36 @@
-"""How long the NeRF node fits a scene: a wall-clock budget, or a fixed number of iterations.
+"""How long the NeRF node fits a scene: a number of iterations, with a wall-clock limit as a guard.
 
-The cell fits for a time budget (a kit cycle must not wait on a slow machine). Benchmarks and
-demonstration collection can fix the iteration count instead: a 20 s fit ran 82-116 iterations on
-one of this project's 2-core machines and 40-53 on another, so time-budgeted scores and datasets
-depend on which machine made them. The fit's schedule follows whichever budget is further along
-(``mira_perception.nerf.trainer``), so an iteration budget with the time budget lifted gives the same
-fit on any machine, only slower or faster.
+The cell fits a fixed number of iterations by default: a 20 s fit ran 82-269 iterations on this
+project's 2-core machines depending on the day, so time-budgeted fits, and the scores and
+datasets made with them, depend on the machine. The fit's schedule follows whichever budget is
+further along (``mira_perception.nerf.trainer``), so an iteration budget with the time budget
+lifted gives the same fit on any machine, only slower or faster.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 from dataclasses import dataclass
 
 # With an iteration budget the time budget only guards against a fit that never ends.
 ITERATION_FIT_TIME_LIMIT_S = 1800.0
+# The cell's default fit (the NeRF node's ``max_iterations``): the fits the shipped checkpoint is scored with.
+DEFAULT_FIT_ITERATIONS = 800
+# Requests beyond these are malformed: a fit of days holds the NeRF node from every other cell job.
+MAX_FIT_ITERATIONS = 100_000
+MAX_FIT_TIME_S = 4 * 3600.0
+
+
+def fit_budget_problems(time_budget_s: float, max_iterations: int, prefix: str = "") -> list[str]:
+    """What is wrong with a requested budget (0: the default), naming the goal's fields
+    (``prefix`` + ``time_budget_s`` / ``max_iterations``); empty when it is fine."""
+    problems = []
+    if not (math.isfinite(time_budget_s) and 0.0 <= time_budget_s <= MAX_FIT_TIME_S):
+        problems.append(f"{prefix}time_budget_s must be 0..{MAX_FIT_TIME_S:.0f} s, got {time_budget_s}")
+    if not 0 <= max_iterations <= MAX_FIT_ITERATIONS:
+        problems.append(f"{prefix}max_iterations must be 0..{MAX_FIT_ITERATIONS}, got {max_iterations}")
+    return problems
 
 
 @dataclass(frozen=True)
@@ -31,6 +47,11 @@ class FitBudget:
         if self.iterations:
             return {"time_budget_s": self.seconds or ITERATION_FIT_TIME_LIMIT_S, "max_iterations": self.iterations}
         return {"time_budget_s": self.seconds, "max_iterations": 0}
+
+    def kit_goal_fields(self) -> dict[str, float | int]:
+        """``fit_time_budget_s`` and ``fit_max_iterations`` of a ``mira_interfaces/Kit`` goal (0: defaults)."""
+        fields = self.goal_fields()
+        return {"fit_time_budget_s": fields["time_budget_s"], "fit_max_iterations": fields["max_iterations"]}
 
     def wait_s(self, margin_s: float) -> float:
         """How long a caller waits for the fit's result."""

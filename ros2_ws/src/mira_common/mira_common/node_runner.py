@@ -1,7 +1,8 @@
-"""The lifecycle every MIRA node shares: init, spin in a multi-threaded executor, clean shutdown.
+"""The lifecycle every MIRA node shares: init, spin in a thread-pool executor, clean shutdown.
 
 Long work (actions, services that call other services) runs in executor threads while
-subscriptions keep flowing, so every node spins a ``MultiThreadedExecutor``.
+subscriptions keep flowing, so every node spins a ``PooledExecutor`` (rclpy's own
+``MultiThreadedExecutor`` freezes processes on this rclpy; ``mira_common.pooled_executor``).
 """
 
 from __future__ import annotations
@@ -20,11 +21,12 @@ from types import FrameType
 import rclpy
 from rclpy.context import Context
 from rclpy.exceptions import InvalidHandle
-from rclpy.executors import Executor, MultiThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from mira_common.dds_profiles import use_cell_dds_profiles
+from mira_common.pooled_executor import PooledExecutor
 
 STOP_POLL_S = 0.2  # how often the main thread looks for a stop request while the node spins
 STOP_WORK_WAIT_S = 3.0  # how long a node's stop_work() waits for its cancelled work to end
@@ -108,15 +110,22 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None, num_t
     """Create the node, spin it until SIGINT, SIGTERM or shutdown, then stop it in order: the
     node's ``stop_work()`` (if it has one) while it still spins, so that work in flight can end
     (a cycle stops the robot), then the executor, the node's ``close()`` (if any) and the node.
-    Exits 1 if the executor died of an exception (its traceback is on stderr). The signal
+    Exits 1 if the executor died of an exception (its traceback is on stderr), 2 if the node
+    refused to start (a ValueError while it was made: the reason on stderr). The signal
     handlers stay installed until the process ends (run_node is a process's main)."""
     use_cell_dds_profiles()
     stop = StopOnSignal()
     node = spinner = None
+    refused = False
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-        node = make_node()
-        executor = MultiThreadedExecutor(num_threads=num_threads)
+        try:
+            node = make_node()
+        except ValueError as exc:  # a parameter it cannot work with (a device that is not there, ...)
+            print(f"{os.path.basename(sys.argv[0])}: cannot start: {exc}", file=sys.stderr, flush=True)
+            refused = True
+            return
+        executor = PooledExecutor(num_threads)
         executor.add_node(node)
         stop.spinning = True
         spinner = BackgroundSpinner(executor, on_exit=stop.request)  # shutdown from elsewhere, too
@@ -141,6 +150,8 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None, num_t
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+        if refused:
+            sys.exit(2)
     if spinner is not None and spinner.error is not None:
         sys.exit(1)
 
@@ -176,8 +187,8 @@ class BackgroundSpinner:
 
     @classmethod
     def for_node(cls, node: Node, num_threads: int = 4, context: Context | None = None) -> BackgroundSpinner:
-        """``node`` in a ``MultiThreadedExecutor`` of its own (of ``context``; default: the global one), spinning."""
-        executor = MultiThreadedExecutor(num_threads=num_threads, context=context)
+        """``node`` in a ``PooledExecutor`` of its own (of ``context``; default: the global one), spinning."""
+        executor = PooledExecutor(num_threads, context=context)
         executor.add_node(node)
         return cls(executor)
 
@@ -204,7 +215,7 @@ def node_in_background(
 
     SIGINT and SIGTERM both raise ``KeyboardInterrupt`` in the caller's thread, and nothing else:
     rclpy's handlers would also shut the context down under the caller, whose next call then died
-    of ``RCLError`` (every SIGTERM to a client publishing in a loop, 6 of 6).
+    of ``RCLError`` (on every SIGTERM to a client publishing in a loop).
     """
     use_cell_dds_profiles()
     previous_sigterm = signal.signal(signal.SIGTERM, signal.default_int_handler)

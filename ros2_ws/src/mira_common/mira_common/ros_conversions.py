@@ -72,14 +72,22 @@ def pose_to_msg(T: np.ndarray) -> Pose:
     return msg
 
 
+# A client's quaternion further than this from unit length is a bug on its side, not rounding.
+QUATERNION_NORM_TOLERANCE = 1e-3
+
+
 def transform_from_msg(msg: Pose) -> np.ndarray:
-    """Pose message -> 4x4; raises ValueError for NaN or a zero quaternion."""
+    """Pose message -> 4x4; raises ValueError for NaN or infinite values or a quaternion that is
+    not of unit length."""
     p = (msg.position.x, msg.position.y, msg.position.z)
     q = (msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w)
     if not np.all(np.isfinite(p + q)):
         raise ValueError("pose contains NaN or infinite values")
-    if np.linalg.norm(q) < 1e-6:
+    norm = float(np.linalg.norm(q))
+    if norm < 1e-6:
         raise ValueError("pose orientation is a zero quaternion")
+    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+        raise ValueError(f"pose orientation is not a unit quaternion (norm {norm:.4g})")
     return transform_from_pos_quat(p, q)
 
 

@@ -68,7 +68,7 @@ def service_client(node: Node, srv_type: type, name: str, wait_for_service_s: fl
             with _clients_lock:
                 per_node.pop((srv_type, name), None)
             node.destroy_client(client)
-            raise ServiceError(f"{name} is not available")
+            raise ServiceUnavailable(f"{name} is not available")
         time.sleep(DISCOVERY_SETTLE_S)
     return client
 
@@ -90,11 +90,15 @@ class ServiceError(RuntimeError):
     """The service is missing or did not answer in time; the message says which."""
 
 
+class ServiceUnavailable(ServiceError):
+    """No server of the service is on the graph (never started, stopped or died)."""
+
+
 def call_service(client: Client, request: object, timeout_s: float = 5.0, wait_for_service_s: float | None = None):
     """Call and wait for the response; the node must be spun by another thread."""
     just_discovered = not client.service_is_ready()
     if not client.wait_for_service(timeout_sec=timeout_s if wait_for_service_s is None else wait_for_service_s):
-        raise ServiceError(f"{client.srv_name} is not available")
+        raise ServiceUnavailable(f"{client.srv_name} is not available")
     # (evaluated even when just discovered: it records the servers for the next call)
     if _servers_changed(client) or just_discovered:
         time.sleep(DISCOVERY_SETTLE_S)  # let the server discover our response reader too

@@ -15,6 +15,7 @@ at the standoff, so both kinds frame the workspace alike.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +25,8 @@ from mira_common.frames import make_transform, rotation_x, rotation_y
 # Top-down: rays along -z; image rows (v) grow along base +x and columns (u) along base +y,
 # so a 160 x 320 image at 3.125 mm spans the 0.5 m x 1.0 m workspace.
 R_BASE_TOPDOWN = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+# The largest k of a k x k view grid a request may ask for (225 views; the cell's is 11).
+MAX_GRID_K = 15
 
 
 @dataclass(frozen=True)
@@ -104,6 +107,17 @@ class PerspectiveView(_ViewPose):
 
 
 View = OrthographicView | PerspectiveView
+
+
+def coarsened(view: View, factor: int) -> View:
+    """The same view with ``factor`` times the pixel size: its pixel (u, v) sees what pixel
+    (factor u, factor v) of ``view`` sees (the ray offsets are (u - width / 2) times the pixel)."""
+    if factor < 1 or view.width % factor or view.height % factor:
+        raise ValueError(f"cannot coarsen a {view.width}x{view.height} view by {factor}")
+    sizes = {"width": view.width // factor, "height": view.height // factor, "pixel_size_m": view.pixel_size_m * factor}
+    if isinstance(view, PerspectiveView):
+        sizes["focal_px"] = view.focal_px / factor
+    return dataclasses.replace(view, **sizes)
 
 
 def tilted_view_rotation(roll_rad: float, pitch_rad: float) -> np.ndarray:
