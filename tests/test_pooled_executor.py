@@ -17,6 +17,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.context import Context
 from rclpy.executors import Executor, MultiThreadedExecutor
 from rclpy.node import Node
+from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from mira_common.arm_client import ArmClient
@@ -25,16 +26,19 @@ from mira_common.pooled_executor import PooledExecutor
 STATE_PUBLISHER = """
     import time, rclpy
     from sensor_msgs.msg import JointState
+    from std_msgs.msg import Bool
     from mira_common.ur5 import UR5_JOINT_NAMES
     rclpy.init()
     node = rclpy.create_node("joint_states_100hz")
     publisher = node.create_publisher(JointState, "/joint_states", 10)
+    grasped = node.create_publisher(Bool, "/mira/suction/grasped", 10)
     print("ready", flush=True)
     next_s = time.monotonic()
     while True:
         msg = JointState(name=list(UR5_JOINT_NAMES), position=[0.0] * 6, velocity=[0.0] * 6)
         msg.header.stamp = node.get_clock().now().to_msg()
         publisher.publish(msg)
+        grasped.publish(Bool(data=False))
         next_s += 0.01
         time.sleep(max(0.0, next_s - time.monotonic()))
 """
@@ -82,7 +86,8 @@ def joint_states_100hz() -> Iterator[None]:
 
 
 def measure_states(make_executor: Callable[[Context], Executor], window_s: float = 5.0) -> tuple[float, int, float]:
-    """(spinning thread's share of a core, states received, longest gap in s) for an ``ArmClient`` over ``window_s``."""
+    """(spinning thread's share of a core, states received, longest gap in s) for an ``ArmClient`` over ``window_s``,
+    in a node that also takes the 100 Hz grasp signal and runs a 10 Hz timer, as the executor's does."""
     arrivals: list[float] = []
 
     class RecordingArm(ArmClient):
@@ -92,6 +97,8 @@ def measure_states(make_executor: Callable[[Context], Executor], window_s: float
 
     with spinning(make_executor, "state_reader") as (node, info):
         RecordingArm(node)
+        node.create_subscription(Bool, "/mira/suction/grasped", lambda msg: None, 10)
+        node.create_timer(0.1, lambda: None)
         deadline = time.monotonic() + 10.0
         while len(arrivals) < 20 and time.monotonic() < deadline:  # matched and flowing
             time.sleep(0.05)
@@ -104,8 +111,8 @@ def measure_states(make_executor: Callable[[Context], Executor], window_s: float
 
 
 def test_rclpy_multithreaded_executor_starves_a_100hz_subscriber(joint_states_100hz):
-    # The fault itself, on the rclpy of this environment: if this stops failing, rclpy was fixed
-    # (ros2/rclpy#1547) and PooledExecutor can go.
+    # The fault itself (ros2/rclpy#1452) on the rclpy of this environment. If this stops failing,
+    # rclpy was fixed (ros2/rclpy#1547) and PooledExecutor can go.
     cpu, received, gap_s = measure_states(lambda context: MultiThreadedExecutor(num_threads=4, context=context))
     print(
         f"MultiThreadedExecutor: spin thread {cpu:.0%} of a core, {received} states in 5 s, longest gap {gap_s:.3f} s"
@@ -122,7 +129,7 @@ def test_pooled_executor_keeps_a_100hz_subscriber_fed(joint_states_100hz):
 
 
 def test_a_task_waiting_for_a_worker_is_handed_over_once():
-    # Both workers blocked: rclpy 7.1 resubmits the waiting timer task in a loop.
+    # Every worker blocked: rclpy 7.1 hands the waiting timer task over again in a loop.
     submitted: list[object] = []
 
     class CountingPooledExecutor(PooledExecutor):
