@@ -228,6 +228,41 @@ def test_a_caller_whose_server_leaves_the_graph_gives_up_within_seconds(client_n
         action_call.forget_action_clients()
 
 
+def test_a_server_killed_and_started_again_is_not_taken_for_the_one_that_accepted(client_node):
+    """The server's node is killed (no goodbye on DDS) and a supervisor starts it again under the
+    same name at once, as the stack launcher does: the new server knows nothing of the goal, so
+    the caller gives up once the killed one's liveliness lease (the cell's DDS profile) has run
+    out, instead of waiting out its timeout."""
+    server = start_python_script(SERVER_THAT_GOES_AWAY)
+    again = None
+    outcome: list[BaseException] = []
+
+    def call() -> None:
+        try:
+            run_action(client_node, Capture, GONE, Capture.Goal(), timeout_s=120.0, server_timeout_s=30.0)
+        except BaseException as exc:  # the test looks at whatever it was
+            outcome.append(exc)
+
+    caller = threading.Thread(target=call, daemon=True)
+    try:
+        caller.start()
+        wait_for_line(server, "executing")
+        killed_at = time.monotonic()
+        server.kill()
+        server.wait(timeout=30.0)
+        again = start_python_script(SERVER_THAT_GOES_AWAY)
+        caller.join(timeout=20.0)
+        assert not caller.is_alive(), "the caller still waits, taking the new server for the one that died"
+        assert outcome and isinstance(outcome[0], action_call.ActionServerGone), outcome
+        assert "/server_that_goes_away" in str(outcome[0]), outcome[0]
+        assert time.monotonic() - killed_at < 12.0, "more than the 4 s lease and the 3 s grace"
+    finally:
+        for process in (server, again):
+            if process is not None and process.poll() is None:
+                process.kill()
+        action_call.forget_action_clients()
+
+
 FEEDBACK_STORM = "/mira_test/feedback_storm_capture"
 
 

@@ -50,18 +50,14 @@ HUGE_U32 = 2**32 - 1
 
 
 def bad_poses() -> dict[str, Pose]:
-    """Malformed poses: not finite, not a rotation."""
+    """Malformed poses: each component NaN or infinite, quaternions far from unit length."""
     out = {}
-    for label, (attr, sub, value) in {
-        "NaN position": ("position", "x", math.nan),
-        "infinite position": ("position", "y", math.inf),
-        "-infinite position": ("position", "z", -math.inf),
-        "NaN orientation": ("orientation", "w", math.nan),
-        "infinite orientation": ("orientation", "x", math.inf),
-    }.items():
-        pose = copy.deepcopy(GOOD_POSE)
-        setattr(getattr(pose, attr), sub, value)
-        out[label] = pose
+    for attr, subs in (("position", "xyz"), ("orientation", "xyzw")):
+        for sub in subs:
+            for label, value in {"NaN": math.nan, "inf": math.inf, "-inf": -math.inf}.items():
+                pose = copy.deepcopy(GOOD_POSE)
+                setattr(getattr(pose, attr), sub, value)
+                out[f"{attr}.{sub} {label}"] = pose
     for label, q in {
         "zero quaternion": (0.0, 0.0, 0.0, 0.0),
         "quaternion of norm 2": (0.0, 0.0, 0.0, 2.0),

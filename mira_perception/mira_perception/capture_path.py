@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mira_common.frames import look_at_rotation, make_transform
-from mira_common.ur5 import UR5Model
+from mira_common.ur5 import UR5_REACH_M, UR5Model
 
 # Two neighbouring views further apart than this in any joint (plus the views' angular
 # spacing on the circle) mean the IK switched branch (a wrist flip): the arm would swing
@@ -42,6 +42,10 @@ class CirclePath:
                 raise ValueError(f"{name} must be finite, got {value}")
         if self.radius_m <= 0.0:
             raise ValueError(f"radius_m must be positive, got {self.radius_m} m")
+        for name, value in (("radius_m", self.radius_m), ("height_m", self.height_m)):
+            # Far past any arm: refused here, before IK meets numbers it cannot invert.
+            if abs(value) > 2.0 * UR5_REACH_M:
+                raise ValueError(f"{name} of {value} m is beyond reach (UR5 reach {UR5_REACH_M} m)")
 
     def camera_targets(self) -> list[np.ndarray]:
         """T_base_camera targets around the circle (angle 0 on base +x of the centre, counter-clockwise)."""

@@ -144,6 +144,17 @@ def action_server_node(node: Node, name: str) -> str:
     return ""
 
 
+def status_publisher_gids(node: Node, name: str) -> frozenset[bytes]:
+    """The endpoints publishing action ``name``'s goal status: one server instance's identity. A
+    server started again under the same name (a respawned node) has new ones, and knows nothing
+    of the goals the old one had accepted."""
+    try:
+        infos = node.get_publishers_info_by_topic(f"{name}/_action/status")
+    except Exception:  # the graph changed under the query
+        return frozenset()
+    return frozenset(bytes(info.endpoint_gid) for info in infos)
+
+
 def run_action(
     node: Node,
     action_type: type,
@@ -159,7 +170,8 @@ def run_action(
 
     If the result does not come within ``timeout_s`` (``TimeoutError``) or the caller is
     interrupted (``KeyboardInterrupt``), the goal is cancelled before the exception goes on.
-    If the server leaves the graph for ``SERVER_GONE_S`` while the goal runs, ``ActionServerGone``.
+    If the server that accepted the goal leaves the graph for ``SERVER_GONE_S`` while the goal
+    runs, ``ActionServerGone``, also when a new server of the same name has come up meanwhile.
     """
     client = action_client(node, action_type, name, server_timeout_s)
     outcome = ActionOutcome(False, 0, None)
@@ -189,6 +201,7 @@ def run_action(
             return outcome
         outcome.accepted = True
         server_node = action_server_node(node, name)
+        accepted_by = status_publisher_gids(node, name)
         handle_box.append(handle)
         if on_accepted is not None:
             on_accepted(handle)
@@ -196,7 +209,13 @@ def run_action(
         gone = f"{name} left the graph before answering: " + (
             f"its node {server_node} stopped or died" if server_node else "its node stopped or died"
         )
-        _wait(node, result, timeout_s, f"{name} did not finish within {timeout_s:.0f} s", (client, gone))
+
+        def server_present() -> bool:
+            if not accepted_by:  # identity unknown: any server of the name will do
+                return client.server_is_ready()
+            return bool(accepted_by & status_publisher_gids(node, name))
+
+        _wait(node, result, timeout_s, f"{name} did not finish within {timeout_s:.0f} s", (server_present, gone))
     except ActionServerGone:
         raise  # nobody left to cancel
     except (TimeoutError, KeyboardInterrupt):
@@ -229,10 +248,12 @@ def _cancel(node: Node, name: str, handle) -> None:
         node.get_logger().warning(f"{name}: the server is not cancelling the goal (it may have just ended)")
 
 
-def _wait(node: Node, future, timeout_s: float, message: str, server: tuple[ActionClient, str] | None = None) -> None:
+def _wait(
+    node: Node, future, timeout_s: float, message: str, server: tuple[Callable[[], bool], str] | None = None
+) -> None:
     """Until ``future`` is done; ``TimeoutError`` after ``timeout_s`` or on shutdown, and
-    ``ActionServerGone`` (with ``server``'s message) once ``server`` (client, message) has been
-    missing from the graph for ``SERVER_GONE_S``."""
+    ``ActionServerGone`` (with ``server``'s message) once ``server`` (is-present check, message)
+    has said the server is missing for ``SERVER_GONE_S``."""
     deadline = time.monotonic() + timeout_s
     next_server_check = time.monotonic()
     server_seen = time.monotonic()
@@ -244,7 +265,7 @@ def _wait(node: Node, future, timeout_s: float, message: str, server: tuple[Acti
             raise TimeoutError(f"{message or 'no answer'}: the node is shutting down")
         if server is not None and now >= next_server_check:  # a graph query: not every 10 ms
             next_server_check = now + 0.25
-            if server[0].server_is_ready():
+            if server[0]():
                 server_seen = now
             elif now - server_seen > SERVER_GONE_S and not future.done():
                 raise ActionServerGone(server[1])

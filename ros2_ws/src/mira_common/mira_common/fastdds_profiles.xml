@@ -1,8 +1,26 @@
 <?xml version="1.0" encoding="UTF-8"?>
-<!-- The cell's Fast DDS profiles (mira_common.dds_profiles says why). Only the publisher profile
-     named "service" is set: rmw_fastrtps applies it to every service's response writer. -->
+<!-- The cell's Fast DDS profiles (mira_common.dds_profiles says why): the publisher profile
+     named "service", which rmw_fastrtps applies to every service's response writer, and a
+     shorter liveliness lease for every participant. -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
+    <participant profile_name="cell_participant" is_default_profile="true">
+      <rtps>
+        <builtin>
+          <discovery_config>
+            <!-- a process killed without a goodbye leaves the graph after this (default 20 s) -->
+            <leaseDuration>
+              <sec>4</sec>
+              <nanosec>0</nanosec>
+            </leaseDuration>
+            <leaseAnnouncement>
+              <sec>1</sec>
+              <nanosec>0</nanosec>
+            </leaseAnnouncement>
+          </discovery_config>
+        </builtin>
+      </rtps>
+    </participant>
     <publisher profile_name="service">
       <qos>
         <reliability>

@@ -165,8 +165,14 @@ def capture_set_from_msg(msg) -> CaptureSet:
         raise ValueError(f"{len(msg.images)} images but {len(msg.camera_poses)} camera poses")
     poses = transforms_from_msgs(msg.camera_poses, "camera pose")
     joints = [ur5_positions_from_msg(js) for js in msg.joint_states] if msg.joint_states else []
+    images = []
+    for i, image_msg in enumerate(msg.images):
+        try:
+            images.append(image_from_msg(image_msg))
+        except ValueError as err:
+            raise ValueError(f"view {i}: {err}") from None
     return CaptureSet(
-        images=[image_from_msg(m) for m in msg.images],
+        images=images,
         T_base_camera=np.array(poses).reshape(-1, 4, 4),
         intrinsics=intrinsics_from_camera_info(msg.camera_info),
         joint_positions=np.array(joints).reshape(-1, 6) if joints else np.zeros((0, 6)),
