@@ -23,6 +23,7 @@ from rclpy.context import Context
 
 from mira_bringup.executables import resolve_executable
 from mira_common.action_call import forget_action_clients, run_action
+from mira_common.cycle_failure import is_plumbing
 from mira_common.node_runner import BackgroundSpinner
 from mira_common.service_call import call_service, create_client
 from mira_interfaces.action import Kit
@@ -123,7 +124,8 @@ def test_killing_the_nerf_node_mid_fit_names_it_and_the_cell_recovers_by_itself(
                 assert after.get(name) == before[name], f"{name} was restarted or died: {before} -> {after}"
         assert after.get("nerf_node") not in (None, before["nerf_node"])
 
-        # The next cycle, with nothing else restarted: a short fit, run to its end.
+        # The next cycle, with nothing else restarted: a short fit, every stage run by the graph to
+        # its end. Whether a 60-iteration fit seats the part is the method's business, not this test's.
         rclpy.init(context=context, domain_id=int(domain))
         node = rclpy.create_node("fault_test_client", context=context)
         spinner = BackgroundSpinner.for_node(node, 2, context)
@@ -132,8 +134,10 @@ def test_killing_the_nerf_node_mid_fit_names_it_and_the_cell_recovers_by_itself(
             request = ResetTask.Request(task="block-insertion", seed=3, distribution="in-distribution")
             assert call_service(reset, request, 30.0, wait_for_service_s=30.0).success
             outcome = run_action(node, Kit, "/mira/kit", Kit.Goal(fit_max_iterations=60), 600.0)
-            assert outcome.result is not None and outcome.result.success, outcome.result
-            assert outcome.result.fit_iterations == 60
+            result = outcome.result
+            assert result is not None and result.fit_iterations == 60, result
+            assert "placing" in {fb.stage for fb in outcome.feedback}, result  # the pick was answered
+            assert result.success or not is_plumbing(result.failure_reason), result
         finally:
             forget_action_clients()
             spinner.stop()

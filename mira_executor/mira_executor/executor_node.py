@@ -17,9 +17,12 @@ from action_msgs.msg import GoalStatus
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
+from std_msgs.msg import Empty
+from std_srvs.srv import Trigger
 
 from mira_common.action_call import ActionServerGone, ActionServerUnavailable, run_action
 from mira_common.arm_client import ArmClient
+from mira_common.cell_stop import STOP_SERVICE, stop_announcer
 from mira_common.cycle_failure import FailureReason, parse_reason
 from mira_common.fit_budget import fit_budget_problems
 from mira_common.node_runner import finish_goal, run_node, wait_for_goal_to_end
@@ -131,6 +134,8 @@ class ExecutorNode(Node):
             cancel_callback=self.on_cancel,
             callback_group=self.group,
         )
+        self.stop_announcer = stop_announcer(self)
+        self.create_service(Trigger, STOP_SERVICE, self.on_stop, callback_group=self.group)
         self.get_logger().info(f"executor ready: poses from {self.pose_source}")
 
     def on_goal(self, _goal) -> GoalResponse:
@@ -140,6 +145,23 @@ class ExecutorNode(Node):
         self.get_logger().info("kit cancel requested: stopping the robot")
         self.cancel_work()
         return CancelResponse.ACCEPT
+
+    def on_stop(self, _request, response: Trigger.Response) -> Trigger.Response:
+        """The cell's stop: whatever moves, whoever started it, stops (``mira_common.cell_stop``)."""
+        running = self.busy.locked()
+        self.get_logger().warning("stop requested: " + ("cancelling the cycle" if running else "no cycle running"))
+        if running:
+            self.cancel_work()
+        else:
+            self.arm.stop()
+        self.stop_announcer.publish(Empty())
+        response.success = True
+        response.message = (
+            "stopped: the cycle was cancelled and the arm holds"
+            if running
+            else "stopped: no cycle was running; the arm holds"
+        )
+        return response
 
     def cancel_work(self) -> None:
         """Make the cycle in flight stop the robot and fail (thread-safe)."""

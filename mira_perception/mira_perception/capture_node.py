@@ -23,6 +23,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from mira_common.arm_client import ArmClient
 from mira_common.camera import CameraIntrinsics
 from mira_common.capture_set import CaptureSet
+from mira_common.cell_stop import on_stop_announced
 from mira_common.cycle_failure import FailureReason
 from mira_common.data_dir import PathRefused, cell_data_dir, confined_path
 from mira_common.node_runner import finish_goal, run_node, wait_for_goal_to_end
@@ -91,6 +92,7 @@ class CaptureNode(Node):
             cancel_callback=self.on_cancel,
             callback_group=self.group,
         )
+        on_stop_announced(self, self.on_cell_stop, callback_group=self.group)
         self.get_logger().info(f"capture node ready: default {self.default_path}")
 
     # -- action plumbing -------------------------------------------------------------------
@@ -102,6 +104,11 @@ class CaptureNode(Node):
             self.get_logger().warning("capture refused: another capture is running")
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
+
+    def on_cell_stop(self) -> None:
+        if self.busy.locked():  # a capture runs: it ends cancelled, the arm held
+            self.get_logger().warning("cell stop: cancelling the capture")
+            self.arm.cancel()
 
     def on_cancel(self, goal_handle) -> CancelResponse:
         self.get_logger().info("capture cancel requested: stopping the arm")

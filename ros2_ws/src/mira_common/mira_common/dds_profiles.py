@@ -8,6 +8,10 @@ receive response"); the client waits out its whole deadline. Seen here as a refu
 just-started policy node sends at once and the test never got, in 2 of 2 full test runs one day.
 rmw_fastrtps reads that time from the XML publisher profile named "service" (ros2/rmw_fastrtps#704),
 which ``fastdds_profiles.xml`` sets to 5 s, for response writers only.
+
+The same file shortens every participant's liveliness lease from Fast DDS's 20 s to 4 s (an
+announcement every second): a process killed without a goodbye leaves the graph in about 4 s,
+so a caller whose server was killed gives up that soon.
 """
 
 from __future__ import annotations

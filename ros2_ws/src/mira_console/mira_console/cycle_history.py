@@ -1,0 +1,63 @@
+"""The console's record of kit cycles: one JSON line per cycle in the cell's data directory, so
+the history survives a page reload and a console restart. An operator's verdict on a real cell
+(seated or not, where no simulator judges) is appended as a line of its own that names the
+cycle, so nothing written is ever rewritten.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+import uuid
+from pathlib import Path
+
+MAX_LINE_BYTES = 64 * 1024
+
+
+class CycleHistory:
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._lock = threading.Lock()
+        path.parent.mkdir(parents=True, exist_ok=True)
+
+    def _append(self, record: dict) -> None:
+        line = json.dumps(record, sort_keys=True) + "\n"
+        with self._lock, open(self.path, "a", encoding="utf-8") as f:
+            f.write(line)
+            f.flush()
+            os.fsync(f.fileno())
+
+    def add_cycle(self, cycle: dict) -> str:
+        """Store a finished cycle (its result fields); returns its id."""
+        cycle_id = cycle.get("id") or uuid.uuid4().hex[:12]
+        self._append({"kind": "cycle", "id": cycle_id, "ended_at_s": time.time(), **cycle})
+        return cycle_id
+
+    def mark(self, cycle_id: str, seated: bool, by: str = "operator") -> None:
+        """The operator's verdict on a cycle; ValueError for an id not in the history."""
+        if not any(c["id"] == cycle_id for c in self.recent(10_000)):
+            raise ValueError(f"no cycle {cycle_id!r} in the history")
+        self._append({"kind": "mark", "id": cycle_id, "seated": bool(seated), "by": by, "at_s": time.time()})
+
+    def recent(self, n: int = 20) -> list[dict]:
+        """The last ``n`` cycles, newest first, each with its latest operator mark (``operator_seated``)."""
+        if not self.path.exists():
+            return []
+        cycles: dict[str, dict] = {}
+        order: list[str] = []
+        with self._lock, open(self.path, encoding="utf-8") as f:
+            for line in f:
+                if len(line) > MAX_LINE_BYTES:
+                    continue
+                try:
+                    record = json.loads(line)
+                except ValueError:  # a line cut by a kill mid-write: the others still count
+                    continue
+                if record.get("kind") == "cycle":
+                    cycles[record["id"]] = record
+                    order.append(record["id"])
+                elif record.get("kind") == "mark" and record.get("id") in cycles:
+                    cycles[record["id"]]["operator_seated"] = record["seated"]
+        return [cycles[i] for i in reversed(order[-n:])]
