@@ -146,7 +146,11 @@ def main() -> int:
     if slot_mm is not None:
         overrides["sim_bridge"] = {"block_insertion.slot_clearance_m": slot_mm * 1e-3}
     # the bench runner runs the suction primitive itself: no executor node beside it
-    specs = stack_with("sim-full", overrides, without=("executor_node",) if args.runner == "bench" else ())
+    specs = stack_with(
+        "sim-full",
+        overrides,
+        without=("executor_node", "console_node") if args.runner == "bench" else ("console_node",),
+    )
 
     processes = NodeProcesses(specs, results_path.with_suffix(".nodes.log"))
     todo = [s for s in seeds if s not in done]

@@ -71,7 +71,7 @@ def main() -> int:
         overrides["policy_node"]["device"] = args.device
         overrides["nerf_node"] = {"device": args.device}
     records: list[dict] = []
-    with ProcessGroup(stack_with("sim-full", overrides), echo=False) as group:
+    with ProcessGroup(stack_with("sim-full", overrides, without=("console_node",)), echo=False) as group:
         try:
             group.wait_ready(120.0)
         except RuntimeError as exc:

@@ -91,7 +91,9 @@ def main() -> int:
     exit_on_sigterm()
     private_dds_domain()
     records_path = args.records or data_root() / "results" / f"soak-{time.strftime('%Y%m%d-%H%M%S')}.jsonl"
-    processes = NodeProcesses(stack_with("sim-full", {}), records_path.with_suffix(".nodes.log"))
+    processes = NodeProcesses(
+        stack_with("sim-full", {"console_node": {"port": 0}}), records_path.with_suffix(".nodes.log")
+    )
     if not processes.start():
         return 1
     cycles: list[dict] = []

@@ -13,7 +13,7 @@ RUN apt-get update \
         ros-jazzy-ur ros-jazzy-usb-cam \
     && rm -rf /var/lib/apt/lists/*
 RUN pip3 install --no-cache-dir --break-system-packages \
-        torch==2.13.0 numpy==1.26.4 pin==4.1.0 example-robot-data==6.0.0 pybullet==3.2.7
+        torch==2.13.0 numpy==1.26.4 pin==4.1.0 example-robot-data==6.0.0 pybullet==3.2.7 websockets==17.4
 
 WORKDIR /mira
 COPY ros2_ws/src /mira/ros2_ws/src

@@ -31,6 +31,9 @@ services:
   executor_node:
     <<: *mira
     command: ["ros2", "run", "mira_executor", "executor_node", "--ros-args", "--params-file", "/mira/ros2_ws/install/mira_bringup/share/mira_bringup/config/cell.yaml"]
+  console_node:  # the operator console on http://127.0.0.1:8080/ of the host
+    <<: *mira
+    command: ["ros2", "run", "mira_console", "console_node", "--ros-args", "--params-file", "/mira/ros2_ws/install/mira_bringup/share/mira_bringup/config/cell.yaml"]
   kit_once:  # one cycle against the services above
     <<: *mira
     profiles: [cycle]

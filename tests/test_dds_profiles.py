@@ -1,5 +1,6 @@
-"""The cell's Fast DDS profile: every node process loads it, Fast DDS parses it, and it gives only
-the services' response writers a longer wait for their client (mira_common.dds_profiles)."""
+"""The cell's Fast DDS profile: every node process loads it, Fast DDS parses it, it gives the
+services' response writers a longer wait for their client and every participant a 4 s liveliness
+lease, so a killed process leaves the graph within seconds (mira_common.dds_profiles)."""
 
 from __future__ import annotations
 
@@ -38,12 +39,26 @@ NODE = """
 """
 
 
-def test_the_profile_raises_only_the_service_response_wait():
+def seconds(element) -> float:
+    return int(element.find("dds:sec", NS).text) + int(element.find("dds:nanosec", NS).text) * 1e-9
+
+
+def test_the_profile_sets_the_service_response_wait_and_a_short_lease():
     profiles = ET.parse(PROFILES_FILE).getroot().find("dds:profiles", NS)
-    assert [(p.tag.split("}")[1], p.get("profile_name")) for p in profiles] == [("publisher", "service")]
+    assert [(p.tag.split("}")[1], p.get("profile_name")) for p in profiles] == [
+        ("participant", "cell_participant"),
+        ("publisher", "service"),
+    ]
     wait = profiles.find("dds:publisher/dds:qos/dds:reliability/dds:max_blocking_time", NS)
-    seconds = int(wait.find("dds:sec", NS).text) + int(wait.find("dds:nanosec", NS).text) * 1e-9
-    assert seconds >= 1.0  # Fast DDS's default, 100 ms, lost answers here
+    assert seconds(wait) >= 1.0  # Fast DDS's default, 100 ms, lost answers here
+    participant = profiles.find("dds:participant", NS)
+    assert participant.get("is_default_profile") == "true"
+    discovery = participant.find("dds:rtps/dds:builtin/dds:discovery_config", NS)
+    lease, announcement = (
+        seconds(discovery.find("dds:leaseDuration", NS)),
+        seconds(discovery.find("dds:leaseAnnouncement", NS)),
+    )
+    assert lease <= 5.0 and announcement * 3 <= lease  # three announcements may be lost before a live node is dropped
 
 
 def test_a_users_own_profiles_are_kept():

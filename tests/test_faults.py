@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -19,9 +20,10 @@ from pathlib import Path
 
 import pytest
 import rclpy
+import yaml
 from rclpy.context import Context
 
-from mira_bringup.executables import resolve_executable
+from mira_bringup.executables import config_file, resolve_executable
 from mira_common.action_call import forget_action_clients, run_action
 from mira_common.cycle_failure import is_plumbing
 from mira_common.node_runner import BackgroundSpinner
@@ -30,7 +32,7 @@ from mira_interfaces.action import Kit
 from mira_interfaces.srv import ResetTask
 
 pytestmark = pytest.mark.graph
-NODES = ("sim_bridge", "capture_node", "nerf_node", "policy_node", "executor_node")
+NODES = ("sim_bridge", "capture_node", "nerf_node", "policy_node", "executor_node", "console_node")
 
 
 def node_pids(domain: str) -> dict[str, int]:
@@ -75,11 +77,23 @@ class Lines:
         raise AssertionError(f"no {pattern!r} within {timeout_s:.0f} s:\n" + "".join(self.lines[-60:]))
 
 
-def test_killing_the_nerf_node_mid_fit_names_it_and_the_cell_recovers_by_itself():
+def cell_yaml_with_a_free_console_port(tmp_path: Path) -> Path:
+    """The shipped cell.yaml, the console on a port of its own (8080 may be taken on this machine)."""
+    params = yaml.safe_load(config_file("cell.yaml").read_text())
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        params["console_node"]["ros__parameters"]["port"] = s.getsockname()[1]
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(params))
+    return path
+
+
+def test_killing_the_nerf_node_mid_fit_names_it_and_the_cell_recovers_by_itself(tmp_path):
     domain = str(int(os.environ["ROS_DOMAIN_ID"]) + 71)
     env = {**os.environ, "ROS_DOMAIN_ID": domain, "MIRA_FAULT_TEST": "1"}
+    params = cell_yaml_with_a_free_console_port(tmp_path)
     stack = subprocess.Popen(
-        [str(resolve_executable("mira_bringup", "stack")), "sim-full"],
+        [str(resolve_executable("mira_bringup", "stack")), "sim-full", "--params-file", str(params)],
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -90,8 +104,9 @@ def test_killing_the_nerf_node_mid_fit_names_it_and_the_cell_recovers_by_itself(
     kit_once = None
     context = Context()
     try:
-        for ready in ("sim cell ready", "capture node ready", "nerf node ready", "policy node ready", "executor ready"):
-            out.wait_for(ready, 120)
+        ready_lines = ("sim cell", "capture node", "nerf node", "policy node", "executor", "console")
+        for ready in ready_lines:
+            out.wait_for(f"{ready} ready", 120)
         before = node_pids(domain)
         assert set(before) == set(NODES), before
         kit_once = subprocess.Popen(

@@ -102,3 +102,12 @@ policy_node:
     # render at full size only those that can still win (1: every view at full size).
     coarse_render_factor: 1
     pick_fine_views: 12          # views rendered at full size for the pick when the grid is coarse
+console_node:
+  ros__parameters:
+    host: 127.0.0.1              # another address needs `token`; reach it by an SSH tunnel instead (docs/console.md)
+    port: 8080                   # 0: any free port (tests)
+    token: ""                    # access token asked of every request when host is not loopback
+    state_rate_hz: 5.0           # state updates sent to each page
+    camera_rate_hz: 2.0          # wrist-camera frames shown per second at most
+    data_dir: ""                 # the cycle history is kept here ("": as capture_node)
+    watched_nodes: [sim_bridge, capture_node, nerf_node, policy_node, executor_node]

@@ -16,3 +16,6 @@ ur_io_adapter:
     sensor_pin: 0                # standard digital input of the vacuum switch
     sensor_active_high: true
     set_io_timeout_s: 2.0
+console_node:
+  ros__parameters:
+    watched_nodes: [capture_node, nerf_node, policy_node, executor_node, ur_io_adapter]

@@ -98,8 +98,8 @@ class ConsoleServer:
         self._thread.start()
         if not self._started.wait(timeout_s):
             raise RuntimeError("the console's web server did not start")
-        if self._error is not None:
-            raise RuntimeError(f"the console's web server cannot listen on {self.config.host}:{self.config.port}: {self._error}")
+        if self._error is not None:  # a port in use, an address not of this machine: the node cannot start
+            raise ValueError(f"cannot listen on {self.config.host}:{self.config.port}: {self._error}")
         return self
 
     def stop(self) -> None:

@@ -1,0 +1,272 @@
+"""The operator console: a web page served by this node, every button a call on the graph's
+public names (``/mira/kit``, ``/mira/stop``, ``/mira_sim/reset_task``); the console holds no robot
+logic of its own. What the page shows comes from the graph: node liveness, ``/joint_states``, the
+grasp signal, the wrist camera (throttled) and each cycle's action feedback and result.
+
+The state topics are taken only while a page is open, so a console nobody looks at costs the
+fits nothing.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from contextlib import ExitStack
+
+import cv2
+import numpy as np
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image, JointState
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
+
+from mira_common.action_call import ActionServerGone, ActionServerUnavailable, run_action
+from mira_common.cell_stop import STOP_SERVICE
+from mira_common.data_dir import cell_data_dir
+from mira_common.node_runner import run_node
+from mira_common.on_demand_subscription import OnDemandSubscription
+from mira_common.ros_conversions import image_from_msg
+from mira_common.service_call import ServiceError, call_service, create_client
+from mira_console.cycle_history import CycleHistory
+from mira_console.web_server import ConsoleServer, ServerConfig
+from mira_interfaces.action import Kit
+from mira_interfaces.srv import ResetTask
+
+KIT_TIMEOUT_S = 3600.0
+TASKS = ("block-insertion", "place-red-in-green")
+DISTRIBUTIONS = ("in-distribution", "out-of-distribution")
+RESULT_FIELDS = (
+    "success",
+    "message",
+    "scene_id",
+    "failure_reason",
+    "capture_s",
+    "fit_s",
+    "render_s",
+    "policy_s",
+    "motion_s",
+    "total_s",
+    "fit_iterations",
+    "fit_psnr_db",
+    "max_joint_states_gap_s",
+)
+
+
+class ConsoleNode(Node):
+    def __init__(self) -> None:
+        super().__init__("console_node")
+        p = self.declare_parameter
+        config = ServerConfig(
+            host=p("host", "127.0.0.1").value,
+            port=p("port", 8080).value,
+            token=p("token", "").value,
+            state_rate_hz=p("state_rate_hz", 5.0).value,
+        )
+        self.camera_period_s = 1.0 / max(0.1, p("camera_rate_hz", 2.0).value)
+        self.watched = list(
+            p("watched_nodes", ["sim_bridge", "capture_node", "nerf_node", "policy_node", "executor_node"]).value
+        )
+        self.history = CycleHistory(cell_data_dir(p("data_dir", "").value) / "console" / "cycles.jsonl")
+        self.group = ReentrantCallbackGroup()
+        self.lock = threading.Lock()
+        self.joints: dict = {}
+        self.grasped: dict = {}
+        self.camera: bytes | None = None
+        self.camera_at = 0.0
+        self.camera_seq = 0
+        self.alive: dict[str, bool] = {}
+        self.cycle: dict = {"running": False}
+        self.kit_handle = None
+        state_qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+        self.topics = [
+            OnDemandSubscription(self, JointState, "/joint_states", self.on_joints, state_qos, self.group),
+            OnDemandSubscription(self, Bool, "/mira/suction/grasped", self.on_grasped, state_qos, self.group),
+            OnDemandSubscription(
+                self, Image, p("camera_topic", "/wrist_camera/image_raw").value, self.on_image, state_qos, self.group
+            ),
+        ]
+        self.watching = ExitStack()
+        self.watching_pages = 0
+        self.stop_client = create_client(self, Trigger, STOP_SERVICE, callback_group=self.group)
+        self.reset_client = create_client(self, ResetTask, "/mira_sim/reset_task", callback_group=self.group)
+        self.create_timer(1.0, self.poll_graph, callback_group=self.group)
+        self.server = ConsoleServer(
+            config, self.state, self.camera_jpeg, self.command, log=lambda m: self.get_logger().error(m)
+        ).start()
+        where = f"http://{config.host}:{self.server.port}/"
+        self.get_logger().info(f"console ready: {where}" + (" (token required)" if config.token else ""))
+
+    # -- what the graph says ---------------------------------------------------------------
+    def on_joints(self, msg: JointState) -> None:
+        with self.lock:
+            self.joints = {
+                "names": list(msg.name),
+                "positions": [float(v) for v in msg.position],
+                "velocities": [float(v) for v in msg.velocity],
+                "at": time.monotonic(),
+            }
+
+    def on_grasped(self, msg: Bool) -> None:
+        with self.lock:
+            self.grasped = {"value": bool(msg.data), "at": time.monotonic()}
+
+    def on_image(self, msg: Image) -> None:
+        now = time.monotonic()
+        if now - self.camera_at < self.camera_period_s:
+            return  # throttled: the page needs a glance, not every frame
+        try:
+            rgb = image_from_msg(msg)
+        except ValueError as exc:
+            self.get_logger().warning(f"camera frame not shown: {exc}")
+            return
+        ok, jpeg = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, 80])
+        if ok:
+            with self.lock:
+                self.camera, self.camera_at = jpeg.tobytes(), now
+                self.camera_seq += 1
+
+    def poll_graph(self) -> None:
+        names = {name for name, _ns in self.get_node_names_and_namespaces()}
+        pages = self.server.pages
+        with self.lock:
+            self.alive = {name: name in names for name in self.watched}
+        # Hold the state topics while at least one page is open.
+        if pages and not self.watching_pages:
+            for topic in self.topics:
+                self.watching.enter_context(topic.held())
+        elif not pages and self.watching_pages:
+            self.watching.close()
+            self.watching = ExitStack()
+        self.watching_pages = pages
+
+    # -- what the page gets ----------------------------------------------------------------
+    def state(self) -> dict:
+        now = time.monotonic()
+        with self.lock:
+            joints = dict(self.joints)
+            grasped = dict(self.grasped)
+            out = {
+                "nodes": dict(self.alive),
+                "camera": {"seq": self.camera_seq, "age_s": now - self.camera_at if self.camera else None},
+                "cycle": dict(self.cycle),
+            }
+        if joints:
+            joints["age_s"] = now - joints.pop("at")
+        if grasped:
+            grasped["age_s"] = now - grasped.pop("at")
+        out["joints"] = joints
+        out["grasped"] = grasped
+        out["history"] = self.history.recent(10)
+        out["sim"] = self.reset_client.service_is_ready()
+        return out
+
+    def camera_jpeg(self) -> bytes | None:
+        with self.lock:
+            return self.camera
+
+    # -- what the page asks ----------------------------------------------------------------
+    def command(self, message: dict) -> dict:
+        name = message["cmd"]
+        handler = {
+            "stop": self.cmd_stop,
+            "kit": self.cmd_kit,
+            "reset_task": self.cmd_reset_task,
+            "mark": self.cmd_mark,
+        }.get(name)
+        if handler is None:
+            return {"success": False, "message": f"unknown command {name!r} (stop, kit, reset_task, mark)"}
+        return handler(message)
+
+    def cmd_stop(self, _message: dict) -> dict:
+        try:
+            answer = call_service(self.stop_client, Trigger.Request(), timeout_s=5.0, wait_for_service_s=2.0)
+        except ServiceError as exc:
+            return {"success": False, "message": f"stop not delivered: {exc}"}
+        return {"success": answer.success, "message": answer.message}
+
+    def cmd_kit(self, message: dict) -> dict:
+        dry_run = message.get("dry_run", False)
+        if not isinstance(dry_run, bool):
+            return {"success": False, "message": f"dry_run must be true or false, got {dry_run!r}"}
+        with self.lock:
+            if self.cycle.get("running"):
+                return {"success": False, "message": "a cycle started from this console is still running"}
+            self.cycle = {"running": True, "stage": "starting", "progress": 0.0, "detail": "", "dry_run": dry_run}
+            self.cycle["started_at_s"] = time.time()
+        threading.Thread(target=self.run_kit, args=(dry_run,), name="console-kit", daemon=True).start()
+        return {"success": True, "message": "kit cycle sent"}
+
+    def run_kit(self, dry_run: bool) -> None:
+        started = time.monotonic()
+        stages: dict[str, float] = {}
+
+        def on_feedback(feedback, _handle) -> None:
+            with self.lock:
+                if feedback.stage not in stages:
+                    stages[feedback.stage] = time.monotonic() - started
+                self.cycle.update(stage=feedback.stage, progress=float(feedback.progress), detail=feedback.detail)
+
+        record: dict = {"dry_run": dry_run}
+        try:
+            outcome = run_action(self, Kit, "/mira/kit", Kit.Goal(dry_run=dry_run), KIT_TIMEOUT_S, on_feedback)
+            if not outcome.accepted:
+                record.update(success=False, message="the executor refused the goal: another cycle is running")
+            else:
+                for field in RESULT_FIELDS:
+                    value = getattr(outcome.result, field)
+                    record[field] = value if not isinstance(value, float) or math.isfinite(value) else None
+        except (ActionServerGone, ActionServerUnavailable, TimeoutError) as exc:
+            record.update(success=False, message=str(exc), failure_reason="node_left")
+        record["stage_started_s"] = stages
+        record["wall_s"] = time.monotonic() - started
+        cycle_id = self.history.add_cycle(record)
+        with self.lock:
+            self.cycle = {"running": False, "last_id": cycle_id, **record}
+
+    def cmd_reset_task(self, message: dict) -> dict:
+        task = message.get("task", "block-insertion")
+        distribution = message.get("distribution", "in-distribution")
+        seed = message.get("seed", 0)
+        if task not in TASKS:
+            return {"success": False, "message": f"task must be one of {list(TASKS)}, got {task!r}"}
+        if distribution not in DISTRIBUTIONS:
+            return {
+                "success": False,
+                "message": f"distribution must be one of {list(DISTRIBUTIONS)}, got {distribution!r}",
+            }
+        if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed < 2**31:
+            return {"success": False, "message": f"seed must be an integer 0..2^31-1, got {seed!r}"}
+        if not self.reset_client.service_is_ready():
+            return {"success": False, "message": "no simulator on the graph: reset is for the sim cell"}
+        try:
+            answer = call_service(
+                self.reset_client, ResetTask.Request(task=task, seed=seed, distribution=distribution), timeout_s=30.0
+            )
+        except ServiceError as exc:
+            return {"success": False, "message": f"reset_task: {exc}"}
+        return {"success": answer.success, "message": answer.message}
+
+    def cmd_mark(self, message: dict) -> dict:
+        cycle_id, seated = message.get("id"), message.get("seated")
+        if not isinstance(cycle_id, str) or not isinstance(seated, bool):
+            return {"success": False, "message": "mark needs the cycle's 'id' and 'seated' true or false"}
+        try:
+            self.history.mark(cycle_id, seated)
+        except ValueError as exc:
+            return {"success": False, "message": str(exc)}
+        return {"success": True, "message": f"cycle {cycle_id} marked {'seated' if seated else 'not seated'}"}
+
+    def close(self) -> None:
+        self.server.stop()
+        self.watching.close()
+
+
+def main(args: list[str] | None = None) -> None:
+    run_node(ConsoleNode, args)
+
+
+if __name__ == "__main__":
+    main()

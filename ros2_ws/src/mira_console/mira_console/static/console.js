@@ -1,0 +1,94 @@
+// The console page: one WebSocket for state and commands, the camera as a JPEG fetched when a
+// new frame is announced. No build step, no libraries.
+"use strict";
+const $ = (id) => document.getElementById(id);
+const token = new URLSearchParams(location.search).get("token") || "";
+const withToken = (path) => token ? `${path}${path.includes("?") ? "&" : "?"}token=${encodeURIComponent(token)}` : path;
+let socket = null;
+let nextId = 1;
+let cameraSeq = -1;
+
+function showError(text) {
+  const box = $("error");
+  box.textContent = text;
+  box.hidden = !text;
+}
+
+function send(cmd, fields = {}) {
+  if (!socket || socket.readyState !== WebSocket.OPEN) {
+    showError(`${cmd}: not connected to the console`);
+    return;
+  }
+  socket.send(JSON.stringify({ cmd, id: nextId++, ...fields }));
+}
+
+function connect() {
+  const scheme = location.protocol === "https:" ? "wss" : "ws";
+  socket = new WebSocket(withToken(`${scheme}://${location.host}/ws`));
+  socket.onopen = () => { $("link").textContent = "connected"; $("link").className = "badge ok"; showError(""); };
+  socket.onclose = () => {
+    $("link").textContent = "disconnected"; $("link").className = "badge bad";
+    showError("Connection to the console lost; reconnecting...");
+    setTimeout(connect, 1000);
+  };
+  socket.onmessage = (event) => {
+    const message = JSON.parse(event.data);
+    if (message.type === "state") render(message);
+    else if (message.type === "reply") {
+      if (!message.success) showError(`${message.cmd || "command"}: ${message.message}`);
+      else showError("");
+    }
+  };
+}
+
+const fmt = (v, digits = 1) => (v === null || v === undefined) ? "-" : Number(v).toFixed(digits);
+
+function render(state) {
+  $("nodes").innerHTML = Object.entries(state.nodes).map(([name, alive]) =>
+    `<tr><td>${name}</td><td><span class="badge ${alive ? "ok" : "bad"}" data-node="${name}">${alive ? "alive" : "missing"}</span></td></tr>`).join("");
+  const j = state.joints;
+  if (j && j.names) {
+    $("joints").innerHTML = j.names.map((n, i) =>
+      `<tr><td>${n}</td><td class="joint" data-joint="${n}">${fmt(j.positions[i] * 180 / Math.PI, 2)}&deg;</td><td class="muted">${fmt(j.velocities[i], 3)} rad/s</td></tr>`).join("")
+      + `<tr><td class="muted" colspan="3">${fmt(j.age_s * 1000, 0)} ms ago</td></tr>`;
+  }
+  const g = state.grasped;
+  $("grasp").textContent = g && g.value !== undefined ? (g.value ? "holding a part" : "empty") : "unknown";
+  if (state.camera.seq !== cameraSeq && state.camera.age_s !== null) {
+    cameraSeq = state.camera.seq;
+    $("camera").src = withToken(`/camera.jpg?seq=${cameraSeq}`);
+  }
+  $("camera-age").textContent = state.camera.age_s === null ? "no frame yet" : `frame ${fmt(state.camera.age_s, 1)} s old`;
+  $("sim-tools").hidden = !state.sim;
+  const c = state.cycle;
+  $("kit").disabled = !!c.running;
+  $("stage").textContent = c.running ? c.stage : (c.last_id ? (c.success ? "done: success" : "done: failed") : "idle");
+  $("detail").textContent = c.running ? (c.detail || "") : "";
+  $("progress").value = c.running ? (c.progress || 0) : (c.last_id ? 1 : 0);
+  if (!c.running && c.last_id) {
+    $("result").innerHTML = `<p>${c.success ? "Success" : "Failed"}${c.failure_reason ? ` [${c.failure_reason}]` : ""}: ${escapeHtml(c.message || "")}</p>`
+      + `<p class="muted">capture ${fmt(c.capture_s)} s, fit ${fmt(c.fit_s)} s (${c.fit_iterations ?? "-"} it, ${fmt(c.fit_psnr_db)} dB), policy ${fmt(c.policy_s)} s, motion ${fmt(c.motion_s)} s, total ${fmt(c.total_s)} s</p>`;
+  }
+  $("history").innerHTML = state.history.length === 0 ? "<tr><td>none yet</td></tr>" :
+    "<tr><th>ended</th><th>outcome</th><th>total</th><th>operator</th></tr>" + state.history.map((h) =>
+      `<tr><td>${new Date(h.ended_at_s * 1000).toLocaleTimeString()}</td>`
+      + `<td>${h.success ? "success" : (h.failure_reason || "failed")}${h.dry_run ? " (dry run)" : ""}</td>`
+      + `<td>${fmt(h.total_s ?? h.wall_s)} s</td>`
+      + `<td>${h.operator_seated === undefined ? "" : (h.operator_seated ? "seated" : "not seated")}`
+      + ` <button data-mark="${h.id}" data-seated="true">seated</button><button data-mark="${h.id}" data-seated="false">not</button></td></tr>`).join("");
+}
+
+function escapeHtml(text) {
+  return text.replace(/[&<>"]/g, (ch) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" }[ch]));
+}
+
+$("stop").onclick = () => send("stop");
+$("kit").onclick = () => send("kit", { dry_run: $("dry-run").checked });
+$("reset").onclick = () => send("reset_task", {
+  task: $("task").value, seed: parseInt($("seed").value, 10), distribution: $("distribution").value,
+});
+$("history").onclick = (event) => {
+  const id = event.target.dataset.mark;
+  if (id) send("mark", { id, seated: event.target.dataset.seated === "true" });
+};
+connect();
