@@ -21,7 +21,7 @@ import pytest
 from geometry_msgs.msg import Point, Pose
 from graph_client import TopicRecorder, call, start_graph
 from sensor_msgs.msg import JointState
-from std_srvs.srv import SetBool
+from std_srvs.srv import SetBool, Trigger
 
 from mira_bringup.executables import config_file
 from mira_bringup.processes import NodeSpec
@@ -185,6 +185,7 @@ def service_cases(scene_id: str, data_dir) -> list[Case]:
     add(Case("/mira_sim/evaluate", "plain call", EvaluateTask.Request(), None))
     add(Case("/mira_sim/camera_pose", "plain call", GetCameraPose.Request(), None))
     add(Case("/mira/suction", "release with nothing held", SetBool.Request(data=False), None))
+    add(Case("/mira/stop", "stop with nothing moving", Trigger.Request(), None))
     return cases
 
 
@@ -265,7 +266,7 @@ SERVICES = {
     "/mira/render_views": RenderViews, "/mira/save_scene": SaveScene, "/mira/load_scene": LoadScene,
     "/mira/query_pick": QueryPick, "/mira/query_place": QueryPlace, "/mira_sim/reset_task": ResetTask,
     "/mira_sim/oracle": GetOraclePoses, "/mira_sim/evaluate": EvaluateTask, "/mira_sim/camera_pose": GetCameraPose,
-    "/mira/suction": SetBool,
+    "/mira/suction": SetBool, "/mira/stop": Trigger,
 }  # fmt: skip
 
 

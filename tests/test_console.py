@@ -25,7 +25,7 @@ from mira_bringup.processes import NodeSpec
 from mira_interfaces.srv import ResetTask
 
 pytestmark = pytest.mark.graph
-NODES = ["sim_bridge", "capture_node", "nerf_node", "executor_node"]
+NODES = ["sim_bridge", "capture_node", "nerf_node", "policy_node", "executor_node"]
 
 
 def free_port() -> int:
@@ -42,12 +42,15 @@ def console(client_node, tmp_path_factory):
         NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params),
         NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=params),
         NodeSpec("mira_perception", "nerf_node", "nerf_node", parameter_files=params),
+        NodeSpec("mira_policy", "policy_node", "policy_node", parameter_files=params),
+        # The shipped policy on a short fit: the cycle shows every stage and the policy's answer;
+        # whether so short a fit seats the part is not this test's business.
         NodeSpec(
             "mira_executor",
             "executor_node",
             "executor_node",
             parameter_files=params,
-            parameters={"pose_source": "oracle", "fit_max_iterations": 40},
+            parameters={"fit_max_iterations": 100},
         ),
         NodeSpec(
             "mira_console",
@@ -97,7 +100,7 @@ def test_a_bad_request_shows_an_error_and_the_console_keeps_serving(console):
         screenshot(page, "error")
 
 
-def test_a_kit_cycle_from_the_button_shows_its_stages_and_result(console, client_node):
+def test_a_kit_cycle_from_the_button_shows_its_stages_the_policys_answer_and_the_result(console, client_node):
     with browser() as b:
         page = b.new_page()
         page.goto(console)
@@ -114,14 +117,23 @@ def test_a_kit_cycle_from_the_button_shows_its_stages_and_result(console, client
             if stage.startswith("done"):
                 break
             time.sleep(0.1)
-        assert "capturing" in seen and "fitting" in seen and "executing" in seen, seen
-        expect(page.locator("#stage")).to_have_text("done: success")
-        expect(page.locator("#result")).to_contain_text("fit")
-        expect(page.locator("#history")).to_contain_text("success")
+        assert {"capturing", "fitting", "picking", "placing"} <= set(seen), seen
+        assert seen[-1].startswith("done"), seen
+        result = page.locator("#result")
+        expect(result).to_contain_text("fit")
+        expect(result).not_to_contain_text("[node_left]")
+        expect(result).not_to_contain_text("[no_answer]")
+        expect(result).not_to_contain_text("[topic_stalled]")
+        for name in ("pick_view", "pick_value", "place_view", "place_value"):
+            picture = page.locator(f'img[data-picture="{name}"]')
+            expect(picture).to_be_visible()
+            loaded = picture.evaluate("img => img.complete && img.naturalWidth")
+            assert loaded == 320, f"{name}: {loaded}"  # the policy's view width
+        expect(page.locator("#history img.thumb")).to_have_count(1)
         screenshot(page, "cycle-result")
         # The history survives a reload of the page.
         page.reload()
-        expect(page.locator("#history")).to_contain_text("success", timeout=10_000)
+        expect(page.locator("#history img.thumb")).to_have_count(1, timeout=10_000)
 
 
 def test_stop_mid_cycle_stops_the_arm(console, client_node):

@@ -297,7 +297,9 @@ class ExecutorNode(Node):
             scene_id = self.capture_and_fit(goal_handle, request, result, times)
         result.scene_id = scene_id
         t0 = time.monotonic()
-        T_pick, T_place = self.choose_poses(goal_handle, scene_id, request.view_grid_size or self.view_grid_size, times)
+        T_pick, T_place = self.choose_poses(
+            goal_handle, scene_id, request.view_grid_size or self.view_grid_size, times, result
+        )
         times["policy"] = time.monotonic() - t0
         result.pick_pose, result.place_pose = pose_to_msg(T_pick), pose_to_msg(T_place)
         self.check_cancel("choosing poses")
@@ -361,8 +363,9 @@ class ExecutorNode(Node):
         return loaded.scene_id
 
     def choose_poses(
-        self, goal_handle, scene_id: str, grid: int, times: dict[str, float]
+        self, goal_handle, scene_id: str, grid: int, times: dict[str, float], result: Kit.Result | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
+        """(T_base_tip at pick, at place); ``result``, when given, gets the answers' pictures."""
         try:
             if self.pose_source == "oracle":
                 self.feedback(goal_handle, "picking", 0.0, "oracle")
@@ -377,6 +380,9 @@ class ExecutorNode(Node):
                 raise CycleFailed(
                     f"picking: {pick.message}", parse_reason(pick.failure_reason) or FailureReason.POLICY_REFUSED
                 )
+            if result is not None:
+                result.pick_view_index, result.pick_score = pick.view_index, pick.score
+                result.pick_view_rgb, result.pick_value_map = pick.view_rgb, pick.value_map
             self.feedback(goal_handle, "placing", 0.0, f"pick score {pick.score:.3f} in view {pick.view_index}")
             place = call_service(
                 self.place_client,
@@ -393,6 +399,9 @@ class ExecutorNode(Node):
             if not place.success:
                 reason = parse_reason(place.failure_reason) or FailureReason.POLICY_REFUSED
                 raise CycleFailed(f"placing: {place.message}", reason)
+            if result is not None:
+                result.place_view_index, result.place_score = place.view_index, place.score
+                result.place_view_rgb, result.place_value_map = place.view_rgb, place.value_map
             times["render"] = pick.render_s + place.render_s
             return transform_from_msg(pick.pick_pose), transform_from_msg(place.place_pose)
         except ServiceError as exc:

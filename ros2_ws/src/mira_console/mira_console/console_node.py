@@ -30,7 +30,7 @@ from mira_common.node_runner import run_node
 from mira_common.on_demand_subscription import OnDemandSubscription
 from mira_common.ros_conversions import image_from_msg
 from mira_common.service_call import ServiceError, call_service, create_client
-from mira_console.cycle_history import CycleHistory
+from mira_console.cycle_history import PICTURES, CycleHistory, new_cycle_id
 from mira_console.web_server import ConsoleServer, ServerConfig
 from mira_interfaces.action import Kit
 from mira_interfaces.srv import ResetTask
@@ -52,6 +52,10 @@ RESULT_FIELDS = (
     "fit_iterations",
     "fit_psnr_db",
     "max_joint_states_gap_s",
+    "pick_view_index",
+    "place_view_index",
+    "pick_score",
+    "place_score",
 )
 
 
@@ -94,7 +98,7 @@ class ConsoleNode(Node):
         self.reset_client = create_client(self, ResetTask, "/mira_sim/reset_task", callback_group=self.group)
         self.create_timer(1.0, self.poll_graph, callback_group=self.group)
         self.server = ConsoleServer(
-            config, self.state, self.camera_jpeg, self.command, log=lambda m: self.get_logger().error(m)
+            config, self.state, self.resource, self.command, log=lambda m: self.get_logger().error(m)
         ).start()
         where = f"http://{config.host}:{self.server.port}/"
         self.get_logger().info(f"console ready: {where}" + (" (token required)" if config.token else ""))
@@ -163,9 +167,37 @@ class ConsoleNode(Node):
         out["sim"] = self.reset_client.service_is_ready()
         return out
 
-    def camera_jpeg(self) -> bytes | None:
-        with self.lock:
-            return self.camera
+    def resource(self, path: str) -> tuple[bytes, str] | None:
+        """The latest camera frame (``/camera.jpg``) and the stored answer pictures
+        (``/cycles/<id>/<name>.png``)."""
+        if path == "/camera.jpg":
+            with self.lock:
+                frame = self.camera
+            return (frame, "image/jpeg") if frame is not None else None
+        parts = path.strip("/").split("/")
+        if len(parts) == 3 and parts[0] == "cycles" and parts[2].endswith(".png"):
+            png = self.history.picture(parts[1], parts[2].removesuffix(".png"))
+            return (png, "image/png") if png is not None else None
+        return None
+
+    def keep_pictures(self, cycle_id: str, result) -> list[str]:
+        """The policy's answer pictures of a Kit result, stored with the cycle; the names kept."""
+        kept = []
+        for name, msg in zip(
+            PICTURES, (result.pick_view_rgb, result.pick_value_map, result.place_view_rgb, result.place_value_map)
+        ):
+            if not msg.width:
+                continue  # oracle poses, or the query refused before answering
+            try:
+                rgb = image_from_msg(msg)
+            except ValueError as exc:
+                self.get_logger().warning(f"{name} of cycle {cycle_id} not kept: {exc}")
+                continue
+            ok, png = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]))
+            if ok:
+                self.history.save_picture(cycle_id, name, png.tobytes())
+                kept.append(name)
+        return kept
 
     # -- what the page asks ----------------------------------------------------------------
     def command(self, message: dict) -> dict:
@@ -209,7 +241,8 @@ class ConsoleNode(Node):
                     stages[feedback.stage] = time.monotonic() - started
                 self.cycle.update(stage=feedback.stage, progress=float(feedback.progress), detail=feedback.detail)
 
-        record: dict = {"dry_run": dry_run}
+        cycle_id = new_cycle_id()
+        record: dict = {"id": cycle_id, "dry_run": dry_run}
         try:
             outcome = run_action(self, Kit, "/mira/kit", Kit.Goal(dry_run=dry_run), KIT_TIMEOUT_S, on_feedback)
             if not outcome.accepted:
@@ -218,11 +251,12 @@ class ConsoleNode(Node):
                 for field in RESULT_FIELDS:
                     value = getattr(outcome.result, field)
                     record[field] = value if not isinstance(value, float) or math.isfinite(value) else None
+                record["pictures"] = self.keep_pictures(cycle_id, outcome.result)
         except (ActionServerGone, ActionServerUnavailable, TimeoutError) as exc:
             record.update(success=False, message=str(exc), failure_reason="node_left")
         record["stage_started_s"] = stages
         record["wall_s"] = time.monotonic() - started
-        cycle_id = self.history.add_cycle(record)
+        self.history.add_cycle(record)
         with self.lock:
             self.cycle = {"running": False, "last_id": cycle_id, **record}
 

@@ -8,12 +8,21 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import threading
 import time
 import uuid
 from pathlib import Path
 
+from mira_common.atomic_file import atomic_write
+
 MAX_LINE_BYTES = 64 * 1024
+PICTURES = ("pick_view", "pick_value", "place_view", "place_value")  # the policy's answer, as PNGs
+CYCLE_ID = re.compile(r"[0-9a-f]{12}")
+
+
+def new_cycle_id() -> str:
+    return uuid.uuid4().hex[:12]
 
 
 class CycleHistory:
@@ -31,7 +40,7 @@ class CycleHistory:
 
     def add_cycle(self, cycle: dict) -> str:
         """Store a finished cycle (its result fields); returns its id."""
-        cycle_id = cycle.get("id") or uuid.uuid4().hex[:12]
+        cycle_id = cycle.get("id") or new_cycle_id()
         self._append({"kind": "cycle", "id": cycle_id, "ended_at_s": time.time(), **cycle})
         return cycle_id
 
@@ -40,6 +49,22 @@ class CycleHistory:
         if not any(c["id"] == cycle_id for c in self.recent(10_000)):
             raise ValueError(f"no cycle {cycle_id!r} in the history")
         self._append({"kind": "mark", "id": cycle_id, "seated": bool(seated), "by": by, "at_s": time.time()})
+
+    def _picture_path(self, cycle_id: str, name: str) -> Path:
+        if not CYCLE_ID.fullmatch(cycle_id) or name not in PICTURES:
+            raise ValueError(f"no picture {name!r} of cycle {cycle_id!r}")
+        return self.path.parent / "cycles" / cycle_id / f"{name}.png"
+
+    def save_picture(self, cycle_id: str, name: str, png: bytes) -> None:
+        with atomic_write(self._picture_path(cycle_id, name)) as f:
+            f.write(png)
+
+    def picture(self, cycle_id: str, name: str) -> bytes | None:
+        """A stored picture's PNG, None if there is none (or the id or name is not one)."""
+        try:
+            return self._picture_path(cycle_id, name).read_bytes()
+        except (ValueError, OSError):
+            return None
 
     def recent(self, n: int = 20) -> list[dict]:
         """The last ``n`` cycles, newest first, each with its latest operator mark (``operator_seated``)."""

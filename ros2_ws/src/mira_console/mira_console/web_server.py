@@ -2,8 +2,9 @@
 asyncio loop in a thread of its own (rclpy on Jazzy has no asyncio executor).
 
 No ROS here. The owner gives three callables: ``state()`` (a JSON-able dict, sent to every page
-at ``state_rate_hz``, newest wins), ``camera_jpeg()`` (the latest wrist-camera frame as JPEG, or
-None) and ``command(dict) -> dict`` (run in a worker thread: it may block on the graph). Bound to
+at ``state_rate_hz``, newest wins), ``resource(path)`` (``(body, content type)`` for a path the
+page's files do not cover, such as the latest camera frame, or None: 404) and
+``command(dict) -> dict`` (run in a worker thread: it may block on the graph). Bound to
 127.0.0.1 unless told otherwise; any other address needs an access token, asked of every HTTP
 request and of the WebSocket handshake (``?token=`` or an ``Authorization: Bearer`` header).
 """
@@ -74,14 +75,14 @@ class ConsoleServer:
         self,
         config: ServerConfig,
         state: Callable[[], dict],
-        camera_jpeg: Callable[[], bytes | None],
+        resource: Callable[[str], tuple[bytes, str] | None],
         command: Callable[[dict], dict],
         log: Callable[[str], None] = print,
     ) -> None:
         config.validate()
         self.config = config
         self._state = state
-        self._camera_jpeg = camera_jpeg
+        self._resource = resource
         self._command = command
         self._log = log
         self._workers = ThreadPoolExecutor(4, thread_name_prefix="console-command")
@@ -150,15 +151,13 @@ class ConsoleServer:
             if origin is not None and urlsplit(origin).netloc != host:  # another site's page
                 return _response(HTTPStatus.FORBIDDEN, b"cross-origin WebSocket refused\n", "text/plain")
             return None  # the WebSocket handshake goes on
-        if path == "/camera.jpg":
-            frame = self._camera_jpeg()
-            if frame is None:
-                return _response(HTTPStatus.NOT_FOUND, b"no camera frame yet\n", "text/plain")
-            return _response(HTTPStatus.OK, frame, "image/jpeg")
         name = "index.html" if path in ("/", "/index.html") else path.lstrip("/")
         file = (STATIC_DIR / name).resolve()
         if STATIC_DIR.resolve() not in file.parents or not file.is_file():
-            return _response(HTTPStatus.NOT_FOUND, f"{path}: not found\n".encode(), "text/plain")
+            found = self._resource(path)
+            if found is None:
+                return _response(HTTPStatus.NOT_FOUND, f"{path}: not there (yet)\n".encode(), "text/plain")
+            return _response(HTTPStatus.OK, *found)
         kind = mimetypes.guess_type(file.name)[0] or "application/octet-stream"
         return _response(HTTPStatus.OK, file.read_bytes(), kind)
 

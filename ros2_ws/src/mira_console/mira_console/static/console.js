@@ -7,6 +7,8 @@ const withToken = (path) => token ? `${path}${path.includes("?") ? "&" : "?"}tok
 let socket = null;
 let nextId = 1;
 let cameraSeq = -1;
+let shownResult = null;  // re-rendered only when it changes: its pictures load once
+let shownHistory = null;
 
 function showError(text) {
   const box = $("error");
@@ -65,17 +67,39 @@ function render(state) {
   $("stage").textContent = c.running ? c.stage : (c.last_id ? (c.success ? "done: success" : "done: failed") : "idle");
   $("detail").textContent = c.running ? (c.detail || "") : "";
   $("progress").value = c.running ? (c.progress || 0) : (c.last_id ? 1 : 0);
-  if (!c.running && c.last_id) {
+  if (!c.running && c.last_id && c.last_id !== shownResult) {
+    shownResult = c.last_id;
     $("result").innerHTML = `<p>${c.success ? "Success" : "Failed"}${c.failure_reason ? ` [${c.failure_reason}]` : ""}: ${escapeHtml(c.message || "")}</p>`
-      + `<p class="muted">capture ${fmt(c.capture_s)} s, fit ${fmt(c.fit_s)} s (${c.fit_iterations ?? "-"} it, ${fmt(c.fit_psnr_db)} dB), policy ${fmt(c.policy_s)} s, motion ${fmt(c.motion_s)} s, total ${fmt(c.total_s)} s</p>`;
+      + `<p class="muted">capture ${fmt(c.capture_s)} s, fit ${fmt(c.fit_s)} s (${c.fit_iterations ?? "-"} it, ${fmt(c.fit_psnr_db)} dB), policy ${fmt(c.policy_s)} s, motion ${fmt(c.motion_s)} s, total ${fmt(c.total_s)} s</p>`
+      + answerPictures(c);
   }
+  const historyKey = JSON.stringify(state.history.map((h) => [h.id, h.operator_seated]));
+  if (historyKey === shownHistory) return;
+  shownHistory = historyKey;
   $("history").innerHTML = state.history.length === 0 ? "<tr><td>none yet</td></tr>" :
-    "<tr><th>ended</th><th>outcome</th><th>total</th><th>operator</th></tr>" + state.history.map((h) =>
-      `<tr><td>${new Date(h.ended_at_s * 1000).toLocaleTimeString()}</td>`
+    "<tr><th></th><th>ended</th><th>outcome</th><th>total</th><th>operator</th></tr>" + state.history.map((h) =>
+      `<tr><td>${(h.pictures || []).includes("pick_value") ? `<img class="thumb" src="${withToken(`/cycles/${h.id}/pick_value.png`)}" alt="pick">` : ""}</td>`
+      + `<td>${new Date(h.ended_at_s * 1000).toLocaleTimeString()}</td>`
       + `<td>${h.success ? "success" : (h.failure_reason || "failed")}${h.dry_run ? " (dry run)" : ""}</td>`
       + `<td>${fmt(h.total_s ?? h.wall_s)} s</td>`
       + `<td>${h.operator_seated === undefined ? "" : (h.operator_seated ? "seated" : "not seated")}`
       + ` <button data-mark="${h.id}" data-seated="true">seated</button><button data-mark="${h.id}" data-seated="false">not</button></td></tr>`).join("");
+}
+
+const PICTURE_LABELS = {
+  pick_view: "pick: chosen view", pick_value: "pick: action values",
+  place_view: "place: chosen view", place_value: "place: action values",
+};
+
+function answerPictures(c) {
+  const names = c.pictures || [];
+  if (names.length === 0) return "";
+  const score = { pick_view: c.pick_score, place_view: c.place_score };
+  const view = { pick_view: c.pick_view_index, place_view: c.place_view_index };
+  return `<div class="answers">` + names.map((name) =>
+    `<figure><img class="answer" data-picture="${name}" src="${withToken(`/cycles/${c.id}/${name}.png`)}" alt="${PICTURE_LABELS[name]}">`
+    + `<figcaption>${PICTURE_LABELS[name]}${view[name] !== undefined ? ` (view ${view[name]}, score ${fmt(score[name], 3)})` : ""}</figcaption></figure>`).join("")
+    + `</div>`;
 }
 
 function escapeHtml(text) {
