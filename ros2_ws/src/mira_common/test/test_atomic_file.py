@@ -56,3 +56,42 @@ def test_only_new_files_are_written():
     with pytest.raises(ValueError, match="new files only"):
         with atomic_write("/tmp/never", "ab"):
             pass
+
+
+WRITER = """
+import sys
+from mira_common.atomic_file import atomic_write
+blocks = [b"A" * (8 << 20), b"B" * (8 << 20)]
+print("writing", flush=True)
+i = 0
+while True:
+    with atomic_write(sys.argv[1]) as f:
+        for k in range(0, 8 << 20, 1 << 20):  # in pieces, as a checkpoint is written
+            f.write(blocks[i % 2][k : k + (1 << 20)])
+    i += 1
+"""
+
+
+def test_a_writer_killed_at_any_moment_leaves_the_old_file_or_the_new_one(tmp_path):
+    """SIGKILL of a process rewriting an 8 MiB file, at twelve random moments: each time the file
+    is one whole version, never a mix or a stub (a leftover temporary file may stay, hidden)."""
+    import os
+    import random
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    target = tmp_path / "checkpoint.pt"
+    rng = random.Random(7)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    for _ in range(12):
+        writer = subprocess.Popen([sys.executable, "-c", WRITER, str(target)], stdout=subprocess.PIPE, env=env)
+        assert writer.stdout.readline().strip() == b"writing"
+        time.sleep(rng.uniform(0.0, 0.6))
+        writer.send_signal(signal.SIGKILL)
+        writer.wait(10)
+        if target.exists():
+            data = target.read_bytes()
+            assert len(data) == 8 << 20 and data.count(data[:1]) == len(data), "a torn file"
+    assert target.exists(), "no write ever finished in 12 tries: the test proved nothing"
