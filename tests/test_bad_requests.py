@@ -34,6 +34,7 @@ from mira_interfaces.srv import (
     EvaluateTask,
     GetCameraPose,
     GetOraclePoses,
+    InjectFault,
     LoadScene,
     QueryPick,
     QueryPlace,
@@ -186,6 +187,12 @@ def service_cases(scene_id: str, data_dir) -> list[Case]:
     add(Case("/mira_sim/camera_pose", "plain call", GetCameraPose.Request(), None))
     add(Case("/mira/suction", "release with nothing held", SetBool.Request(data=False), None))
     add(Case("/mira/stop", "stop with nothing moving", Trigger.Request(), None))
+    # /mira_sim/inject_fault: malformed only (a well-formed one would make the driver misbehave)
+    for label, fault in {"unknown": "arm_on_fire", "empty": "", "long": LONG}.items():
+        add(Case("/mira_sim/inject_fault", f"fault {label}", InjectFault.Request(fault=fault, duration_s=1.0), "fault"))
+    for label, value in {**BAD_FLOATS, "zero": 0.0, "over a minute": 61.0}.items():
+        add(Case("/mira_sim/inject_fault", f"duration_s {label}",
+                 InjectFault.Request(fault="camera_silent", duration_s=value), "duration_s"))  # fmt: skip
     return cases
 
 
@@ -266,7 +273,7 @@ SERVICES = {
     "/mira/render_views": RenderViews, "/mira/save_scene": SaveScene, "/mira/load_scene": LoadScene,
     "/mira/query_pick": QueryPick, "/mira/query_place": QueryPlace, "/mira_sim/reset_task": ResetTask,
     "/mira_sim/oracle": GetOraclePoses, "/mira_sim/evaluate": EvaluateTask, "/mira_sim/camera_pose": GetCameraPose,
-    "/mira/suction": SetBool, "/mira/stop": Trigger,
+    "/mira/suction": SetBool, "/mira/stop": Trigger, "/mira_sim/inject_fault": InjectFault,
 }  # fmt: skip
 
 

@@ -232,9 +232,14 @@ class ExecutorNode(Node):
                 T_pick, T_place = (named_transform(goal_handle.request, field) for field in ("pick_pose", "place_pose"))
                 result.message = self.execute_poses(progress, T_pick, T_place)
                 result.success = True
-            except (CycleFailed, ValueError) as exc:
-                result.success, result.message = False, str(exc)
+            except CycleFailed as exc:
+                result.success, result.message, result.failure_reason = False, str(exc), exc.reason
                 self.get_logger().error(f"execute_pick_place: {result.message}")
+            except ValueError as exc:  # a malformed pose
+                result.success, result.message = False, str(exc)
+                result.failure_reason = FailureReason.BAD_REQUEST
+                self.get_logger().error(f"execute_pick_place: {result.message}")
+            result.max_joint_states_gap_s = self.arm.take_max_state_gap_s()
             result.motion_s = time.monotonic() - t0
             finish_goal(goal_handle, result.success)
             return result

@@ -37,13 +37,15 @@ from mira_common.ros_conversions import (
     transform_from_xyz_rpy,
 )
 from mira_common.ur5 import UR5_JOINT_NAMES, UR5Model
-from mira_interfaces.srv import EvaluateTask, GetCameraPose, GetOraclePoses, ResetTask
+from mira_interfaces.srv import EvaluateTask, GetCameraPose, GetOraclePoses, InjectFault, ResetTask
 from mira_sim_bridge.cell import SimCell, SimCellConfig
 from mira_sim_bridge.tasks.block_insertion import SLOT_CLEARANCE_M
 from mira_sim_bridge.trajectory import JointLimits, TrajectoryRejected, hold_plan, plan_trajectory
 
 CAMERA_FRAME = "wrist_camera_optical"
 BASE_FRAME = "base_link"
+FAULTS = ("joint_states_silent", "grasp_signal_silent", "camera_silent", "suction_silent")
+MAX_FAULT_S = 60.0
 
 
 class SimBridge(Node):
@@ -99,11 +101,14 @@ class SimBridge(Node):
         self.create_subscription(
             JointTrajectory, "/scaled_joint_trajectory_controller/joint_trajectory", self.on_trajectory, 10
         )
-        self.create_service(SetBool, "/mira/suction", self.on_suction, callback_group=services)
+        # Its own group: a suction service made silent (a fault injected) blocks nothing else.
+        self.create_service(SetBool, "/mira/suction", self.on_suction, callback_group=MutuallyExclusiveCallbackGroup())
         self.create_service(ResetTask, "/mira_sim/reset_task", self.on_reset_task, callback_group=services)
         self.create_service(EvaluateTask, "/mira_sim/evaluate", self.on_evaluate, callback_group=services)
         self.create_service(GetOraclePoses, "/mira_sim/oracle", self.on_oracle, callback_group=services)
         self.create_service(GetCameraPose, "/mira_sim/camera_pose", self.on_camera_pose, callback_group=services)
+        self.faults: dict[str, float] = {}  # injected fault -> monotonic time it ends
+        self.create_service(InjectFault, "/mira_sim/inject_fault", self.on_inject_fault, callback_group=services)
 
         if initial_task:
             names = self.cell.reset_task(initial_task, initial_seed, initial_distribution)
@@ -150,12 +155,19 @@ class SimBridge(Node):
             # between steps so that service callbacks waiting for the lock get it (it is not fair).
             time.sleep(0)
 
+    def faulty(self, fault: str) -> bool:
+        return self.faults.get(fault, 0.0) > time.monotonic()
+
     def publish_state(self) -> None:
         stamp = self.sim_now()
-        self.joint_pub.publish(joint_state_to_msg(self.cell.joint_positions(), self.cell.joint_velocities(), stamp))
-        self.grasped_pub.publish(Bool(data=self.cell.grasped_object() is not None))
+        if not self.faulty("joint_states_silent"):
+            self.joint_pub.publish(joint_state_to_msg(self.cell.joint_positions(), self.cell.joint_velocities(), stamp))
+        if not self.faulty("grasp_signal_silent"):
+            self.grasped_pub.publish(Bool(data=self.cell.grasped_object() is not None))
 
     def publish_camera(self) -> None:
+        if self.faulty("camera_silent"):
+            return
         stamp = self.sim_now()
         T_base_camera = self.cell.true_camera_pose()
         rgb, _ = self.cell.render_camera()
@@ -203,6 +215,13 @@ class SimBridge(Node):
             self.event(f"trajectory accepted: {len(msg.points)} points, {self.plan.end_time_s - now:.2f} s")
 
     def on_suction(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        if self.faulty("suction_silent"):
+            # A hung IO service: no answer while the fault lasts, and the request is dropped (a valve
+            # switching long after its caller gave up would be a fault of its own).
+            time.sleep(max(0.0, self.faults["suction_silent"] - time.monotonic()))
+            response.success, response.message = False, "not answered in time (injected fault); nothing switched"
+            self.event(f"suction {'on' if request.data else 'off'} dropped: injected fault", error=True)
+            return response
         with self.lock:
             response.message = self.cell.set_suction(bool(request.data))
         response.success = True
@@ -210,6 +229,18 @@ class SimBridge(Node):
         return response
 
     # -- simulation-only services -----------------------------------------------------------
+    def on_inject_fault(self, request: InjectFault.Request, response: InjectFault.Response) -> InjectFault.Response:
+        if request.fault not in FAULTS:
+            response.success, response.message = False, f"fault must be one of {list(FAULTS)}, got {request.fault!r}"
+        elif not (0.0 < request.duration_s <= MAX_FAULT_S):
+            response.success = False
+            response.message = f"duration_s must be in (0, {MAX_FAULT_S:g}] s, got {request.duration_s}"
+        else:
+            self.faults[request.fault] = time.monotonic() + request.duration_s
+            response.success, response.message = True, f"{request.fault} for {request.duration_s:g} s"
+            self.event(f"fault injected: {response.message}", error=True)
+        return response
+
     def on_reset_task(self, request: ResetTask.Request, response: ResetTask.Response) -> ResetTask.Response:
         try:
             with self.lock:

@@ -19,6 +19,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/LoadScene.srv"
   "srv/QueryPick.srv"
   "srv/QueryPlace.srv"
+  "srv/InjectFault.srv"
   "action/Capture.action"
   "action/FitScene.action"
   "action/Kit.action"

@@ -1,0 +1,105 @@
+"""Faults of the simulated driver injected mid-primitive (``/mira_sim/inject_fault``), each its own
+process: ``/joint_states`` stopping for 3.5 s mid-move, the suction service not answering. Each
+ends the primitive with a clear error and its reason, and leaves the arm at rest.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from graph_client import TopicRecorder, call, start_graph
+from sensor_msgs.msg import JointState
+
+from mira_bringup.executables import config_file
+from mira_bringup.processes import NodeSpec
+from mira_common.action_call import run_action
+from mira_interfaces.action import ExecutePickPlace
+from mira_interfaces.srv import GetOraclePoses, InjectFault, ResetTask
+
+pytestmark = pytest.mark.graph
+
+
+@pytest.fixture(scope="module")
+def cell(client_node):
+    params = [config_file("cell.yaml")]
+    group = start_graph(
+        [
+            NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params),
+            NodeSpec("mira_executor", "executor_node", "executor_node", parameter_files=params),
+        ]
+    )
+    yield group
+    group.stop()
+
+
+def oracle_goal(node, seed: int) -> ExecutePickPlace.Goal:
+    request = ResetTask.Request(task="block-insertion", seed=seed, distribution="in-distribution")
+    assert call(node, ResetTask, "/mira_sim/reset_task", request, 30.0).success
+    oracle = call(node, GetOraclePoses, "/mira_sim/oracle", GetOraclePoses.Request(), 30.0)
+    assert oracle.success
+    return ExecutePickPlace.Goal(pick_pose=oracle.pick_pose, place_pose=oracle.place_pose)
+
+
+def speed(msg: JointState) -> float:
+    return float(np.max(np.abs(msg.velocity))) if len(msg.velocity) else 0.0
+
+
+def inject(node, fault: str, duration_s: float) -> None:
+    answer = call(node, InjectFault, "/mira_sim/inject_fault", InjectFault.Request(fault=fault, duration_s=duration_s))
+    assert answer.success, answer.message
+
+
+def run_in_thread(node, goal) -> tuple[threading.Thread, list]:
+    box: list = []
+    thread = threading.Thread(
+        target=lambda: box.append(run_action(node, ExecutePickPlace, "/mira/execute_pick_place", goal, 120.0)),
+        daemon=True,
+    )
+    thread.start()
+    return thread, box
+
+
+def test_joint_states_stopping_mid_move_ends_the_primitive_and_the_arm_stays_at_rest(client_node, cell):
+    goal = oracle_goal(client_node, 3)
+    joints = TopicRecorder(client_node, JointState, "/joint_states", depth=200)
+    try:
+        thread, box = run_in_thread(client_node, goal)
+        assert joints.wait_for(lambda m: bool(m) and speed(m[-1]) > 0.05, 30.0), "the arm never moved"
+        inject(client_node, "joint_states_silent", 3.5)
+        injected_at = time.monotonic()
+        thread.join(30.0)
+        assert box, "no answer within 30 s of the stall"
+        told_s = time.monotonic() - injected_at
+        result = box[0].result
+        print(f"/joint_states silent mid-move: failure after {told_s:.1f} s: {result.message}")
+        assert not result.success and result.failure_reason == "topic_stalled", result
+        assert "/joint_states stopped arriving" in result.message and "grasp signal last arrived" in result.message
+        assert told_s < 6.0
+        # Safe: once states flow again, they show the arm at rest, not finishing the move.
+        assert joints.wait_for(lambda m: bool(m) and time.monotonic() - injected_at > 4.0, 10.0)
+        time.sleep(0.5)
+        assert speed(joints.snapshot()[-1]) < 1e-3, "the arm moves after the stall"
+    finally:
+        joints.close()
+
+
+def test_a_suction_service_that_does_not_answer_ends_the_primitive_with_no_answer(client_node, cell):
+    goal = oracle_goal(client_node, 5)
+    inject(client_node, "suction_silent", 12.0)
+    injected_at = time.monotonic()
+    joints = TopicRecorder(client_node, JointState, "/joint_states", depth=200)
+    try:
+        outcome = run_action(client_node, ExecutePickPlace, "/mira/execute_pick_place", goal, 120.0)
+        told_s = time.monotonic() - injected_at
+        result = outcome.result
+        print(f"suction silent: failure after {told_s:.1f} s: {result.message}")
+        assert not result.success and result.failure_reason == "no_answer", result
+        assert "/mira/suction" in result.message, result.message
+        time.sleep(0.5)
+        assert speed(joints.snapshot()[-1]) < 1e-3, "the arm moves after the failure"
+    finally:
+        joints.close()
+    time.sleep(max(0.0, injected_at + 12.5 - time.monotonic()))  # the fault over before the next test
