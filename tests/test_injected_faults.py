@@ -1,6 +1,7 @@
-"""Faults of the simulated driver injected mid-primitive (``/mira_sim/inject_fault``), each its own
-process: ``/joint_states`` stopping for 3.5 s mid-move, the suction service not answering. Each
-ends the primitive with a clear error and its reason, and leaves the arm at rest.
+"""Faults of the simulated driver injected mid-motion (``/mira_sim/inject_fault``), every node its
+own process: ``/joint_states`` stopping for 3.5 s mid-move, the suction service not answering,
+the camera going silent mid-capture. Each ends the goal with a clear error and its reason, and
+leaves the arm at rest.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from sensor_msgs.msg import JointState
 from mira_bringup.executables import config_file
 from mira_bringup.processes import NodeSpec
 from mira_common.action_call import run_action
-from mira_interfaces.action import ExecutePickPlace
+from mira_interfaces.action import Capture, ExecutePickPlace
 from mira_interfaces.srv import GetOraclePoses, InjectFault, ResetTask
 
 pytestmark = pytest.mark.graph
@@ -28,6 +29,7 @@ def cell(client_node):
     group = start_graph(
         [
             NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params),
+            NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=params),
             NodeSpec("mira_executor", "executor_node", "executor_node", parameter_files=params),
         ]
     )
@@ -103,3 +105,29 @@ def test_a_suction_service_that_does_not_answer_ends_the_primitive_with_no_answe
     finally:
         joints.close()
     time.sleep(max(0.0, injected_at + 12.5 - time.monotonic()))  # the fault over before the next test
+
+
+def test_the_camera_going_silent_mid_capture_fails_the_capture_and_stops_the_arm(client_node, cell):
+    injected: list[float] = []
+
+    def silence_when_moving(feedback, _handle) -> None:
+        # Not from this callback itself: the answer to the call would wait behind it.
+        if feedback.views_done >= 3 and not injected:
+            injected.append(time.monotonic())
+            threading.Thread(target=inject, args=(client_node, "camera_silent", 8.0), daemon=True).start()
+
+    joints = TopicRecorder(client_node, JointState, "/joint_states", depth=200)
+    try:
+        outcome = run_action(client_node, Capture, "/mira/capture", Capture.Goal(), 120.0, silence_when_moving)
+        assert injected, "the capture never got to its third view"
+        told_s = time.monotonic() - injected[0]
+        result = outcome.result
+        print(f"camera silent mid-capture: failure after {told_s:.1f} s: {result.message}")
+        assert not result.success and result.failure_reason == "topic_stalled", result
+        assert "/wrist_camera/image_raw" in result.message, result.message
+        assert told_s < 8.0
+        time.sleep(0.5)
+        assert speed(joints.snapshot()[-1]) < 1e-3, "the arm moves after the failure"
+    finally:
+        joints.close()
+    time.sleep(max(0.0, injected[0] + 8.5 - time.monotonic()) if injected else 0.0)

@@ -50,6 +50,13 @@ def test_a_short_soak_ends_every_cycle_with_a_reason_and_no_stall(tmp_path):
     cycles = [json.loads(line) for line in records.read_text().splitlines()]
     assert [c["cycle"] for c in cycles] == [1, 2]
     for c in cycles:
-        assert set(c["resources"]) == {"sim_bridge", "capture_node", "nerf_node", "policy_node", "executor_node"}
+        assert set(c["resources"]) == {
+            "sim_bridge",
+            "capture_node",
+            "nerf_node",
+            "policy_node",
+            "executor_node",
+            "console_node",
+        }
         assert all(r["rss_mb"] > 0 and r["fds"] > 0 and r["threads"] > 0 for r in c["resources"].values())
         assert c["fit_iterations"] == 30 and c["times_s"]["capture"] > 0 and c["times_s"]["fit"] > 0
