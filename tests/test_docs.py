@@ -170,3 +170,13 @@ def test_the_checks_catch_what_they_are_for():
     assert not is_repo_path("results/ablation-*.md") and not is_repo_path("lib/<pkg>/<exe>")
     assert resolves("mira_common/dds_profiles.py") and resolves("mira_policy/inputs.py")
     assert not resolves("checkpoints/candidates/ablation-nomv-2000/last.pt")
+
+
+def test_the_readme_results_table_is_the_one_the_summaries_make():
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "scripts/results_table.py"), "--check"], capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
