@@ -28,7 +28,6 @@ from mira_common.fit_budget import FitBudget, add_fit_budget_arguments, fit_budg
 from mira_common.node_runner import node_in_background
 from mira_common.ros_conversions import capture_set_from_msg, transform_from_msg
 from mira_common.service_call import ServiceError, call_service, create_client
-from mira_common.sim_scene import sim_bridge_parameters_client, slot_clearance_mm
 from mira_common.views import view_grid
 from mira_interfaces.action import Capture, FitScene
 from mira_interfaces.srv import GetOraclePoses, RenderViews, ResetTask
@@ -44,6 +43,7 @@ from mira_policy.episodes import (
 )
 from mira_policy.labels import demonstration_labels
 from mira_policy.ros_views import render_arrays, render_request
+from mira_policy.sim_bridge_parameters import sim_bridge_parameters_client, slot_clearance_mm
 
 
 class EpisodeError(RuntimeError):
