@@ -131,3 +131,44 @@ def test_the_camera_going_silent_mid_capture_fails_the_capture_and_stops_the_arm
     finally:
         joints.close()
     time.sleep(max(0.0, injected[0] + 8.5 - time.monotonic()) if injected else 0.0)
+
+
+def test_with_the_robot_program_stopped_nothing_moves_and_the_error_says_what_to_do(client_node, cell):
+    goal = oracle_goal(client_node, 7)
+    inject(client_node, "program_stopped", 6.0)
+    injected_at = time.monotonic()
+    joints = TopicRecorder(client_node, JointState, "/joint_states", depth=500)
+    try:
+        time.sleep(0.3)
+        outcome = run_action(client_node, ExecutePickPlace, "/mira/execute_pick_place", goal, 60.0)
+        result = outcome.result
+        print(f"program stopped: {result.message}")
+        assert not result.success and result.failure_reason == "robot_not_ready", result
+        assert "robot program is not running" in result.message and "teach pendant" in result.message
+        positions = np.array([m.position for m in joints.snapshot()])
+        assert len(positions) > 10 and np.abs(positions - positions[0]).max() < 1e-4, "the arm moved"
+    finally:
+        joints.close()
+    time.sleep(max(0.0, injected_at + 6.5 - time.monotonic()))
+
+
+def test_the_robot_program_stopping_mid_move_ends_the_primitive_at_once(client_node, cell):
+    goal = oracle_goal(client_node, 9)
+    joints = TopicRecorder(client_node, JointState, "/joint_states", depth=200)
+    try:
+        thread, box = run_in_thread(client_node, goal)
+        assert joints.wait_for(lambda m: bool(m) and speed(m[-1]) > 0.05, 30.0), "the arm never moved"
+        inject(client_node, "program_stopped", 4.0)
+        injected_at = time.monotonic()
+        thread.join(30.0)
+        assert box, "no answer within 30 s"
+        told_s = time.monotonic() - injected_at
+        result = box[0].result
+        print(f"program stopped mid-move: failure after {told_s:.1f} s: {result.message}")
+        assert not result.success and result.failure_reason == "robot_not_ready", result
+        assert told_s < 2.0
+        time.sleep(0.5)
+        assert speed(joints.snapshot()[-1]) < 1e-3, "the arm moves with the program stopped"
+    finally:
+        joints.close()
+    time.sleep(max(0.0, injected_at + 4.5 - time.monotonic()))

@@ -133,6 +133,8 @@ def motion_failure_reason(result: MotionResult, holding: bool, picking: bool) ->
     """Why a move failed, for a move made ``holding`` a part (or not), ``picking`` (the descent onto it)."""
     if result.states_stopped:
         return FailureReason.TOPIC_STALLED
+    if result.program_stopped:
+        return FailureReason.ROBOT_NOT_READY
     if result.cancelled:
         return FailureReason.CANCELLED
     if result.refused:

@@ -224,7 +224,13 @@ class CaptureNode(Node):
                     f"cancelled at view {k + 1} of {total}; the arm was stopped", FailureReason.CANCELLED
                 )
             if not motion.success:
-                reason = FailureReason.TOPIC_STALLED if motion.states_stopped else FailureReason.CAPTURE_FAILED
+                reason = (
+                    FailureReason.TOPIC_STALLED
+                    if motion.states_stopped
+                    else FailureReason.ROBOT_NOT_READY
+                    if motion.program_stopped
+                    else FailureReason.CAPTURE_FAILED
+                )
                 raise CaptureFailed(f"view {k + 1} of {total}: {motion.message}", reason)
             feedback("settling", k, total)
             settled = self.wait_settled()

@@ -26,6 +26,7 @@ from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory
 
 from mira_common.camera import CameraIntrinsics
+from mira_common.driver_state import LATCHED, PROGRAM_RUNNING_TOPIC
 from mira_common.node_runner import run_node
 from mira_common.ros_conversions import (
     intrinsics_to_camera_info,
@@ -44,7 +45,7 @@ from mira_sim_bridge.trajectory import JointLimits, TrajectoryRejected, hold_pla
 
 CAMERA_FRAME = "wrist_camera_optical"
 BASE_FRAME = "base_link"
-FAULTS = ("joint_states_silent", "grasp_signal_silent", "camera_silent", "suction_silent")
+FAULTS = ("joint_states_silent", "grasp_signal_silent", "camera_silent", "suction_silent", "program_stopped")
 MAX_FAULT_S = 60.0
 
 
@@ -108,6 +109,10 @@ class SimBridge(Node):
         self.create_service(GetOraclePoses, "/mira_sim/oracle", self.on_oracle, callback_group=services)
         self.create_service(GetCameraPose, "/mira_sim/camera_pose", self.on_camera_pose, callback_group=services)
         self.faults: dict[str, float] = {}  # injected fault -> monotonic time it ends
+        # The UR driver's program state: latched, sent on change (mira_common.driver_state).
+        self.program_pub = self.create_publisher(Bool, PROGRAM_RUNNING_TOPIC, LATCHED)
+        self.program_running = True
+        self.program_pub.publish(Bool(data=True))
         self.create_service(InjectFault, "/mira_sim/inject_fault", self.on_inject_fault, callback_group=services)
 
         if initial_task:
@@ -159,6 +164,13 @@ class SimBridge(Node):
         return self.faults.get(fault, 0.0) > time.monotonic()
 
     def publish_state(self) -> None:
+        running = not self.faulty("program_stopped")
+        if running != self.program_running:  # the controller's program stopped or started again
+            self.program_running = running
+            if not running:
+                self.plan = hold_plan(self.cell.joint_positions(), self.sim_now())
+            self.program_pub.publish(Bool(data=running))
+            self.event(f"robot program {'running' if running else 'stopped'}", error=not running)
         stamp = self.sim_now()
         if not self.faulty("joint_states_silent"):
             self.joint_pub.publish(joint_state_to_msg(self.cell.joint_positions(), self.cell.joint_velocities(), stamp))
@@ -189,6 +201,9 @@ class SimBridge(Node):
     # -- the UR driver's interface ----------------------------------------------------------
     def on_trajectory(self, msg: JointTrajectory) -> None:
         with self.lock:
+            if not self.program_running:  # as the real controller: nothing runs without its program
+                self.event("trajectory ignored: the robot program is not running", error=True)
+                return
             now = self.sim_now()
             q_now = self.cell.joint_positions()
             if len(msg.points) == 0:  # the UR controller's way to stop

@@ -27,6 +27,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from mira_common.driver_state import PROGRAM_STOPPED_MESSAGE, ProgramState
 from mira_common.on_demand_subscription import OnDemandSubscription
 from mira_common.ros_conversions import duration_to_msg, time_from_msg, ur5_positions_from_msg
 from mira_common.ur5 import UR5_JOINT_NAMES, UR5Model
@@ -54,6 +55,7 @@ class MotionResult:
     states_stopped: bool = False  # failed because joint states stopped arriving mid-move
     cancelled: bool = False  # failed because ``cancel()`` was called
     refused: bool = False  # refused before motion (the path leaves the joint limits)
+    program_stopped: bool = False  # the robot program is not running (refused, or stopped mid-move)
     max_state_gap_s: float = 0.0  # longest wait between two joint states during this move
 
 
@@ -120,6 +122,7 @@ class ArmClient:
             on_demand,
         )
         self._pub = node.create_publisher(JointTrajectory, trajectory_topic, 10)
+        self.program = ProgramState(node, self.callback_group)
 
     @contextmanager
     def listening(self, first_state_timeout_s: float = 5.0) -> Iterator[None]:
@@ -255,6 +258,8 @@ class ArmClient:
             return MotionResult(False, f"path to {np.round(q_goal, 3).tolist()} leaves the joint limits", refused=True)
         if self._cancel.is_set():  # cancelled before this move began: it never starts
             return MotionResult(False, "motion cancelled", self.latest(), cancelled=True)
+        if self.program.stopped:  # the controller would execute nothing: send nothing
+            return MotionResult(False, PROGRAM_STOPPED_MESSAGE, self.latest(), refused=True, program_stopped=True)
         last = self.latest()
         self._pub.publish(msg)
         deadline = time.monotonic() + duration_s + settle_timeout_s
@@ -265,6 +270,10 @@ class ArmClient:
                 if self._cancel.is_set():
                     self.stop()
                     return MotionResult(False, "motion cancelled", last, cancelled=True, max_state_gap_s=max_gap_s)
+                if self.program.stopped:  # stopped under the move: the controller holds the arm
+                    return MotionResult(
+                        False, PROGRAM_STOPPED_MESSAGE, last, program_stopped=True, max_state_gap_s=max_gap_s
+                    )
                 sample = self.wait_for_joint_state(state_timeout_s, newer_than_s=last.received_s if last else -np.inf)
                 if sample is None:
                     self.stop()
