@@ -45,6 +45,9 @@ class Frame:
     stamp_s: float
 
 
+RESULT_KEPT_S = 60
+
+
 class CaptureFailed(Exception):
     def __init__(self, message: str, reason: FailureReason = FailureReason.CAPTURE_FAILED) -> None:
         super().__init__(message)
@@ -91,6 +94,8 @@ class CaptureNode(Node):
             goal_callback=self.on_goal,
             cancel_callback=self.on_cancel,
             callback_group=self.group,
+            # A result holds 30 images (about 28 MB): kept a minute for its caller, not rclpy's 15.
+            result_timeout=RESULT_KEPT_S,
         )
         on_stop_announced(self, self.on_cell_stop, callback_group=self.group)
         self.get_logger().info(f"capture node ready: default {self.default_path}")
