@@ -27,6 +27,7 @@ from mira_common.action_call import run_action
 from mira_common.fit_budget import FitBudget, add_fit_budget_arguments, fit_budget_from_arguments
 from mira_common.node_runner import node_in_background
 from mira_common.ros_conversions import capture_set_from_msg, transform_from_msg
+from mira_common.ros_views import render_arrays, render_request
 from mira_common.service_call import ServiceError, call_service, create_client
 from mira_common.views import view_grid
 from mira_interfaces.action import Capture, FitScene
@@ -42,7 +43,6 @@ from mira_policy.episodes import (
     write_episode,
 )
 from mira_policy.labels import demonstration_labels
-from mira_policy.ros_views import render_arrays, render_request
 from mira_policy.sim_bridge_parameters import sim_bridge_parameters_client, slot_clearance_mm
 
 

@@ -24,13 +24,13 @@ from mira_common.cycle_failure import FailureReason
 from mira_common.node_runner import run_node
 from mira_common.request_errors import unexpected_failure
 from mira_common.ros_conversions import pose_to_msg, rgb_to_msg, transform_from_msg
+from mira_common.ros_views import render_arrays, render_request
 from mira_common.service_call import ServiceError, ServiceUnavailable, call_service, create_client
 from mira_common.torch_device import torch_device
 from mira_common.views import MAX_GRID_K, PROJECTIONS, View, coarsened, view_grid
 from mira_interfaces.srv import QueryPick, QueryPlace, RenderViews
 from mira_policy.checkpoints import read_run_info, resolve_checkpoint, views_projection
 from mira_policy.inference import Policy, PolicyAnswer, PreparedViews, heat_map
-from mira_policy.ros_views import render_arrays, render_request
 
 
 class QueryRefused(Exception):

@@ -1,6 +1,6 @@
 """ROS side of rendered views: a RenderViews request for views (orthographic or perspective) and its answer as arrays.
 
-Shared by the policy node and the demonstration collector (both are rclpy clients of /mira/render_views).
+Shared by the policy node, the demonstration collector and the console (rclpy clients of /mira/render_views).
 """
 
 from __future__ import annotations

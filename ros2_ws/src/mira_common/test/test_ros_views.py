@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from mira_common.ros_conversions import transform_from_msg
+from mira_common.ros_views import render_request
 from mira_common.views import orthographic_view, perspective_view, view_grid
-from mira_policy.ros_views import render_request
 
 
 def test_orthographic_and_perspective_grids_ask_for_their_projection():
