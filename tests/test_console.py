@@ -136,6 +136,22 @@ def test_a_kit_cycle_from_the_button_shows_its_stages_the_policys_answer_and_the
         expect(page.locator("#history img.thumb")).to_have_count(1, timeout=10_000)
 
 
+def test_the_scene_browser_renders_the_last_cycles_scene_at_any_grid_tilt(console):
+    with browser() as b:
+        page = b.new_page()
+        page.goto(console)
+        expect(page.locator("#link")).to_have_text("connected", timeout=10_000)
+        page.locator("#roll").fill("18")
+        page.locator("#pitch").fill("-27")
+        page.click("#render")
+        expect(page.locator("#render-info")).to_contain_text("roll 18 deg, pitch -27 deg", timeout=60_000)
+        for kind in ("rgb", "depth"):
+            picture = page.locator(f"#render-{kind}")
+            expect(picture).to_be_visible()
+            page.wait_for_function(f"document.getElementById('render-{kind}').naturalWidth === 320")
+        screenshot(page, "scene")
+
+
 def test_stop_mid_cycle_stops_the_arm(console, client_node):
     joints = TopicRecorder(client_node, JointState, "/joint_states", depth=200)
     try:

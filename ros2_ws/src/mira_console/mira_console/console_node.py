@@ -29,13 +29,17 @@ from mira_common.data_dir import cell_data_dir
 from mira_common.node_runner import run_node
 from mira_common.on_demand_subscription import OnDemandSubscription
 from mira_common.ros_conversions import image_from_msg
+from mira_common.ros_views import render_arrays, render_request
 from mira_common.service_call import ServiceError, call_service, create_client
+from mira_common.views import orthographic_view
 from mira_console.cycle_history import PICTURES, CycleHistory, new_cycle_id
 from mira_console.web_server import ConsoleServer, ServerConfig
 from mira_interfaces.action import Kit
-from mira_interfaces.srv import ResetTask
+from mira_interfaces.srv import RenderViews, ResetTask
 
 KIT_TIMEOUT_S = 3600.0
+RENDER_TIMEOUT_S = 60.0
+MAX_TILT_DEG = 45.0  # the view grid's span
 TASKS = ("block-insertion", "place-red-in-green")
 DISTRIBUTIONS = ("in-distribution", "out-of-distribution")
 RESULT_FIELDS = (
@@ -57,6 +61,25 @@ RESULT_FIELDS = (
     "pick_score",
     "place_score",
 )
+
+
+def encode_png(rgb: np.ndarray) -> bytes:
+    ok, png = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]))
+    if not ok:
+        raise ValueError("PNG encoding failed")
+    return png.tobytes()
+
+
+def depth_picture(depth_m: np.ndarray) -> np.ndarray:
+    """Depth as an RGB picture for a person: near bright, far dark (turbo), no surface black."""
+    finite = np.isfinite(depth_m)
+    out = np.zeros((*depth_m.shape, 3), dtype=np.uint8)
+    if finite.any():
+        near, far = np.percentile(depth_m[finite], [1, 99])
+        scaled = np.clip((far - depth_m) / max(far - near, 1e-6), 0.0, 1.0)
+        colored = cv2.applyColorMap((np.nan_to_num(scaled) * 255).astype(np.uint8), cv2.COLORMAP_TURBO)
+        out[finite] = colored[finite][..., ::-1]
+    return out
 
 
 class ConsoleNode(Node):
@@ -96,6 +119,9 @@ class ConsoleNode(Node):
         self.watching_pages = 0
         self.stop_client = create_client(self, Trigger, STOP_SERVICE, callback_group=self.group)
         self.reset_client = create_client(self, ResetTask, "/mira_sim/reset_task", callback_group=self.group)
+        self.render_client = create_client(self, RenderViews, "/mira/render_views", callback_group=self.group)
+        self.render: dict = {}  # the latest view rendered for the scene browser
+        self.render_pngs: dict[str, bytes] = {}
         self.create_timer(1.0, self.poll_graph, callback_group=self.group)
         self.server = ConsoleServer(
             config, self.state, self.resource, self.command, log=lambda m: self.get_logger().error(m)
@@ -156,6 +182,7 @@ class ConsoleNode(Node):
                 "nodes": dict(self.alive),
                 "camera": {"seq": self.camera_seq, "age_s": now - self.camera_at if self.camera else None},
                 "cycle": dict(self.cycle),
+                "render": dict(self.render),
             }
         if joints:
             joints["age_s"] = now - joints.pop("at")
@@ -174,6 +201,10 @@ class ConsoleNode(Node):
             with self.lock:
                 frame = self.camera
             return (frame, "image/jpeg") if frame is not None else None
+        if path in ("/render/rgb.png", "/render/depth.png"):
+            with self.lock:
+                png = self.render_pngs.get(path.removeprefix("/render/").removesuffix(".png"))
+            return (png, "image/png") if png is not None else None
         parts = path.strip("/").split("/")
         if len(parts) == 3 and parts[0] == "cycles" and parts[2].endswith(".png"):
             png = self.history.picture(parts[1], parts[2].removesuffix(".png"))
@@ -207,9 +238,10 @@ class ConsoleNode(Node):
             "kit": self.cmd_kit,
             "reset_task": self.cmd_reset_task,
             "mark": self.cmd_mark,
+            "render": self.cmd_render,
         }.get(name)
         if handler is None:
-            return {"success": False, "message": f"unknown command {name!r} (stop, kit, reset_task, mark)"}
+            return {"success": False, "message": f"unknown command {name!r} (stop, kit, reset_task, mark, render)"}
         return handler(message)
 
     def cmd_stop(self, _message: dict) -> dict:
@@ -282,6 +314,38 @@ class ConsoleNode(Node):
         except ServiceError as exc:
             return {"success": False, "message": f"reset_task: {exc}"}
         return {"success": answer.success, "message": answer.message}
+
+    def cmd_render(self, message: dict) -> dict:
+        """One orthographic view of the last cycle's scene at the asked roll and pitch (degrees),
+        RGB and depth, as the policy sees the scene."""
+        angles = {}
+        for field in ("roll_deg", "pitch_deg"):
+            value = message.get(field)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+                return {"success": False, "message": f"{field} must be a number of degrees, got {value!r}"}
+            if abs(value) > MAX_TILT_DEG:
+                return {"success": False, "message": f"{field} must be within +-{MAX_TILT_DEG:g} deg, got {value}"}
+            angles[field] = float(value)
+        with self.lock:
+            scene_id = self.cycle.get("scene_id") or ""
+        if not scene_id:
+            return {"success": False, "message": "no fitted scene yet: run a kit cycle first"}
+        view = orthographic_view(math.radians(angles["roll_deg"]), math.radians(angles["pitch_deg"]))
+        try:
+            answer = call_service(self.render_client, render_request(scene_id, [view]), RENDER_TIMEOUT_S, 5.0)
+        except ServiceError as exc:
+            return {"success": False, "message": f"render: {exc}"}
+        if not answer.success:
+            return {"success": False, "message": f"render: {answer.message}"}
+        rgb, depth = render_arrays(answer, 1)
+        pngs = {"rgb": encode_png(rgb[0]), "depth": encode_png(depth_picture(depth[0]))}
+        with self.lock:
+            self.render_pngs = pngs
+            self.render = {"seq": self.render.get("seq", 0) + 1, "scene_id": scene_id, **angles}
+        return {
+            "success": True,
+            "message": f"rendered {scene_id} at roll {angles['roll_deg']:g}, pitch {angles['pitch_deg']:g} deg",
+        }
 
     def cmd_mark(self, message: dict) -> dict:
         cycle_id, seated = message.get("id"), message.get("seated")

@@ -9,6 +9,7 @@ let nextId = 1;
 let cameraSeq = -1;
 let shownResult = null;  // re-rendered only when it changes: its pictures load once
 let shownHistory = null;
+let renderSeq = 0;
 
 function showError(text) {
   const box = $("error");
@@ -73,6 +74,16 @@ function render(state) {
       + `<p class="muted">capture ${fmt(c.capture_s)} s, fit ${fmt(c.fit_s)} s (${c.fit_iterations ?? "-"} it, ${fmt(c.fit_psnr_db)} dB), policy ${fmt(c.policy_s)} s, motion ${fmt(c.motion_s)} s, total ${fmt(c.total_s)} s</p>`
       + answerPictures(c);
   }
+  const r = state.render;
+  if (r && r.seq && r.seq !== renderSeq) {
+    renderSeq = r.seq;
+    for (const kind of ["rgb", "depth"]) {
+      const img = $(`render-${kind}`);
+      img.src = withToken(`/render/${kind}.png?seq=${r.seq}`);
+      img.hidden = false;
+    }
+    $("render-info").textContent = `scene ${r.scene_id}, roll ${r.roll_deg} deg, pitch ${r.pitch_deg} deg`;
+  }
   const historyKey = JSON.stringify(state.history.map((h) => [h.id, h.operator_seated]));
   if (historyKey === shownHistory) return;
   shownHistory = historyKey;
@@ -110,6 +121,12 @@ $("stop").onclick = () => send("stop");
 $("kit").onclick = () => send("kit", { dry_run: $("dry-run").checked });
 $("reset").onclick = () => send("reset_task", {
   task: $("task").value, seed: parseInt($("seed").value, 10), distribution: $("distribution").value,
+});
+for (const axis of ["roll", "pitch"]) {
+  $(axis).oninput = () => { $(`${axis}-value`).textContent = $(axis).value; };
+}
+$("render").onclick = () => send("render", {
+  roll_deg: parseFloat($("roll").value), pitch_deg: parseFloat($("pitch").value),
 });
 $("history").onclick = (event) => {
   const id = event.target.dataset.mark;
