@@ -29,6 +29,7 @@ class CycleHistory:
     def __init__(self, path: Path) -> None:
         self.path = path
         self._lock = threading.Lock()
+        self._cached: tuple[tuple, list[dict]] | None = None
         path.parent.mkdir(parents=True, exist_ok=True)
 
     def _append(self, record: dict) -> None:
@@ -73,8 +74,13 @@ class CycleHistory:
 
     def recent(self, n: int = 20) -> list[dict]:
         """The last ``n`` cycles, newest first, each with its latest operator mark (``operator_seated``)."""
-        if not self.path.exists():
+        try:
+            stat = self.path.stat()
+        except FileNotFoundError:
             return []
+        key = (stat.st_size, stat.st_mtime_ns, n)
+        if self._cached is not None and self._cached[0] == key:  # every page asks several times a second
+            return [dict(c) for c in self._cached[1]]
         cycles: dict[str, dict] = {}
         order: list[str] = []
         with self._lock, open(self.path, encoding="utf-8") as f:
@@ -90,4 +96,6 @@ class CycleHistory:
                     order.append(record["id"])
                 elif record.get("kind") == "mark" and record.get("id") in cycles:
                     cycles[record["id"]]["operator_seated"] = record["seated"]
-        return [cycles[i] for i in reversed(order[-n:])]
+        recent = [cycles[i] for i in reversed(order[-n:])]
+        self._cached = (key, recent)
+        return [dict(c) for c in recent]
