@@ -35,11 +35,11 @@ from mira_common.frames import pose_error
 from mira_common.node_runner import BackgroundSpinner
 from mira_common.ros_conversions import transform_from_msg
 from mira_common.service_call import call_service, create_client
-from mira_common.sim_scene import sim_bridge_parameters_client, slot_clearance_mm
 from mira_common.suction_primitive import SuctionPrimitiveConfig, cup_turn_deg, cup_turned_primitives
 from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner
 from mira_interfaces.action import Capture, FitScene, Kit
 from mira_interfaces.srv import EvaluateTask, GetOraclePoses, QueryPick, QueryPlace, ResetTask
+from mira_policy.sim_bridge_parameters import sim_bridge_parameters_client, slot_clearance_mm
 
 # Every record before the slot's clearance was recorded was made with the 3 mm slot.
 UNRECORDED_SLOT_CLEARANCE_MM = 3.0

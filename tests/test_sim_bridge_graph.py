@@ -26,9 +26,9 @@ from mira_common.ros_conversions import (
     transform_from_msg,
     ur5_positions_from_msg,
 )
-from mira_common.sim_scene import sim_bridge_parameters_client, slot_clearance_mm
 from mira_common.ur5 import HOME_JOINT_POSITIONS, UR5_JOINT_NAMES, UR5Model
 from mira_interfaces.srv import EvaluateTask, GetCameraPose, GetOraclePoses, ResetTask
+from mira_policy.sim_bridge_parameters import sim_bridge_parameters_client, slot_clearance_mm
 from mira_sim_bridge.tasks.block_insertion import SLOT_CLEARANCE_M
 from mira_sim_bridge.tasks.calibration_markers import MARKERS_BASE_M
 
