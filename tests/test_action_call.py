@@ -198,10 +198,8 @@ run_node(make_node)
 """
 
 
-def test_a_caller_whose_server_leaves_the_graph_gives_up_within_seconds(client_node):
-    """The server's node is stopped mid-goal (kit_once when the executor node was stopped or
-    died): the caller says so within seconds instead of waiting out its timeout (30 min for kit_once)."""
-    server = start_python_script(SERVER_THAT_GOES_AWAY)
+def goal_in_a_thread(client_node) -> tuple[threading.Thread, list[BaseException]]:
+    """A caller (not started yet) of a goal of the server that goes away, and what it raised."""
     outcome: list[BaseException] = []
 
     def call() -> None:
@@ -210,7 +208,14 @@ def test_a_caller_whose_server_leaves_the_graph_gives_up_within_seconds(client_n
         except BaseException as exc:  # the test looks at whatever it was
             outcome.append(exc)
 
-    caller = threading.Thread(target=call, daemon=True)
+    return threading.Thread(target=call, daemon=True), outcome
+
+
+def test_a_caller_whose_server_leaves_the_graph_gives_up_within_seconds(client_node):
+    """The server's node is stopped mid-goal (kit_once when the executor node was stopped or
+    died): the caller says so within seconds instead of waiting out its timeout (30 min for kit_once)."""
+    server = start_python_script(SERVER_THAT_GOES_AWAY)
+    caller, outcome = goal_in_a_thread(client_node)
     try:
         caller.start()
         wait_for_line(server, "executing")
@@ -235,15 +240,7 @@ def test_a_server_killed_and_started_again_is_not_taken_for_the_one_that_accepte
     out, instead of waiting out its timeout."""
     server = start_python_script(SERVER_THAT_GOES_AWAY)
     again = None
-    outcome: list[BaseException] = []
-
-    def call() -> None:
-        try:
-            run_action(client_node, Capture, GONE, Capture.Goal(), timeout_s=120.0, server_timeout_s=30.0)
-        except BaseException as exc:  # the test looks at whatever it was
-            outcome.append(exc)
-
-    caller = threading.Thread(target=call, daemon=True)
+    caller, outcome = goal_in_a_thread(client_node)
     try:
         caller.start()
         wait_for_line(server, "executing")

@@ -64,18 +64,23 @@ def run_in_thread(node, goal) -> tuple[threading.Thread, list]:
     return thread, box
 
 
+def fault_mid_move(node, joints: TopicRecorder, goal, fault: str, duration_s: float) -> tuple[object, float, float]:
+    """Inject ``fault`` once the primitive moves the arm: (its result, seconds from the fault to
+    the answer, monotonic time of the fault)."""
+    thread, box = run_in_thread(node, goal)
+    assert joints.wait_for(lambda m: bool(m) and speed(m[-1]) > 0.05, 30.0), "the arm never moved"
+    inject(node, fault, duration_s)
+    injected_at = time.monotonic()
+    thread.join(30.0)
+    assert box, f"no answer within 30 s of {fault}"
+    return box[0].result, time.monotonic() - injected_at, injected_at
+
+
 def test_joint_states_stopping_mid_move_ends_the_primitive_and_the_arm_stays_at_rest(client_node, cell):
     goal = oracle_goal(client_node, 3)
     joints = TopicRecorder(client_node, JointState, "/joint_states", depth=200)
     try:
-        thread, box = run_in_thread(client_node, goal)
-        assert joints.wait_for(lambda m: bool(m) and speed(m[-1]) > 0.05, 30.0), "the arm never moved"
-        inject(client_node, "joint_states_silent", 3.5)
-        injected_at = time.monotonic()
-        thread.join(30.0)
-        assert box, "no answer within 30 s of the stall"
-        told_s = time.monotonic() - injected_at
-        result = box[0].result
+        result, told_s, injected_at = fault_mid_move(client_node, joints, goal, "joint_states_silent", 3.5)
         print(f"/joint_states silent mid-move: failure after {told_s:.1f} s: {result.message}")
         assert not result.success and result.failure_reason == "topic_stalled", result
         assert "/joint_states stopped arriving" in result.message and "grasp signal last arrived" in result.message
@@ -156,14 +161,7 @@ def test_the_robot_program_stopping_mid_move_ends_the_primitive_at_once(client_n
     goal = oracle_goal(client_node, 9)
     joints = TopicRecorder(client_node, JointState, "/joint_states", depth=200)
     try:
-        thread, box = run_in_thread(client_node, goal)
-        assert joints.wait_for(lambda m: bool(m) and speed(m[-1]) > 0.05, 30.0), "the arm never moved"
-        inject(client_node, "program_stopped", 4.0)
-        injected_at = time.monotonic()
-        thread.join(30.0)
-        assert box, "no answer within 30 s"
-        told_s = time.monotonic() - injected_at
-        result = box[0].result
+        result, told_s, injected_at = fault_mid_move(client_node, joints, goal, "program_stopped", 4.0)
         print(f"program stopped mid-move: failure after {told_s:.1f} s: {result.message}")
         assert not result.success and result.failure_reason == "robot_not_ready", result
         assert told_s < 2.0
