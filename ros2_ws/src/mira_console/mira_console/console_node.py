@@ -224,10 +224,8 @@ class ConsoleNode(Node):
             except ValueError as exc:
                 self.get_logger().warning(f"{name} of cycle {cycle_id} not kept: {exc}")
                 continue
-            ok, png = cv2.imencode(".png", np.ascontiguousarray(rgb[..., ::-1]))
-            if ok:
-                self.history.save_picture(cycle_id, name, png.tobytes())
-                kept.append(name)
+            self.history.save_picture(cycle_id, name, encode_png(rgb))
+            kept.append(name)
         return kept
 
     # -- what the page asks ----------------------------------------------------------------
