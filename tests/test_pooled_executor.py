@@ -113,11 +113,16 @@ def measure_states(make_executor: Callable[[Context], Executor], window_s: float
 def test_rclpy_multithreaded_executor_starves_a_100hz_subscriber(joint_states_100hz):
     # The fault itself (ros2/rclpy#1452) on the rclpy of this environment. If this stops failing,
     # rclpy was fixed (ros2/rclpy#1547) and PooledExecutor can go.
-    cpu, received, gap_s = measure_states(lambda context: MultiThreadedExecutor(num_threads=4, context=context))
-    print(
-        f"MultiThreadedExecutor: spin thread {cpu:.0%} of a core, {received} states in 5 s, longest gap {gap_s:.3f} s"
-    )
-    assert cpu > 0.5 or gap_s > 0.1, "rclpy's MultiThreadedExecutor no longer spins hot: is rclpy fixed?"
+    # The fault comes in bursts: some 5 s windows are clean (22 % of a core, 23 ms gaps seen in CI), so
+    # up to five windows are tried, and a clean result from all five means rclpy changed.
+    windows = []
+    for _ in range(5):
+        cpu, received, gap_s = measure_states(lambda context: MultiThreadedExecutor(num_threads=4, context=context))
+        windows.append(f"{cpu:.0%} of a core, {received} states, longest gap {gap_s:.3f} s")
+        print(f"MultiThreadedExecutor, 5 s: {windows[-1]}")
+        if cpu > 0.5 or gap_s > 0.1:
+            return
+    pytest.fail(f"rclpy's MultiThreadedExecutor no longer spins hot in 5 windows ({'; '.join(windows)}): is rclpy fixed?")
 
 
 def test_pooled_executor_keeps_a_100hz_subscriber_fed(joint_states_100hz):
