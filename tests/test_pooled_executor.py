@@ -122,7 +122,9 @@ def test_rclpy_multithreaded_executor_starves_a_100hz_subscriber(joint_states_10
         print(f"MultiThreadedExecutor, 5 s: {windows[-1]}")
         if cpu > 0.5 or gap_s > 0.1:
             return
-    pytest.fail(f"rclpy's MultiThreadedExecutor no longer spins hot in 5 windows ({'; '.join(windows)}): is rclpy fixed?")
+    pytest.fail(
+        f"rclpy's MultiThreadedExecutor no longer spins hot in 5 windows ({'; '.join(windows)}): is rclpy fixed?"
+    )
 
 
 def test_pooled_executor_keeps_a_100hz_subscriber_fed(joint_states_100hz):
