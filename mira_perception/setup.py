@@ -18,6 +18,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
+            "calibrate_camera = mira_perception.calibrate_camera:main",
             "capture_node = mira_perception.capture_node:main",
             "nerf_node = mira_perception.nerf_node:main",
         ],

@@ -29,7 +29,7 @@ from mira_common.action_call import run_action
 from mira_common.frames import make_transform, rotation_x
 from mira_common.ros_conversions import pose_to_msg
 from mira_common.service_call import call_service, service_client
-from mira_interfaces.action import Capture, ExecutePickPlace, FitScene, Kit
+from mira_interfaces.action import CalibrateCamera, Capture, ExecutePickPlace, FitScene, Kit
 from mira_interfaces.srv import (
     EvaluateTask,
     GetCameraPose,
@@ -236,6 +236,9 @@ def action_cases(capture_set_msg, data_dir) -> list[Case]:
                  Capture.Goal(override_center=True, center=Point(x=value, y=0.0, z=0.0)), "center"))  # fmt: skip
     for label, path in {"parent": "../escaped", "absolute outside": "/tmp/escaped", "root": "/"}.items():
         add(Case("/mira/capture", f"save_dir {label}", Capture.Goal(save_dir=path), "save_dir"))
+    # /mira/calibrate_camera: counts
+    for value in (1, 2, 101, HUGE_U32):
+        add(Case("/mira/calibrate_camera", f"num_images {value}", CalibrateCamera.Goal(num_images=value), "num_images"))
     # /mira/fit_scene: capture sets, directories, budgets
     add(Case("/mira/fit_scene", "no capture set, no capture_dir", FitScene.Goal(), "capture_dir"))
     for label, path in {"parent": "../x", "outside": "/tmp", "root": "/"}.items():
@@ -268,7 +271,7 @@ def action_cases(capture_set_msg, data_dir) -> list[Case]:
 
 
 ACTIONS = {"/mira/kit": Kit, "/mira/execute_pick_place": ExecutePickPlace, "/mira/capture": Capture,
-           "/mira/fit_scene": FitScene}  # fmt: skip
+           "/mira/fit_scene": FitScene, "/mira/calibrate_camera": CalibrateCamera}  # fmt: skip
 SERVICES = {
     "/mira/render_views": RenderViews, "/mira/save_scene": SaveScene, "/mira/load_scene": LoadScene,
     "/mira/query_pick": QueryPick, "/mira/query_place": QueryPlace, "/mira_sim/reset_task": ResetTask,

@@ -12,12 +12,13 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
 from mira_bringup.executables import resolve_executable
 from mira_bringup.processes import NodeSpec, ProcessGroup
-from mira_bringup.stack import STACK_NAMES, node_instance, stack_nodes, stack_with
+from mira_bringup.stack import STACK_NAMES, node_instance, stack_nodes, stack_with, wrist_camera_info_url
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -40,7 +41,8 @@ def test_ros2_shim_reports_bad_usage_and_unknown_executables():
     assert unknown.returncode == 1 and "no executable 'nope'" in unknown.stderr
 
 
-def test_parameter_file_covers_every_node_of_every_stack():
+def test_parameter_file_covers_every_node_of_every_stack(tmp_path, monkeypatch):
+    monkeypatch.setenv("MIRA_DATA_DIR", str(tmp_path))  # a cell not calibrated yet
     for stack in STACK_NAMES:
         for spec in stack_nodes(stack):
             params = {}
@@ -58,6 +60,22 @@ def test_parameter_file_covers_every_node_of_every_stack():
         "console_node",
     ]  # no simulator on the real cell
     assert stack_nodes("real")[0].parameter_files[-1].name == "real_cell.yaml"
+
+
+def test_the_real_stack_loads_the_cells_calibration_on_top(tmp_path, monkeypatch):
+    from mira_perception.calibration.files import HAND_EYE_FILE, hand_eye_parameters
+
+    monkeypatch.setenv("MIRA_DATA_DIR", str(tmp_path))
+    hand_eye = tmp_path / "calibration" / HAND_EYE_FILE
+    hand_eye.parent.mkdir()
+    hand_eye.write_text(yaml.safe_dump(hand_eye_parameters(np.eye(4))))
+    (capture,) = [spec for spec in stack_nodes("real") if spec.name == "capture_node"]
+    assert [Path(f).name for f in capture.parameter_files] == ["cell.yaml", "real_cell.yaml", HAND_EYE_FILE]
+    assert capture.parameter_files[-1] == hand_eye
+    assert hand_eye not in stack_nodes("sim-full")[1].parameter_files  # the sim cell knows its own camera
+    assert wrist_camera_info_url() == "package://mira_bringup/config/wrist_camera.yaml"
+    (tmp_path / "calibration" / "wrist_camera.yaml").write_text("image_width: 640\n")
+    assert wrist_camera_info_url() == f"file://{tmp_path.resolve()}/calibration/wrist_camera.yaml"
 
 
 def processes_in_domain(domain: str) -> list[int]:

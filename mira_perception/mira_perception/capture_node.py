@@ -3,8 +3,11 @@
 For each planned view it drives the arm over the UR driver's trajectory topic, waits until
 ``/joint_states`` has settled, takes the first ``/wrist_camera/image_raw`` frame stamped
 after settling, and records the camera pose as forward kinematics of the joints measured at
-that frame times the mount transform (not the IK target). Planning lives in
-``capture_path`` (no ROS); this node only moves, waits and converts.
+that frame times the mount transform (not the IK target). A camera whose camera_info
+carries lens distortion has its images undistorted here: capture sets hold pinhole images.
+Planning lives in ``capture_path`` (no ROS); this node only moves, waits and converts. The
+same node serves ``/mira/calibrate_camera`` (``calibration_server``), which moves the same
+arm and camera; one of the two actions runs at a time.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
 
 from mira_common.arm_client import ArmClient
-from mira_common.camera import CameraIntrinsics
+from mira_common.camera import CameraIntrinsics, undistort_image
 from mira_common.capture_set import CaptureSet
 from mira_common.cell_stop import on_stop_announced
 from mira_common.cycle_failure import FailureReason
@@ -36,6 +39,8 @@ from mira_common.ros_conversions import (
 )
 from mira_common.ur5 import UR5Model
 from mira_interfaces.action import Capture
+from mira_perception.calibration_server import CalibrationServer
+from mira_perception.capture_failed import CaptureFailed
 from mira_perception.capture_path import CirclePath, UnreachablePath, plan_capture
 
 
@@ -46,12 +51,6 @@ class Frame:
 
 
 RESULT_KEPT_S = 60
-
-
-class CaptureFailed(Exception):
-    def __init__(self, message: str, reason: FailureReason = FailureReason.CAPTURE_FAILED) -> None:
-        super().__init__(message)
-        self.reason = reason
 
 
 class CaptureNode(Node):
@@ -69,6 +68,8 @@ class CaptureNode(Node):
         )
         self.speed_fraction = p("speed_fraction", 0.5).value
         self.settle_velocity = p("settle_velocity_rad_s", 2e-3).value
+        # Still: below settle_velocity and moving less than this between two readings.
+        self.settle_position_rad = p("settle_position_rad", 1e-5).value
         self.settle_timeout_s = p("settle_timeout_s", 3.0).value
         self.image_timeout_s = p("image_timeout_s", 3.0).value
         self.table_z_m = p("table_z_m", 0.0).value
@@ -86,6 +87,7 @@ class CaptureNode(Node):
         self.frame_cond = threading.Condition()
         self.frame: Frame | None = None
         self.camera_info: CameraInfo | None = None
+        self.pinhole_intrinsics: CameraIntrinsics | None = None  # of the images of the capture in progress
         self.server = ActionServer(
             self,
             Capture,
@@ -98,6 +100,7 @@ class CaptureNode(Node):
             result_timeout=RESULT_KEPT_S,
         )
         on_stop_announced(self, self.on_cell_stop, callback_group=self.group)
+        self.calibration = CalibrationServer(self)
         self.get_logger().info(f"capture node ready: default {self.default_path}")
 
     # -- action plumbing -------------------------------------------------------------------
@@ -172,7 +175,7 @@ class CaptureNode(Node):
             finally:
                 for sub in subs:
                     self.destroy_subscription(sub)
-            intrinsics = self.intrinsics()
+            intrinsics = self.pinhole_intrinsics
             if images and intrinsics is not None:
                 capture = CaptureSet(images, np.array(poses), intrinsics, np.array(joints), np.array(stamps))
                 result.capture_set = capture_set_to_msg(capture)
@@ -220,36 +223,44 @@ class CaptureNode(Node):
             raise CaptureFailed(f"refused before motion: {exc}") from None
         times["planning"] = time.monotonic() - t0
         total = len(plan.order)
+        self.pinhole_intrinsics = None
         for k, q_view in enumerate(plan.joint_positions):
             feedback("moving", k, total)
             t_move = time.monotonic()
-            motion = self.arm.move_to(q_view, self.speed_fraction, settle_timeout_s=self.settle_timeout_s)
-            if goal_handle.is_cancel_requested or motion.cancelled:
-                raise CaptureFailed(
-                    f"cancelled at view {k + 1} of {total}; the arm was stopped", FailureReason.CANCELLED
-                )
-            if not motion.success:
-                reason = (
-                    FailureReason.TOPIC_STALLED
-                    if motion.states_stopped
-                    else FailureReason.ROBOT_NOT_READY
-                    if motion.program_stopped
-                    else FailureReason.CAPTURE_FAILED
-                )
-                raise CaptureFailed(f"view {k + 1} of {total}: {motion.message}", reason)
-            feedback("settling", k, total)
-            settled = self.wait_settled()
+            settled = self.move_and_settle(
+                goal_handle, q_view, f"view {k + 1} of {total}", lambda k=k: feedback("settling", k, total)
+            )
             times["motion"] += time.monotonic() - t_move
             feedback("imaging", k, total)
             t_img = time.monotonic()
             frame = self.wait_frame_after(settled)
             times["image_wait"] += time.monotonic() - t_img
             sample = self.arm.sample_near(frame.stamp_s)
-            images.append(image_from_msg(frame.rgb_msg))
+            intrinsics = self.camera_intrinsics()
+            self.pinhole_intrinsics = intrinsics.pinhole()
+            images.append(undistort_image(image_from_msg(frame.rgb_msg), intrinsics))
             poses.append(self.model.fk(sample.positions, self.T_flange_camera))
             joints.append(sample.positions)
             stamps.append(frame.stamp_s)
         feedback("done", total, total)
+
+    def move_and_settle(self, goal_handle, q: np.ndarray, what: str, on_settling) -> float:
+        """Move to ``q`` and wait until still: the stamp after which a frame shows the arm at rest.
+        Raises CaptureFailed (cancelled, stalled, program stopped, target not reached)."""
+        motion = self.arm.move_to(q, self.speed_fraction, settle_timeout_s=self.settle_timeout_s)
+        if goal_handle.is_cancel_requested or motion.cancelled:
+            raise CaptureFailed(f"cancelled at {what}; the arm was stopped", FailureReason.CANCELLED)
+        if not motion.success:
+            reason = (
+                FailureReason.TOPIC_STALLED
+                if motion.states_stopped
+                else FailureReason.ROBOT_NOT_READY
+                if motion.program_stopped
+                else FailureReason.CAPTURE_FAILED
+            )
+            raise CaptureFailed(f"{what}: {motion.message}", reason)
+        on_settling()
+        return self.wait_settled()
 
     def wait_settled(self) -> float:
         """Stamp of the first joint state after which the arm is still; raises on timeout."""
@@ -261,7 +272,7 @@ class CaptureNode(Node):
                 raise CaptureFailed("/joint_states stopped arriving while settling", FailureReason.TOPIC_STALLED)
             if (
                 np.abs(sample.velocities).max() < self.settle_velocity
-                and np.abs(sample.positions - last.positions).max() < 1e-5
+                and np.abs(sample.positions - last.positions).max() < self.settle_position_rad
             ):
                 return sample.stamp_s
             last = sample
@@ -271,6 +282,7 @@ class CaptureNode(Node):
         """Subscribe only while capturing: a simulated camera renders only for listeners."""
         with self.frame_cond:
             self.frame = None
+            self.camera_info = None  # this capture's camera_info, not one from before a recalibration
         qos = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)
         return [
             self.create_subscription(Image, self.image_topic, self.on_image, qos, callback_group=self.group),
@@ -283,10 +295,20 @@ class CaptureNode(Node):
             self.frame_cond.notify_all()
 
     def on_info(self, msg: CameraInfo) -> None:
-        self.camera_info = msg
+        with self.frame_cond:
+            self.camera_info = msg
+            self.frame_cond.notify_all()
 
-    def intrinsics(self) -> CameraIntrinsics | None:
-        return intrinsics_from_camera_info(self.camera_info) if self.camera_info is not None else None
+    def camera_intrinsics(self) -> CameraIntrinsics:
+        """The camera as its latest camera_info describes it, lens distortion included; raises CaptureFailed."""
+        with self.frame_cond:  # the first image may come a moment before the first camera_info
+            if not self.frame_cond.wait_for(lambda: self.camera_info is not None, self.image_timeout_s):
+                raise CaptureFailed(f"no {self.info_topic} with the images", FailureReason.TOPIC_STALLED)
+            info = self.camera_info
+        try:
+            return intrinsics_from_camera_info(info)
+        except ValueError as exc:
+            raise CaptureFailed(f"{self.info_topic}: {exc}") from None
 
     def wait_frame_after(self, stamp_s: float) -> Frame:
         deadline = time.monotonic() + self.image_timeout_s

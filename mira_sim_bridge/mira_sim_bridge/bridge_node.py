@@ -14,6 +14,7 @@ from __future__ import annotations
 import threading
 import time
 
+import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -26,6 +27,7 @@ from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory
 
 from mira_common.camera import CameraIntrinsics
+from mira_common.camera_info_file import read_camera_info_file
 from mira_common.driver_state import LATCHED, PROGRAM_RUNNING_TOPIC
 from mira_common.node_runner import run_node
 from mira_common.ros_conversions import (
@@ -64,7 +66,15 @@ class SimBridge(Node):
             fy=p("camera.fy", 450.0).value,
             cx=p("camera.cx", 320.0).value,
             cy=p("camera.cy", 240.0).value,
+            distortion=tuple(p("camera.distortion", [0.0, 0.0, 0.0, 0.0, 0.0]).value),
         )
+        # What /wrist_camera/camera_info says, as a real driver's camera_info_url: "" publishes the
+        # simulated lens itself; a calibration's file publishes that calibration.
+        info_url = p("camera.camera_info_url", "").value
+        self.published_intrinsics = read_camera_info_file(info_url) if info_url else self.intrinsics
+        self.image_noise_std = p("camera.noise_std", 0.0).value  # per pixel and channel, 0-255 scale
+        self.joint_noise_std_rad = p("joint_state_noise_rad", 0.0).value  # on each reported position
+        self.noise = np.random.default_rng(p("noise_seed", 0).value)
         T_flange_camera = transform_from_xyz_rpy(
             p("camera.T_flange_camera_xyz_rpy", [0.0, -0.10, 0.0, 0.0, 0.0, 0.0]).value
         )
@@ -74,6 +84,8 @@ class SimBridge(Node):
         slot_clearance_m = p("block_insertion.slot_clearance_m", SLOT_CLEARANCE_M).value
         if self.physics_hz <= 0 or self.speed <= 0 or self.joint_state_hz <= 0 or self.camera_hz <= 0:
             raise ValueError("physics_hz, speed, joint_state_rate_hz and camera_rate_hz must be positive")
+        if self.image_noise_std < 0 or self.joint_noise_std_rad < 0:
+            raise ValueError("camera.noise_std and joint_state_noise_rad must not be negative")
 
         self.model = UR5Model()
         self.limits = JointLimits(self.model.lower_limits, self.model.upper_limits, self.model.velocity_limits)
@@ -173,7 +185,10 @@ class SimBridge(Node):
             self.event(f"robot program {'running' if running else 'stopped'}", error=not running)
         stamp = self.sim_now()
         if not self.faulty("joint_states_silent"):
-            self.joint_pub.publish(joint_state_to_msg(self.cell.joint_positions(), self.cell.joint_velocities(), stamp))
+            q = self.cell.joint_positions()
+            if self.joint_noise_std_rad > 0:
+                q = q + self.noise.normal(0.0, self.joint_noise_std_rad, q.shape)
+            self.joint_pub.publish(joint_state_to_msg(q, self.cell.joint_velocities(), stamp))
         if not self.faulty("grasp_signal_silent"):
             self.grasped_pub.publish(Bool(data=self.cell.grasped_object() is not None))
 
@@ -183,8 +198,11 @@ class SimBridge(Node):
         stamp = self.sim_now()
         T_base_camera = self.cell.true_camera_pose()
         rgb, _ = self.cell.render_camera()
+        if self.image_noise_std > 0:
+            noisy = rgb + self.noise.normal(0.0, self.image_noise_std, rgb.shape)
+            rgb = np.clip(np.round(noisy), 0, 255).astype(np.uint8)
         self.image_pub.publish(rgb_to_msg(rgb, stamp, CAMERA_FRAME))
-        self.info_pub.publish(intrinsics_to_camera_info(self.intrinsics, stamp, CAMERA_FRAME))
+        self.info_pub.publish(intrinsics_to_camera_info(self.published_intrinsics, stamp, CAMERA_FRAME))
         pose = PoseStamped(pose=pose_to_msg(T_base_camera))
         pose.header.stamp = time_to_msg(stamp)
         pose.header.frame_id = BASE_FRAME

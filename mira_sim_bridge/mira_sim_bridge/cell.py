@@ -273,9 +273,9 @@ class SimCell:
 
     # ---- cameras
     def render_camera(self) -> tuple[np.ndarray, np.ndarray]:
-        """(rgb uint8 HxWx3, depth_m float32 HxW) of the wrist camera at its true pose."""
+        """(rgb uint8 HxWx3, depth_m float32 HxW) of the wrist camera at its true pose, through its lens."""
         cfg = self.config
-        return rendering.render_perspective(
+        return rendering.render_through_lens(
             self.client_id, self.true_camera_pose(), cfg.intrinsics, cfg.camera_near_m, cfg.camera_far_m, self.renderer
         )
 

@@ -6,11 +6,16 @@ inertial frame), so every part list given here is already expressed about that p
 
 from __future__ import annotations
 
+import hashlib
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 
+import cv2
 import numpy as np
 import pybullet as p
 
+from mira_common.atomic_file import atomic_write
 from mira_common.frames import make_transform, pos_quat_from_transform, quat_xyzw_from_rotation, transform_from_pos_quat
 
 Colour = tuple[float, float, float, float]
@@ -184,3 +189,87 @@ def stand_parts(
 
 def quat_of(R: np.ndarray) -> list[float]:
     return [float(v) for v in quat_xyzw_from_rotation(R)]
+
+
+def texture_file(image_rgb: np.ndarray, prefix: str) -> Path:
+    """The image as a PNG in the temp dir, named by its content and written on first use
+    (atomically: processes may race), since pybullet loads textures only from files."""
+    digest = hashlib.sha1(image_rgb.tobytes()).hexdigest()[:12]
+    path = Path(tempfile.gettempdir()) / f"{prefix}_{digest}.png"
+    if not path.exists():
+        bgr = image_rgb[:, :, ::-1] if image_rgb.ndim == 3 else image_rgb
+        encoded, png = cv2.imencode(".png", bgr)
+        if not encoded:
+            raise OSError(f"could not encode the texture for {path}")
+        with atomic_write(path) as f:
+            f.write(png.tobytes())
+    return path
+
+
+def textured_box_mesh(lo: np.ndarray, hi: np.ndarray) -> tuple[list, list, list, list]:
+    """(vertices, indices, uvs, normals) of a box, 4 vertices per face (flat normals). The top face
+    carries the whole texture; the other faces show a strip of it.
+    (A GEOM_BOX visual maps only about a quarter of the texture's width onto its top face.)"""
+    (x0, y0, z0), (x1, y1, z1) = lo, hi
+    faces = (  # corners clockwise seen from outside, normal
+        (((x0, y1, z1), (x1, y1, z1), (x1, y0, z1), (x0, y0, z1)), (0, 0, 1)),
+        (((x0, y0, z0), (x1, y0, z0), (x1, y1, z0), (x0, y1, z0)), (0, 0, -1)),
+        (((x0, y0, z0), (x0, y0, z1), (x1, y0, z1), (x1, y0, z0)), (0, -1, 0)),
+        (((x1, y1, z0), (x1, y1, z1), (x0, y1, z1), (x0, y1, z0)), (0, 1, 0)),
+        (((x0, y1, z0), (x0, y1, z1), (x0, y0, z1), (x0, y0, z0)), (-1, 0, 0)),
+        (((x1, y0, z0), (x1, y0, z1), (x1, y1, z1), (x1, y1, z0)), (1, 0, 0)),
+    )
+    top_uv = ((0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0))
+    side_uv = ((0.0, 0.0), (0.0, 0.05), (1.0, 0.05), (1.0, 0.0))
+    vertices, indices, uvs, normals = [], [], [], []
+    for i, (corners, normal) in enumerate(faces):
+        base = len(vertices)
+        vertices += [[float(c) for c in corner] for corner in corners]
+        uvs += [list(uv) for uv in (top_uv if i == 0 else side_uv)]
+        normals += [[float(c) for c in normal]] * 4
+        # TinyRenderer culls triangles that are clockwise seen from outside: emit them counter-clockwise.
+        indices += [base, base + 2, base + 1, base, base + 3, base + 2]
+    return vertices, indices, uvs, normals
+
+
+def create_textured_box(
+    client_id: int,
+    lo_m: tuple[float, float, float],
+    hi_m: tuple[float, float, float],
+    texture_rgb: np.ndarray,
+    texture_name: str,
+    lateral_friction: float = 1.0,
+) -> int:
+    """A fixed box body from ``lo_m`` to ``hi_m`` (base_link) whose top face shows ``texture_rgb``
+    whole, seen from above as an image is seen: its first row along the +y edge, its first column
+    along the -x edge. Collision and contact parameters are those create_compound gives a fixed box."""
+    lo, hi = np.asarray(lo_m, float), np.asarray(hi_m, float)
+    centre, half = (lo + hi) / 2.0, (hi - lo) / 2.0
+    collision = p.createCollisionShapeArray(
+        shapeTypes=[p.GEOM_BOX],
+        halfExtents=[list(half)],
+        collisionFramePositions=[list(centre)],
+        collisionFrameOrientations=[[0.0, 0.0, 0.0, 1.0]],
+        physicsClientId=client_id,
+    )
+    vertices, indices, uvs, normals = textured_box_mesh(lo, hi)
+    visual = p.createVisualShape(
+        p.GEOM_MESH,
+        vertices=vertices,
+        indices=indices,
+        uvs=uvs,
+        normals=normals,
+        rgbaColor=[1.0, 1.0, 1.0, 1.0],  # the texture shows as it is
+        physicsClientId=client_id,
+    )
+    body = p.createMultiBody(
+        baseMass=0.0, baseCollisionShapeIndex=collision, baseVisualShapeIndex=visual, physicsClientId=client_id
+    )
+    set_contact_friction(client_id, body, lateral_friction)
+    # pybullet maps texture rows bottom-up: store the image upside down.
+    texture_path = texture_file(np.ascontiguousarray(texture_rgb[::-1]), texture_name)
+    texture = p.loadTexture(str(texture_path), physicsClientId=client_id)
+    if texture < 0:
+        raise RuntimeError(f"pybullet could not load the texture {texture_path}")
+    p.changeVisualShape(body, -1, textureUniqueId=texture, rgbaColor=(1, 1, 1, 1), physicsClientId=client_id)
+    return body

@@ -15,8 +15,10 @@ are checked by test_rendering.py.
 from __future__ import annotations
 
 import enum
+import functools
 import pkgutil
 
+import cv2
 import numpy as np
 import pybullet as p
 
@@ -162,6 +164,49 @@ def render_perspective(
     Pixels that see nothing have depth ``far_m``."""
     rgb, depth, _ = render_perspective_with_segmentation(client_id, T_base_camera, intrinsics, near_m, far_m, renderer)
     return rgb, depth
+
+
+@functools.lru_cache(maxsize=4)
+def _lens_maps(intrinsics: CameraIntrinsics) -> tuple[CameraIntrinsics, np.ndarray, np.ndarray]:
+    """(pinhole canvas intrinsics, map_u, map_v): where each pixel of the distorted image lies in a
+    pinhole render of the canvas, which has the same focal lengths and is enlarged to cover them all."""
+    u, v = np.meshgrid(np.arange(intrinsics.width, dtype=np.float64), np.arange(intrinsics.height, dtype=np.float64))
+    pixels = np.stack([u, v], axis=-1).reshape(-1, 1, 2)
+    pinhole = cv2.undistortPoints(pixels, intrinsics.K, np.asarray(intrinsics.distortion), P=intrinsics.K)
+    pinhole = pinhole.reshape(intrinsics.height, intrinsics.width, 2)
+    left = int(np.ceil(max(0.0, -pinhole[..., 0].min()))) + 2
+    top = int(np.ceil(max(0.0, -pinhole[..., 1].min()))) + 2
+    right = int(np.ceil(max(0.0, pinhole[..., 0].max() - (intrinsics.width - 1)))) + 2
+    bottom = int(np.ceil(max(0.0, pinhole[..., 1].max() - (intrinsics.height - 1)))) + 2
+    canvas = CameraIntrinsics(
+        intrinsics.width + left + right,
+        intrinsics.height + top + bottom,
+        intrinsics.fx,
+        intrinsics.fy,
+        intrinsics.cx + left,
+        intrinsics.cy + top,
+    )
+    return canvas, (pinhole[..., 0] + left).astype(np.float32), (pinhole[..., 1] + top).astype(np.float32)
+
+
+def render_through_lens(
+    client_id: int,
+    T_base_camera: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    near_m: float,
+    far_m: float,
+    renderer: Renderer = Renderer.TINY,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``render_perspective`` through ``intrinsics``' lens distortion: a pinhole render of an
+    enlarged canvas, resampled (bilinear; depth nearest) where the distortion model puts each pixel."""
+    if not intrinsics.is_distorted:
+        return render_perspective(client_id, T_base_camera, intrinsics, near_m, far_m, renderer)
+    canvas, map_u, map_v = _lens_maps(intrinsics)
+    rgb, depth = render_perspective(client_id, T_base_camera, canvas, near_m, far_m, renderer)
+    return (
+        cv2.remap(rgb, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE),
+        cv2.remap(depth, map_u, map_v, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE),
+    )
 
 
 def render_orthographic_with_segmentation(

@@ -165,3 +165,26 @@ def test_egl_renderer_agrees_with_tiny_renderer():
             assert np.linalg.norm(_centroid(seg == body) - expected) < 0.5
     finally:
         p.disconnect(physicsClientId=cid)
+
+
+def test_the_board_scene_seen_through_a_distorting_lens_lands_where_the_lens_model_says():
+    from mira_common.charuco_board import detect_board
+    from mira_sim_bridge.cell import SimCell, SimCellConfig
+    from mira_sim_bridge.tasks.charuco_board import BOARD, T_BASE_BOARD
+
+    lens = CameraIntrinsics(640, 480, 452.0, 449.0, 322.5, 238.0, (-0.12, 0.05, 0.001, -0.0005, 0.0))
+    corners = np.column_stack([BOARD.corner_points_m(), np.ones(len(BOARD.corner_points_m()))])
+    with SimCell(SimCellConfig(intrinsics=lens)) as cell:
+        cell.reset_task("charuco-board", 0, "in-distribution")
+        # Oblique views with the board off centre, where the lens moves the corners by pixels.
+        for eye, target in (([0.35, 0.12, 0.30], [0.55, -0.05, 0.0]), ([0.62, -0.18, 0.28], [0.45, 0.06, 0.0])):
+            T = make_transform(look_at_rotation(eye, target), eye)
+            rgb, depth = rendering.render_through_lens(cell.client_id, T, lens, 0.02, 3.0, cell.renderer)
+            assert rgb.shape == (480, 640, 3) and depth.shape == (480, 640)
+            detection = detect_board(rgb, BOARD)
+            assert len(detection) >= 16
+            in_camera = (invert_transform(T) @ T_BASE_BOARD @ corners.T).T[:, :3][detection.corner_ids]
+            errors = np.linalg.norm(lens.project(in_camera) - detection.corners_px, axis=1)
+            pinhole_errors = np.linalg.norm(lens.pinhole().project(in_camera) - detection.corners_px, axis=1)
+            assert np.mean(errors) < 0.3 and errors.max() < 0.8, errors
+            assert pinhole_errors.max() > 3.0  # the lens is really there

@@ -5,12 +5,14 @@ from __future__ import annotations
 from mira_sim_bridge.tasks.base import OraclePoses, SceneObject, Task, TaskEvaluation
 from mira_sim_bridge.tasks.block_insertion import BlockInsertion
 from mira_sim_bridge.tasks.calibration_markers import CalibrationMarkers
+from mira_sim_bridge.tasks.charuco_board import CharucoBoardScene
 from mira_sim_bridge.tasks.place_red_in_green import PlaceRedInGreen
 
 TASKS: dict[str, type[Task]] = {
     BlockInsertion.name: BlockInsertion,
     PlaceRedInGreen.name: PlaceRedInGreen,
     CalibrationMarkers.name: CalibrationMarkers,
+    CharucoBoardScene.name: CharucoBoardScene,
 }
 
 

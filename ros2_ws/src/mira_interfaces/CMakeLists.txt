@@ -21,6 +21,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/QueryPlace.srv"
   "srv/InjectFault.srv"
   "action/Capture.action"
+  "action/CalibrateCamera.action"
   "action/FitScene.action"
   "action/Kit.action"
   "action/ExecutePickPlace.action"

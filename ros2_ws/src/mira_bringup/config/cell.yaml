@@ -15,6 +15,11 @@ sim_bridge:
       cy: 240.0
       # Mount of the camera's optical frame on the flange (tool0): [x, y, z, roll, pitch, yaw].
       T_flange_camera_xyz_rpy: [0.0, -0.10, 0.0, 0.0, 0.0, 0.0]
+      distortion: [0.0, 0.0, 0.0, 0.0, 0.0]   # the simulated lens, plumb_bob k1 k2 p1 p2 k3
+      noise_std: 0.0              # image noise per pixel and channel (0-255 scale)
+      camera_info_url: ""         # as a camera driver's: "" publishes the simulated lens itself
+    joint_state_noise_rad: 0.0    # on each reported joint position
+    noise_seed: 0
     task:
       name: "block-insertion"   # scene built at start-up ("" for an empty table)
       seed: 0
@@ -39,6 +44,18 @@ capture_node:
     image_topic: /wrist_camera/image_raw
     camera_info_topic: /wrist_camera/camera_info
     data_dir: ""                    # a goal's save_dir must lie here ("": $MIRA_DATA_DIR, else $MIRA_ROOT/data)
+    settle_position_rad: 0.00001    # still: moving less than this between two joint readings
+    calibration:                    # /mira/calibrate_camera (calibrate_camera): the ChArUco board
+      board:
+        squares_x: 7
+        squares_y: 5
+        square_m: 0.04
+        marker_m: 0.03
+        dictionary: DICT_5X5_100
+      board_center_xyz: [0.5, 0.0, 0.003]   # roughly (a few cm): the centre of its printed face, base_link
+      board_yaw_rad: 0.0                    # its x axis (along squares_x) from base x
+      num_images: 20
+      directory: ""                 # "": <data_dir>/calibration (stack real loads its hand_eye.yaml)
 
 nerf_node:
   ros__parameters:

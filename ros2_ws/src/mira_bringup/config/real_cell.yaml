@@ -1,7 +1,9 @@
 # Overrides of cell.yaml for the real UR5 cell. Measure these on your cell.
 capture_node:
   ros__parameters:
-    # Hand-eye calibration: the camera's optical frame in tool0, [x, y, z, roll, pitch, yaw] (m, rad).
+    # The camera's optical frame in tool0, [x, y, z, roll, pitch, yaw] (m, rad), as designed: the
+    # starting guess of calibrate_camera, whose measured mount (<data dir>/calibration/hand_eye.yaml)
+    # stack real loads on top of this file.
     T_flange_camera_xyz_rpy: [0.0, -0.10, 0.0, 0.0, 0.0, 0.0]
     speed_fraction: 0.3          # slower than in simulation near people
 executor_node:

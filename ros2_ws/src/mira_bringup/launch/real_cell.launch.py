@@ -4,7 +4,8 @@
 
 Needs a ROS 2 Jazzy install with ur_robot_driver (apt: ros-jazzy-ur) and usb_cam
 (ros-jazzy-usb-cam). The MIRA node list comes from mira_bringup.stack ("real"), the same
-parameters file as in simulation plus real_cell.yaml (hand-eye calibration, IO pins).
+parameters file as in simulation plus real_cell.yaml (IO pins, speeds) and the hand-eye
+calibration that ``calibrate_camera`` wrote to the cell's calibration directory, when there is one.
 """
 
 from pathlib import Path
@@ -16,7 +17,7 @@ from launch.launch_description_sources import PythonLaunchDescriptionSource
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from mira_bringup.stack import stack_nodes
+from mira_bringup.stack import stack_nodes, wrist_camera_info_url
 
 
 def _mira_nodes(context, *args, **kwargs):
@@ -25,7 +26,7 @@ def _mira_nodes(context, *args, **kwargs):
             package=spec.package,
             executable=spec.executable,
             name=spec.name,
-            parameters=[str(f) for f in spec.parameter_files],  # cell.yaml, then real_cell.yaml
+            parameters=[str(f) for f in spec.parameter_files],  # cell.yaml, real_cell.yaml, the calibration
             output="screen",
             respawn=True,  # a node that exits comes back, the others run on (as the stack launcher)
             respawn_delay=2.0,
@@ -59,7 +60,7 @@ def generate_launch_description() -> LaunchDescription:
                         "image_width": 640,
                         "image_height": 480,
                         "pixel_format": "yuyv2rgb",
-                        "camera_info_url": "package://mira_bringup/config/wrist_camera.yaml",
+                        "camera_info_url": wrist_camera_info_url(),  # the calibration's, once there is one
                     }
                 ],
                 remappings=[("image_raw", "/wrist_camera/image_raw"), ("camera_info", "/wrist_camera/camera_info")],

@@ -30,12 +30,29 @@ import yaml
 
 from mira_bringup.executables import config_file
 from mira_bringup.processes import NodeSpec, ProcessGroup
+from mira_common.data_dir import cell_data_dir
+from mira_perception.calibration.files import CAMERA_INFO_FILE, HAND_EYE_FILE
+
+
+def calibration_parameter_files(data_dir: Path | None = None) -> list[Path]:
+    """The hand-eye parameter file ``calibrate_camera`` wrote to the cell's calibration directory
+    (``<data dir>/calibration``), if there is one."""
+    path = (data_dir or cell_data_dir()) / "calibration" / HAND_EYE_FILE
+    return [path] if path.is_file() else []
+
+
+def wrist_camera_info_url(data_dir: Path | None = None) -> str:
+    """The real camera driver's camera_info_url: the calibration's intrinsics once ``calibrate_camera``
+    wrote them, else the nominal ones shipped in mira_bringup."""
+    path = (data_dir or cell_data_dir()) / "calibration" / CAMERA_INFO_FILE
+    return f"file://{path.resolve()}" if path.is_file() else "package://mira_bringup/config/wrist_camera.yaml"
 
 
 def stack_nodes(stack: str, params_file: Path | None = None) -> list[NodeSpec]:
     params = [params_file or config_file("cell.yaml")]
-    if stack == "real":  # the real cell's overrides (hand-eye calibration, IO pins) on top
+    if stack == "real":  # the real cell's overrides (IO pins, speeds), then its calibration, on top
         params.append(config_file("real_cell.yaml"))
+        params += calibration_parameter_files()
     bridge = NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params)
     capture = NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=params)
     nerf = NodeSpec("mira_perception", "nerf_node", "nerf_node", parameter_files=params)

@@ -50,6 +50,8 @@ class CaptureSet:
         """Raise ValueError with a readable reason if the set cannot be used for a fit."""
         if len(self) == 0:
             raise ValueError("capture set is empty")
+        if self.intrinsics.is_distorted:
+            raise ValueError("a capture set holds pinhole images: undistort them (mira_common.camera.undistort_image)")
         size = (self.intrinsics.height, self.intrinsics.width, 3)
         for i, image in enumerate(self.images):
             if image.shape != size or image.dtype != np.uint8:

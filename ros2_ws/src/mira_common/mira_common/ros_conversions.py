@@ -106,7 +106,7 @@ def intrinsics_to_camera_info(k: CameraIntrinsics, stamp_s: float = 0.0, frame_i
     msg = CameraInfo(width=k.width, height=k.height, distortion_model="plumb_bob")
     msg.header.stamp = time_to_msg(stamp_s)
     msg.header.frame_id = frame_id
-    msg.d = [0.0] * 5
+    msg.d = [float(c) for c in k.distortion]
     msg.k = [k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0]
     msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
     msg.p = [k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
@@ -114,8 +114,20 @@ def intrinsics_to_camera_info(k: CameraIntrinsics, stamp_s: float = 0.0, frame_i
 
 
 def intrinsics_from_camera_info(msg: CameraInfo) -> CameraIntrinsics:
+    """Raises ValueError for a distortion model other than plumb_bob (or none)."""
+    d = [float(c) for c in msg.d]
+    if msg.distortion_model not in ("plumb_bob", "") and any(d):
+        raise ValueError(f"camera_info distortion model {msg.distortion_model!r} is not supported (plumb_bob is)")
+    if any(d) and len(d) != 5:
+        raise ValueError(f"plumb_bob camera_info needs 5 distortion coefficients, got {len(d)}")
     return CameraIntrinsics(
-        width=int(msg.width), height=int(msg.height), fx=msg.k[0], fy=msg.k[4], cx=msg.k[2], cy=msg.k[5]
+        width=int(msg.width),
+        height=int(msg.height),
+        fx=msg.k[0],
+        fy=msg.k[4],
+        cx=msg.k[2],
+        cy=msg.k[5],
+        distortion=tuple(d) if any(d) else (0.0,) * 5,
     )
 
 
