@@ -17,18 +17,19 @@ import time
 import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
-from std_msgs.msg import Bool, String
+from std_msgs.msg import Bool, Float64, String
 from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory
 
 from mira_common.camera import CameraIntrinsics
 from mira_common.camera_info_file import read_camera_info_file
-from mira_common.driver_state import LATCHED, PROGRAM_RUNNING_TOPIC
+from mira_common.driver_state import LATCHED, PROGRAM_RUNNING_TOPIC, SPEED_SCALING_TOPIC
 from mira_common.node_runner import run_node
 from mira_common.ros_conversions import (
     intrinsics_to_camera_info,
@@ -75,6 +76,9 @@ class SimBridge(Node):
         self.image_noise_std = p("camera.noise_std", 0.0).value  # per pixel and channel, 0-255 scale
         self.joint_noise_std_rad = p("joint_state_noise_rad", 0.0).value  # on each reported position
         self.noise = np.random.default_rng(p("noise_seed", 0).value)
+        # The pendant's speed slider: settable while running (/sim_bridge/set_parameters), as on a real cell.
+        self.speed_scaling = self.checked_speed_scaling(p("speed_scaling_percent", 100.0).value) / 100.0
+        self.add_on_set_parameters_callback(self.on_set_parameters)
         T_flange_camera = transform_from_xyz_rpy(
             p("camera.T_flange_camera_xyz_rpy", [0.0, -0.10, 0.0, 0.0, 0.0, 0.0]).value
         )
@@ -101,6 +105,8 @@ class SimBridge(Node):
         # Simulated time starts at the wall clock so that, at speed 1, stamps read as wall time.
         self.sim_epoch_s = time.time()
         self.plan = hold_plan(self.cell.joint_positions(), self.sim_now())
+        # The scaled trajectory controller's clock: trajectories play in it, at speed_scaling x sim time.
+        self.trajectory_time_s = self.sim_now()
 
         services = MutuallyExclusiveCallbackGroup()
         sensors = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
@@ -126,6 +132,7 @@ class SimBridge(Node):
         self.program_running = True
         self.program_pub.publish(Bool(data=True))
         self.create_service(InjectFault, "/mira_sim/inject_fault", self.on_inject_fault, callback_group=services)
+        self.speed_scaling_pub = self.create_publisher(Float64, SPEED_SCALING_TOPIC, sensors)
 
         if initial_task:
             names = self.cell.reset_task(initial_task, initial_seed, initial_distribution)
@@ -146,15 +153,16 @@ class SimBridge(Node):
     def physics_loop(self) -> None:
         dt = 1.0 / self.physics_hz
         wall_start, sim_start = time.monotonic(), self.cell.time_s
-        next_joint_state = next_camera = next_clock = self.cell.time_s
+        next_joint_state = next_camera = next_clock = next_scaling = self.cell.time_s
         while self.running and rclpy.ok():
             target = sim_start + (time.monotonic() - wall_start) * self.speed
             if self.cell.time_s + dt > target:
                 time.sleep(min(0.002, (self.cell.time_s + dt - target) / self.speed))
                 continue
             with self.lock:
-                q_cmd, qd_cmd = self.plan.sample(self.sim_now() + dt)
-                self.cell.set_joint_targets(q_cmd, qd_cmd)
+                self.trajectory_time_s += dt * self.speed_scaling
+                q_cmd, qd_cmd = self.plan.sample(self.trajectory_time_s)
+                self.cell.set_joint_targets(q_cmd, qd_cmd * self.speed_scaling)
                 self.cell.step()
                 t = self.cell.time_s
                 if t >= next_joint_state:
@@ -163,6 +171,9 @@ class SimBridge(Node):
                 if t >= next_clock:
                     next_clock += 0.01
                     self.clock_pub.publish(Clock(clock=time_to_msg(self.sim_now())))
+                if t >= next_scaling:  # the broadcaster's state rate
+                    next_scaling += 0.1
+                    self.speed_scaling_pub.publish(Float64(data=100.0 * self.speed_scaling))
                 if t >= next_camera:
                     next_camera = t + 1.0 / self.camera_hz
                     # Rendering costs ~0.1-0.2 s of CPU: only when someone listens.
@@ -171,6 +182,25 @@ class SimBridge(Node):
             # Catching up (after a render, a reset or an oracle trial) runs step after step; yield
             # between steps so that service callbacks waiting for the lock get it (it is not fair).
             time.sleep(0)
+
+    @staticmethod
+    def checked_speed_scaling(percent: float) -> float:
+        if not 0.0 <= percent <= 100.0:
+            raise ValueError(f"speed_scaling_percent must be within 0..100, got {percent}")
+        return float(percent)
+
+    def on_set_parameters(self, parameters) -> SetParametersResult:
+        for parameter in parameters:
+            if parameter.name != "speed_scaling_percent":
+                continue
+            try:
+                percent = self.checked_speed_scaling(float(parameter.value))
+            except (TypeError, ValueError) as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            with self.lock:
+                self.speed_scaling = percent / 100.0
+            self.event(f"speed scaling set to {percent:.0f} %")
+        return SetParametersResult(successful=True)
 
     def faulty(self, fault: str) -> bool:
         return self.faults.get(fault, 0.0) > time.monotonic()
@@ -223,13 +253,14 @@ class SimBridge(Node):
                 self.event("trajectory ignored: the robot program is not running", error=True)
                 return
             now = self.sim_now()
+            controller_now = self.trajectory_time_s
             q_now = self.cell.joint_positions()
             if len(msg.points) == 0:  # the UR controller's way to stop
                 self.plan = hold_plan(q_now, now)
                 self.event("trajectory: empty trajectory, stopping")
                 return
-            start = time_from_msg(msg.header.stamp)
-            start = now if start == 0.0 else max(start, now)
+            start = time_from_msg(msg.header.stamp)  # a start in the future waits in sim time
+            start = controller_now + (0.0 if start == 0.0 else max(start - now, 0.0))
             try:
                 self.plan = plan_trajectory(
                     msg.joint_names,
@@ -245,7 +276,9 @@ class SimBridge(Node):
                 self.plan = hold_plan(q_now, now)
                 self.event(f"trajectory rejected: {exc}; holding position", error=True)
                 return
-            self.event(f"trajectory accepted: {len(msg.points)} points, {self.plan.end_time_s - now:.2f} s")
+            duration_s = self.plan.end_time_s - controller_now
+            scaled = f" at {100 * self.speed_scaling:.0f} % speed" if self.speed_scaling < 1.0 else ""
+            self.event(f"trajectory accepted: {len(msg.points)} points, {duration_s:.2f} s{scaled}")
 
     def on_suction(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         if self.faulty("suction_silent"):

@@ -188,6 +188,17 @@ class SimCell:
     def true_tip_pose(self) -> np.ndarray:
         return self._link_pose(self.tip_link)
 
+    def robot_contact_force_n(self) -> float:
+        """Total normal force (N) between the arm with its tool and everything but a part it holds:
+        what a real controller's force limit watches for a protective stop."""
+        return float(
+            sum(
+                contact[9]
+                for contact in p.getContactPoints(bodyA=self.robot_id, physicsClientId=self.client_id)
+                if contact[2] not in (self.robot_id, self._held_body)
+            )
+        )
+
     # ---- suction
     def _cup_contacts(self) -> list[tuple]:
         return [

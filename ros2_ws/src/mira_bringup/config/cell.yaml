@@ -18,6 +18,7 @@ sim_bridge:
       distortion: [0.0, 0.0, 0.0, 0.0, 0.0]   # the simulated lens, plumb_bob k1 k2 p1 p2 k3
       noise_std: 0.0              # image noise per pixel and channel (0-255 scale)
       camera_info_url: ""         # as a camera driver's: "" publishes the simulated lens itself
+    speed_scaling_percent: 100.0  # the pendant's speed slider (settable while running)
     joint_state_noise_rad: 0.0    # on each reported joint position
     noise_seed: 0
     task:

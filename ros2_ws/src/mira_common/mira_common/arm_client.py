@@ -27,7 +27,13 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from mira_common.driver_state import PROGRAM_STOPPED_MESSAGE, ProgramState
+from mira_common.driver_state import (
+    PROGRAM_STOPPED_MESSAGE,
+    ProgramState,
+    SafetyState,
+    SpeedScaling,
+    stopped_message,
+)
 from mira_common.on_demand_subscription import OnDemandSubscription
 from mira_common.ros_conversions import duration_to_msg, time_from_msg, ur5_positions_from_msg
 from mira_common.ur5 import UR5_JOINT_NAMES, UR5Model
@@ -36,6 +42,9 @@ TRAJECTORY_TOPIC = "/scaled_joint_trajectory_controller/joint_trajectory"
 JOINT_STATES_TOPIC = "/joint_states"
 # Peak speed of the quintic (minimum-jerk) time scaling relative to its average speed.
 QUINTIC_PEAK_RATIO = 1.875
+# Below this speed scaling the controller is as good as paused; a move paused this long fails.
+PAUSED_SCALING = 0.005
+PAUSED_LIMIT_S = 60.0
 
 
 @dataclass(frozen=True)
@@ -55,7 +64,7 @@ class MotionResult:
     states_stopped: bool = False  # failed because joint states stopped arriving mid-move
     cancelled: bool = False  # failed because ``cancel()`` was called
     refused: bool = False  # refused before motion (the path leaves the joint limits)
-    program_stopped: bool = False  # the robot program is not running (refused, or stopped mid-move)
+    program_stopped: bool = False  # the program is not running or the arm is safety-stopped (refused, or mid-move)
     max_state_gap_s: float = 0.0  # longest wait between two joint states during this move
 
 
@@ -123,6 +132,8 @@ class ArmClient:
         )
         self._pub = node.create_publisher(JointTrajectory, trajectory_topic, 10)
         self.program = ProgramState(node, self.callback_group)
+        self.speed_scaling = SpeedScaling(node, self.callback_group, on_demand)
+        self.safety = SafetyState(node, self.callback_group)
 
     @contextmanager
     def listening(self, first_state_timeout_s: float = 5.0) -> Iterator[None]:
@@ -132,7 +143,7 @@ class ArmClient:
         matching); callers then wait for states as always and report a missing driver themselves.
         Without ``on_demand`` the subscription is always held and this does nothing.
         """
-        with self._joint_states.held() as opened_at:
+        with self._joint_states.held() as opened_at, self.speed_scaling.held():
             if opened_at is not None:
                 self.wait_for_joint_state(first_state_timeout_s, newer_than_s=opened_at)
             yield
@@ -258,11 +269,17 @@ class ArmClient:
             return MotionResult(False, f"path to {np.round(q_goal, 3).tolist()} leaves the joint limits", refused=True)
         if self._cancel.is_set():  # cancelled before this move began: it never starts
             return MotionResult(False, "motion cancelled", self.latest(), cancelled=True)
+        if self.safety.stopped:  # a protective stop, an emergency stop, ...: the arm is held
+            message = stopped_message(self.safety.mode)
+            return MotionResult(False, message, self.latest(), refused=True, program_stopped=True)
         if self.program.stopped:  # the controller would execute nothing: send nothing
             return MotionResult(False, PROGRAM_STOPPED_MESSAGE, self.latest(), refused=True, program_stopped=True)
         last = self.latest()
         self._pub.publish(msg)
-        deadline = time.monotonic() + duration_s + settle_timeout_s
+        # The controller plays the trajectory at the speed scaling: time the move in its time
+        # (the settling after the trajectory's end runs at full speed).
+        progress_s, clock_s, paused_since = 0.0, time.monotonic(), None
+        lowest_scaling = 1.0
         received = 0  # states of this move, for the report of a stream that stops
         max_gap_s = 0.0
         try:
@@ -270,10 +287,9 @@ class ArmClient:
                 if self._cancel.is_set():
                     self.stop()
                     return MotionResult(False, "motion cancelled", last, cancelled=True, max_state_gap_s=max_gap_s)
-                if self.program.stopped:  # stopped under the move: the controller holds the arm
-                    return MotionResult(
-                        False, PROGRAM_STOPPED_MESSAGE, last, program_stopped=True, max_state_gap_s=max_gap_s
-                    )
+                if self.safety.stopped or self.program.stopped:  # stopped under the move: the arm is held
+                    message = stopped_message(self.safety.mode) if self.safety.stopped else PROGRAM_STOPPED_MESSAGE
+                    return MotionResult(False, message, last, program_stopped=True, max_state_gap_s=max_gap_s)
                 sample = self.wait_for_joint_state(state_timeout_s, newer_than_s=last.received_s if last else -np.inf)
                 if sample is None:
                     self.stop()
@@ -293,11 +309,27 @@ class ArmClient:
                 err = np.abs(sample.positions - q_goal).max()
                 if err < position_tolerance_rad and np.abs(sample.velocities).max() < velocity_tolerance_rad_s:
                     return MotionResult(True, "reached", sample, max_state_gap_s=max_gap_s)
-                if time.monotonic() > deadline:
+                now = time.monotonic()
+                scaling = self.speed_scaling.fraction
+                lowest_scaling = min(lowest_scaling, scaling)
+                progress_s += (now - clock_s) * (scaling if progress_s < duration_s else 1.0)
+                clock_s = now
+                paused_since = (paused_since or now) if scaling < PAUSED_SCALING else None
+                if paused_since is not None and now - paused_since > PAUSED_LIMIT_S:
                     self.stop()
                     return MotionResult(
                         False,
-                        f"target not reached within {duration_s + settle_timeout_s:.1f} s (error {err:.4f} rad)",
+                        f"the robot has been paused for {PAUSED_LIMIT_S:.0f} s (speed scaling "
+                        f"{100 * scaling:.0f} %: the pendant's speed slider, or a safeguard slowdown)",
+                        sample,
+                        max_state_gap_s=max_gap_s,
+                    )
+                if progress_s > duration_s + settle_timeout_s:
+                    self.stop()
+                    scaled = f" at speed scaling down to {100 * lowest_scaling:.0f} %" if lowest_scaling < 1.0 else ""
+                    return MotionResult(
+                        False,
+                        f"target not reached within {duration_s + settle_timeout_s:.1f} s{scaled} (error {err:.4f} rad)",
                         sample,
                         max_state_gap_s=max_gap_s,
                     )
