@@ -187,6 +187,7 @@ def service_cases(scene_id: str, data_dir) -> list[Case]:
     add(Case("/mira_sim/camera_pose", "plain call", GetCameraPose.Request(), None))
     add(Case("/mira/suction", "release with nothing held", SetBool.Request(data=False), None))
     add(Case("/mira/stop", "stop with nothing moving", Trigger.Request(), None))
+    add(Case("/mira/recover_robot", "recover with nothing wrong", Trigger.Request(), None))
     # /mira_sim/inject_fault: malformed only (a well-formed one would make the driver misbehave)
     for label, fault in {"unknown": "arm_on_fire", "empty": "", "long": LONG}.items():
         add(Case("/mira_sim/inject_fault", f"fault {label}", InjectFault.Request(fault=fault, duration_s=1.0), "fault"))
@@ -277,6 +278,7 @@ SERVICES = {
     "/mira/query_pick": QueryPick, "/mira/query_place": QueryPlace, "/mira_sim/reset_task": ResetTask,
     "/mira_sim/oracle": GetOraclePoses, "/mira_sim/evaluate": EvaluateTask, "/mira_sim/camera_pose": GetCameraPose,
     "/mira/suction": SetBool, "/mira/stop": Trigger, "/mira_sim/inject_fault": InjectFault,
+    "/mira/recover_robot": Trigger,
 }  # fmt: skip
 
 

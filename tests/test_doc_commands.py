@@ -29,6 +29,7 @@ NODES = {"sim_bridge", "capture_node", "nerf_node", "policy_node", "executor_nod
 NOT_HERE = {
     "ros2 launch": "needs a real ROS 2 install (launch is not on PyPI)",
     "ros2 action": "needs the ros2 CLI of a real ROS 2 install",
+    "ros2 service": "needs the ros2 CLI of a real ROS 2 install",
     "docker compose": "needs Docker",
     "ROBOT_IP=<controller IP> docker compose": "needs Docker and the real cell's robot",
     "ssh": "another machine",

@@ -36,6 +36,7 @@ from mira_common.suction_primitive import (
 )
 from mira_common.views import MAX_GRID_K
 from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner
+from mira_executor.robot_recovery import RobotRecovery
 from mira_executor.safety import SafetyConfig, check_speeds, check_waypoints, planning_config
 from mira_interfaces.action import Capture, ExecutePickPlace, FitScene, Kit
 from mira_interfaces.srv import GetOraclePoses, LoadScene, QueryPick, QueryPlace
@@ -136,6 +137,8 @@ class ExecutorNode(Node):
         )
         self.stop_announcer = stop_announcer(self)
         self.create_service(Trigger, STOP_SERVICE, self.on_stop, callback_group=self.group)
+        self.recovery = RobotRecovery(self, self.arm, callback_group=self.group)
+        self.create_service(Trigger, "/mira/recover_robot", self.on_recover, callback_group=self.group)
         self.get_logger().info(f"executor ready: poses from {self.pose_source}")
 
     def on_goal(self, _goal) -> GoalResponse:
@@ -161,6 +164,15 @@ class ExecutorNode(Node):
             if running
             else "stopped: no cycle was running; the arm holds"
         )
+        return response
+
+    def on_recover(self, _request, response: Trigger.Response) -> Trigger.Response:
+        """After a protective stop: unlock it and start the program again (``robot_recovery``)."""
+        if self.busy.locked():
+            response.success, response.message = False, "a cycle is running: stop it first (/mira/stop)"
+            return response
+        response.success, response.message = self.recovery.recover()
+        (self.get_logger().info if response.success else self.get_logger().warning)(f"recover: {response.message}")
         return response
 
     def cancel_work(self) -> None:

@@ -1,8 +1,9 @@
-"""Hardware path: ``/mira/suction`` and ``/mira/suction/grasped`` on the UR controller's IO.
+"""Hardware path: ``/mira/suction`` and ``/mira/suction/grasped`` on the UR controller's IO,
+and the controller's safety mode as ``/mira/safety_mode``.
 
 Runs beside the Universal Robots ROS 2 driver on the real cell and gives the rest of the
-graph the same suction interface the sim bridge gives. ``ur_msgs`` is imported here only:
-it is not on PyPI, so the pip environment never loads this node.
+graph the same interfaces the sim bridge gives. ``ur_msgs`` and ``ur_dashboard_msgs`` are
+imported here only: they are not on PyPI, so the pip environment never loads this node.
 """
 
 from __future__ import annotations
@@ -12,11 +13,13 @@ import time
 
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
-from std_msgs.msg import Bool
+from std_msgs.msg import Bool, String
 from std_srvs.srv import SetBool
+from ur_dashboard_msgs.msg import SafetyMode
 from ur_msgs.msg import IOStates
 from ur_msgs.srv import SetIO
 
+from mira_common.driver_state import LATCHED, SAFETY_MODE_TOPIC, safety_mode_name
 from mira_common.node_runner import run_node
 from mira_executor.ur_io import SuctionIOConfig, grasped_from_digital_inputs, valve_request
 
@@ -38,6 +41,11 @@ class URSuctionAdapter(Node):
             IOStates, "/io_and_status_controller/io_states", self.on_io, 10, callback_group=clients
         )
         self.create_service(SetBool, "/mira/suction", self.on_suction, callback_group=MutuallyExclusiveCallbackGroup())
+        # The driver's safety mode (latched, sent on change), republished by name for the graph.
+        self.safety_pub = self.create_publisher(String, SAFETY_MODE_TOPIC, LATCHED)
+        self.create_subscription(
+            SafetyMode, "/io_and_status_controller/safety_mode", self.on_safety_mode, LATCHED, callback_group=clients
+        )
         self.lock = threading.Lock()
         self.grasped = False
         self.get_logger().info(f"UR suction adapter ready: {self.config}")
@@ -49,6 +57,9 @@ class URSuctionAdapter(Node):
         with self.lock:
             self.grasped = state
         self.grasped_pub.publish(Bool(data=state))
+
+    def on_safety_mode(self, msg: SafetyMode) -> None:
+        self.safety_pub.publish(String(data=safety_mode_name(msg.mode)))
 
     def on_suction(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         fun, pin, state = valve_request(bool(request.data), self.config)

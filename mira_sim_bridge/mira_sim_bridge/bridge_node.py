@@ -24,12 +24,12 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Bool, Float64, String
-from std_srvs.srv import SetBool
+from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from mira_common.camera import CameraIntrinsics
 from mira_common.camera_info_file import read_camera_info_file
-from mira_common.driver_state import LATCHED, PROGRAM_RUNNING_TOPIC, SPEED_SCALING_TOPIC
+from mira_common.driver_state import LATCHED, PROGRAM_RUNNING_TOPIC, SAFETY_MODE_TOPIC, SPEED_SCALING_TOPIC
 from mira_common.node_runner import run_node
 from mira_common.ros_conversions import (
     intrinsics_to_camera_info,
@@ -48,7 +48,14 @@ from mira_sim_bridge.trajectory import JointLimits, TrajectoryRejected, hold_pla
 
 CAMERA_FRAME = "wrist_camera_optical"
 BASE_FRAME = "base_link"
-FAULTS = ("joint_states_silent", "grasp_signal_silent", "camera_silent", "suction_silent", "program_stopped")
+FAULTS = (
+    "joint_states_silent",
+    "grasp_signal_silent",
+    "camera_silent",
+    "suction_silent",
+    "program_stopped",
+    "protective_stop",  # until unlocked (/dashboard_client/unlock_protective_stop), whatever the duration
+)
 MAX_FAULT_S = 60.0
 
 
@@ -79,6 +86,8 @@ class SimBridge(Node):
         # The pendant's speed slider: settable while running (/sim_bridge/set_parameters), as on a real cell.
         self.speed_scaling = self.checked_speed_scaling(p("speed_scaling_percent", 100.0).value) / 100.0
         self.add_on_set_parameters_callback(self.on_set_parameters)
+        # A real controller protective-stops above its force limit (UR's default 150 N); 0: never.
+        self.protective_stop_force_n = p("protective_stop_force_n", 0.0).value
         T_flange_camera = transform_from_xyz_rpy(
             p("camera.T_flange_camera_xyz_rpy", [0.0, -0.10, 0.0, 0.0, 0.0, 0.0]).value
         )
@@ -133,6 +142,16 @@ class SimBridge(Node):
         self.program_pub.publish(Bool(data=True))
         self.create_service(InjectFault, "/mira_sim/inject_fault", self.on_inject_fault, callback_group=services)
         self.speed_scaling_pub = self.create_publisher(Float64, SPEED_SCALING_TOPIC, sensors)
+        # The controller's safety mode, as ur_io_adapter republishes the real driver's; a protective
+        # stop also stops the program until it is unlocked and started again (the dashboard's services).
+        self.safety_pub = self.create_publisher(String, SAFETY_MODE_TOPIC, LATCHED)
+        self.safety_mode = "normal"
+        self.program_paused = False
+        self.safety_pub.publish(String(data=self.safety_mode))
+        self.create_service(
+            Trigger, "/dashboard_client/unlock_protective_stop", self.on_unlock, callback_group=services
+        )
+        self.create_service(Trigger, "/dashboard_client/play", self.on_play, callback_group=services)
 
         if initial_task:
             names = self.cell.reset_task(initial_task, initial_seed, initial_distribution)
@@ -164,6 +183,10 @@ class SimBridge(Node):
                 q_cmd, qd_cmd = self.plan.sample(self.trajectory_time_s)
                 self.cell.set_joint_targets(q_cmd, qd_cmd * self.speed_scaling)
                 self.cell.step()
+                if self.protective_stop_force_n > 0 and self.safety_mode == "normal":
+                    force_n = self.cell.robot_contact_force_n()
+                    if force_n > self.protective_stop_force_n:
+                        self.protective_stop(f"contact force {force_n:.0f} N over {self.protective_stop_force_n:.0f} N")
                 t = self.cell.time_s
                 if t >= next_joint_state:
                     next_joint_state += 1.0 / self.joint_state_hz
@@ -205,8 +228,40 @@ class SimBridge(Node):
     def faulty(self, fault: str) -> bool:
         return self.faults.get(fault, 0.0) > time.monotonic()
 
+    def protective_stop(self, why: str) -> None:
+        """Hold the arm where it is and pause the program, as a UR controller does (call with the lock)."""
+        self.safety_mode = "protective_stop"
+        self.program_paused = True
+        self.plan = hold_plan(self.cell.joint_positions(), self.sim_now())
+        self.safety_pub.publish(String(data=self.safety_mode))
+        self.event(f"protective stop: {why}", error=True)
+
+    def on_unlock(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        with self.lock:
+            if self.safety_mode != "protective_stop":
+                response.success, response.message = (
+                    False,
+                    f"no protective stop to unlock (safety mode {self.safety_mode})",
+                )
+                return response
+            self.safety_mode = "normal"
+            self.safety_pub.publish(String(data=self.safety_mode))
+        self.event("protective stop unlocked")
+        response.success, response.message = True, "Protective stop releasing"
+        return response
+
+    def on_play(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        with self.lock:
+            if self.safety_mode != "normal":
+                response.success = False
+                response.message = f"cannot start the program in safety mode {self.safety_mode}: unlock it first"
+                return response
+            self.program_paused = False
+        response.success, response.message = True, "Starting program"
+        return response
+
     def publish_state(self) -> None:
-        running = not self.faulty("program_stopped")
+        running = not self.faulty("program_stopped") and not self.program_paused
         if running != self.program_running:  # the controller's program stopped or started again
             self.program_running = running
             if not running:
@@ -301,6 +356,10 @@ class SimBridge(Node):
         elif not (0.0 < request.duration_s <= MAX_FAULT_S):
             response.success = False
             response.message = f"duration_s must be in (0, {MAX_FAULT_S:g}] s, got {request.duration_s}"
+        elif request.fault == "protective_stop":
+            with self.lock:
+                self.protective_stop("injected fault")
+            response.success, response.message = True, "protective stop, until unlocked"
         else:
             self.faults[request.fault] = time.monotonic() + request.duration_s
             response.success, response.message = True, f"{request.fault} for {request.duration_s:g} s"
