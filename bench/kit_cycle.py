@@ -2,6 +2,7 @@
 
     python bench/kit_cycle.py [--episodes 1] [--seed 201] [--distribution in-distribution]
         [--checkpoint PATH | --pose-source oracle] [--grid-k K] [--device cpu|cuda|auto]
+        [--camera 1280x720]
 
 Brings up the whole graph (sim bridge, capture, NeRF, policy, executor), each node its own
 process, with the shipped `cell.yaml` (its fit budget included), and for each episode resets
@@ -9,6 +10,9 @@ block-insertion with a test (odd) seed (``--seed``, then every second seed) and 
 `ros2 run mira_executor kit_once --json`: capture, fit, render, policy and motion time next to the
 paper's real-cell timings (about 1 min capture, 10 s NeRF, 2 s action optimisation on a GPU).
 ``--device`` runs the NeRF and policy nodes there (``cuda``: refused at start where there is none).
+``--camera WxH`` gives the simulated wrist camera another size (the focal length scaled with the
+width, the principal point at the centre; the default camera is 640x480, f = 450): the capture
+set, the fit's rays and the transfer between nodes grow with it, the orthographic renders do not.
 The JSON line has ``success`` and ``total_s`` of the first episode, and over all of them
 ``episodes``, ``successes``, ``median_total_s`` and ``median_<stage>_s``.
 """
@@ -58,6 +62,7 @@ def main() -> int:
     parser.add_argument("--pose-source", choices=("policy", "oracle"), default="policy")
     parser.add_argument("--grid-k", type=int, default=0, help="k x k view grid (0: the policy node's default)")
     parser.add_argument("--device", default="", help="NeRF and policy nodes' device (default: cell.yaml's)")
+    parser.add_argument("--camera", default="", help="WxH of the simulated wrist camera (default: cell.yaml's 640x480)")
     args = parser.parse_args()
     private_dds_domain()  # before any node or rclpy starts
     if args.episodes < 1 or args.seed % 2 == 0:
@@ -70,6 +75,22 @@ def main() -> int:
     if args.device:
         overrides["policy_node"]["device"] = args.device
         overrides["nerf_node"] = {"device": args.device}
+    if args.camera:
+        try:
+            width, height = (int(v) for v in args.camera.lower().split("x"))
+        except ValueError:
+            parser.error(f"--camera takes WxH, e.g. 1280x720, not {args.camera!r}")
+        if not (64 <= width <= 4096 and 64 <= height <= 4096):
+            parser.error(f"--camera {args.camera}: each side within 64..4096 pixels")
+        f = 450.0 * width / 640.0
+        overrides["sim_bridge"] = {
+            "camera.width": width,
+            "camera.height": height,
+            "camera.fx": f,
+            "camera.fy": f,
+            "camera.cx": width / 2.0,
+            "camera.cy": height / 2.0,
+        }
     records: list[dict] = []
     with ProcessGroup(stack_with("sim-full", overrides, without=("console_node",)), echo=False) as group:
         try:
@@ -121,6 +142,7 @@ def main() -> int:
         "checkpoint": checkpoint if args.pose_source == "policy" else None,
         "grid_k": args.grid_k,
         "device": args.device or "cell.yaml",
+        "camera": args.camera or "640x480",
         "machine": machine(),
     }
     print(json.dumps(line))
