@@ -22,7 +22,7 @@ from sensor_msgs.msg import JointState
 
 from mira_bringup.executables import config_file, resolve_executable
 from mira_bringup.processes import NodeSpec
-from mira_interfaces.srv import ResetTask
+from mira_interfaces.srv import InjectFault, ResetTask
 
 pytestmark = pytest.mark.graph
 NODES = ["sim_bridge", "capture_node", "nerf_node", "policy_node", "executor_node"]
@@ -83,7 +83,23 @@ def test_the_page_shows_the_cell_live(console):
         expect(page.locator("#grasp")).to_have_text("empty", timeout=10_000)
         expect(page.locator("#camera-age")).to_have_text(re.compile(r"frame \d+\.\d s old"), timeout=15_000)
         expect(page.locator("#sim-tools")).to_be_visible()
+        expect(page.locator("#robot")).to_have_text("normal, program running, speed 100 %", timeout=10_000)
+        expect(page.locator("#recover")).to_be_hidden()
         screenshot(page, "cell")
+
+
+def test_a_protective_stop_shows_and_recover_brings_the_robot_back(console, client_node):
+    with browser() as b:
+        page = b.new_page()
+        page.goto(console)
+        expect(page.locator("#robot")).to_contain_text("normal", timeout=10_000)
+        fault = InjectFault.Request(fault="protective_stop", duration_s=1.0)
+        assert call(client_node, InjectFault, "/mira_sim/inject_fault", fault, 10.0).success
+        expect(page.locator("#robot")).to_have_text(re.compile(r"^protective_stop, program stopped"), timeout=10_000)
+        screenshot(page, "protective-stop")
+        page.click("#recover")
+        expect(page.locator("#robot")).to_have_text("normal, program running, speed 100 %", timeout=20_000)
+        expect(page.locator("#recover")).to_be_hidden()
 
 
 def test_a_bad_request_shows_an_error_and_the_console_keeps_serving(console):

@@ -34,6 +34,7 @@ from mira_common.suction_primitive import (
     cup_turned_primitives,
     plan_suction_primitive,
 )
+from mira_common.ur5 import UR5Model
 from mira_common.views import MAX_GRID_K
 from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner
 from mira_executor.robot_recovery import RobotRecovery
@@ -88,7 +89,9 @@ class ExecutorNode(Node):
         self.cup_turns = p("primitive.cup_turns", True).value
         if self.pose_source not in ("policy", "oracle"):
             raise ValueError(f"pose_source must be 'policy' or 'oracle', got {self.pose_source!r}")
-        self.arm = ArmClient(self, on_demand=True)
+        # The arm's own kinematics (ur_calibration's file; "": the nominal UR5) for the primitive's IK.
+        model = UR5Model.from_kinematics_file(p("kinematics_file", "").value)
+        self.arm = ArmClient(self, model, on_demand=True)
         self.suction = SuctionClient(self, on_demand=True)
         speeds = {
             "transfer": p("speeds.transfer_fraction", 0.5).value,

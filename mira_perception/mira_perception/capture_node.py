@@ -79,7 +79,8 @@ class CaptureNode(Node):
         self.info_topic = p("camera_info_topic", "/wrist_camera/camera_info").value
         action_name = p("action_name", "/mira/capture").value
 
-        self.model = UR5Model()
+        # The arm's own kinematics (ur_calibration's file; "": the nominal UR5) for IK and poses.
+        self.model = UR5Model.from_kinematics_file(p("kinematics_file", "").value)
         self.arm = ArmClient(self, self.model, on_demand=True)
         self.group = ReentrantCallbackGroup()
         self.busy = threading.Lock()

@@ -41,6 +41,7 @@ from mira_common.ros_conversions import (
     transform_from_xyz_rpy,
 )
 from mira_common.ur5 import UR5_JOINT_NAMES, UR5Model
+from mira_common.ur_kinematics import load_ur_calibration
 from mira_interfaces.srv import EvaluateTask, GetCameraPose, GetOraclePoses, InjectFault, ResetTask
 from mira_sim_bridge.cell import SimCell, SimCellConfig
 from mira_sim_bridge.tasks.block_insertion import SLOT_CLEARANCE_M
@@ -91,6 +92,10 @@ class SimBridge(Node):
         T_flange_camera = transform_from_xyz_rpy(
             p("camera.T_flange_camera_xyz_rpy", [0.0, -0.10, 0.0, 0.0, 0.0, 0.0]).value
         )
+        # The simulated arm's own kinematics (a ur_calibration file; "": nominal), what the
+        # capture node's and executor's kinematics_file must match for their poses to be true.
+        kinematics_file = p("robot.kinematics_file", "").value
+        kinematics = load_ur_calibration(kinematics_file) if kinematics_file else None
         initial_task = p("task.name", "").value
         initial_seed = p("task.seed", 0).value
         initial_distribution = p("task.distribution", "in-distribution").value
@@ -107,6 +112,7 @@ class SimBridge(Node):
                 physics_hz=self.physics_hz,
                 intrinsics=self.intrinsics,
                 T_flange_camera=T_flange_camera,
+                kinematics=kinematics,
                 task_options={"block-insertion": {"slot_clearance_m": slot_clearance_m}},
             )
         )

@@ -59,6 +59,8 @@ class SimCellConfig:
     # A contact counts as "at the tip" within this distance of the tip plane (along the cup axis).
     tip_contact_band_m: float = 0.004
     use_egl: bool = False  # EGL plugin renderer if it loads (faster at 640x480 on CPU)
+    # The simulated arm's own kinematics (a ur_calibration's, mira_common.ur_kinematics); None: nominal.
+    kinematics: dict[str, tuple[float, ...]] | None = None
     # Constructor options per task name, for variants of a task's geometry (benchmarks only: a
     # seed then names the variant's scene, which the demonstrations did not see).
     task_options: dict[str, dict] = field(default_factory=dict)
@@ -83,7 +85,9 @@ class SimCell:
 
         # pybullet reads the URDF (and its meshes, by absolute path) at load: the file is not kept
         with tempfile.TemporaryDirectory(prefix="mira_sim_robot_") as urdf_dir:
-            self.description = write_cell_robot_urdf(cfg.T_flange_tip, cfg.T_flange_camera, Path(urdf_dir))
+            self.description = write_cell_robot_urdf(
+                cfg.T_flange_tip, cfg.T_flange_camera, Path(urdf_dir), cfg.kinematics
+            )
             self.robot_id = p.loadURDF(
                 str(self.description.urdf_path),
                 useFixedBase=True,

@@ -1,7 +1,8 @@
 """The simulated robot's URDF: example-robot-data's UR5 plus a suction cup and a wrist camera.
 
 The six arm joints and every link up to ``tool0`` are the file UR5Model reads, untouched, so
-the pybullet arm and the Pinocchio model share one kinematic chain. Added links hang off
+the pybullet arm and the Pinocchio model share one kinematic chain (unless the sim is given an
+arm of its own kinematics, to test a cell's calibration against). Added links hang off
 ``tool0`` with fixed joints and carry small inertials (pybullet gives a link without one 1 kg).
 """
 
@@ -16,6 +17,7 @@ import numpy as np
 from mira_common.cell_geometry import SUCTION_CUP_LENGTH_M, SUCTION_CUP_RADIUS_M
 from mira_common.frames import rpy_from_rotation, translation
 from mira_common.ur5 import example_robot_data_dir, ur5_urdf_path
+from mira_common.ur_kinematics import calibrated_urdf
 
 CUP_LINK = "suction_cup"
 TIP_LINK = "suction_tip"
@@ -81,10 +83,16 @@ def tool_links_xml(T_flange_tip: np.ndarray, T_flange_camera: np.ndarray) -> str
 
 
 def write_cell_robot_urdf(
-    T_flange_tip: np.ndarray, T_flange_camera: np.ndarray, directory: Path | None = None
+    T_flange_tip: np.ndarray,
+    T_flange_camera: np.ndarray,
+    directory: Path | None = None,
+    kinematics: dict[str, tuple[float, ...]] | None = None,
 ) -> RobotDescription:
-    """Write the UR5 + tool URDF (mesh paths made absolute) and return where it is."""
+    """Write the UR5 + tool URDF (mesh paths made absolute) and return where it is; ``kinematics``
+    (a ur_calibration's, mira_common.ur_kinematics) makes it an arm that differs from the nominal one."""
     text = ur5_urdf_path().read_text()
+    if kinematics is not None:
+        text = calibrated_urdf(text, kinematics)
     text = text.replace("package://example-robot-data/", f"{example_robot_data_dir()}/")
     closing = text.rindex("</robot>")
     text = text[:closing] + tool_links_xml(T_flange_tip, T_flange_camera) + "\n" + text[closing:]

@@ -20,6 +20,8 @@ sim_bridge:
       camera_info_url: ""         # as a camera driver's: "" publishes the simulated lens itself
     speed_scaling_percent: 100.0  # the pendant's speed slider (settable while running)
     joint_state_noise_rad: 0.0    # on each reported joint position
+    robot:
+      kinematics_file: ""         # the simulated arm's own kinematics (a ur_calibration file; "": nominal)
     noise_seed: 0
     task:
       name: "block-insertion"   # scene built at start-up ("" for an empty table)
@@ -36,6 +38,7 @@ capture_node:
       height_m: 0.4                 # camera height above the table (base_link z)
       num_views: 30
     T_flange_camera_xyz_rpy: [0.0, -0.10, 0.0, 0.0, 0.0, 0.0]  # hand-eye transform, as the bridge's
+    kinematics_file: ""             # the arm's own kinematics (ur_calibration's YAML; "": the nominal UR5)
     speed_fraction: 0.5             # of each joint's velocity limit
     settle_velocity_rad_s: 0.002    # the arm counts as still below this (and < 1e-5 rad between samples)
     settle_timeout_s: 3.0
@@ -82,6 +85,7 @@ executor_node:
     fit_time_budget_s: 0.0         # 0: the NeRF node's default
     view_grid_size: 0              # 0: the policy node's default (11 x 11)
     T_flange_tip_xyz_rpy: [0.0, 0.0, 0.10, 0.0, 0.0, 0.0]   # suction cup tip on the flange
+    kinematics_file: ""            # as capture_node's: the same file on both
     safety:
       box_min_m: [0.15, -0.55, 0.0]   # every tip waypoint inside this base_link box
       box_max_m: [0.85, 0.55, 0.6]

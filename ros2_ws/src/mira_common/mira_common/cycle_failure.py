@@ -23,7 +23,7 @@ class FailureReason(StrEnum):
     FIT_FAILED = "fit_failed"  # the NeRF node refused or could not fit the capture
     CANCELLED = "cancelled"  # cancelled or stopped by an operator
     BAD_REQUEST = "bad_request"  # the goal itself was malformed: refused before anything moved
-    ROBOT_NOT_READY = "robot_not_ready"  # the robot program is not running (pendant stop, protective stop)
+    ROBOT_NOT_READY = "robot_not_ready"  # the robot program is not running, or the arm is safety-stopped
     # plumbing
     TOPIC_STALLED = "topic_stalled"  # /joint_states, the camera or the grasp signal stopped arriving
     NO_ANSWER = "no_answer"  # a service or action did not answer in time

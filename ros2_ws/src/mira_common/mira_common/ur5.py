@@ -58,6 +58,7 @@ class UR5Model:
 
     def __init__(self, urdf_path: Path | str | None = None) -> None:
         self.urdf_path = Path(urdf_path) if urdf_path else ur5_urdf_path()
+        self.kinematics_file: Path | None = None  # the arm's calibration, when it is not the nominal model
         self._model = pin.buildModelFromUrdf(str(self.urdf_path))
         self._data = self._model.createData()
         names = [self._model.names[i] for i in range(1, self._model.njoints)]
@@ -72,6 +73,23 @@ class UR5Model:
         self.lower_limits = self._model.lowerPositionLimit.copy()
         self.upper_limits = self._model.upperPositionLimit.copy()
         self.velocity_limits = self._model.velocityLimit.copy()  # rad/s
+
+    @classmethod
+    def from_kinematics_file(cls, path: Path | str = "") -> UR5Model:
+        """The nominal model for "", else the arm's own: its ur_calibration file (mira_common.ur_kinematics)."""
+        if not path:
+            return cls()
+        import tempfile
+
+        from mira_common.ur_kinematics import calibrated_urdf, load_ur_calibration
+
+        text = calibrated_urdf(ur5_urdf_path().read_text(), load_ur_calibration(path))
+        with tempfile.TemporaryDirectory(prefix="mira_ur5_") as directory:
+            urdf = Path(directory) / "ur5_calibrated.urdf"
+            urdf.write_text(text)
+            model = cls(urdf)
+        model.kinematics_file = Path(path)
+        return model
 
     @property
     def joint_names(self) -> tuple[str, ...]:

@@ -26,6 +26,7 @@ from std_srvs.srv import Trigger
 from mira_common.action_call import ActionServerGone, ActionServerUnavailable, run_action
 from mira_common.cell_stop import STOP_SERVICE
 from mira_common.data_dir import cell_data_dir
+from mira_common.driver_state import ProgramState, SafetyState, SpeedScaling
 from mira_common.node_runner import run_node
 from mira_common.on_demand_subscription import OnDemandSubscription
 from mira_common.ros_conversions import image_from_msg
@@ -115,9 +116,15 @@ class ConsoleNode(Node):
                 self, Image, p("camera_topic", "/wrist_camera/image_raw").value, self.on_image, state_qos, self.group
             ),
         ]
+        # The driver's states (latched but the speed slider, held with the other streams).
+        self.program = ProgramState(self, self.group)
+        self.safety = SafetyState(self, self.group)
+        self.speed_scaling = SpeedScaling(self, self.group, on_demand=True)
+        self.topics.append(self.speed_scaling)
         self.watching = ExitStack()
         self.watching_pages = 0
         self.stop_client = create_client(self, Trigger, STOP_SERVICE, callback_group=self.group)
+        self.recover_client = create_client(self, Trigger, "/mira/recover_robot", callback_group=self.group)
         self.reset_client = create_client(self, ResetTask, "/mira_sim/reset_task", callback_group=self.group)
         self.render_client = create_client(self, RenderViews, "/mira/render_views", callback_group=self.group)
         self.render: dict = {}  # the latest view rendered for the scene browser
@@ -190,6 +197,12 @@ class ConsoleNode(Node):
             grasped["age_s"] = now - grasped.pop("at")
         out["joints"] = joints
         out["grasped"] = grasped
+        out["robot"] = {
+            "program_running": self.program.running,
+            "safety_mode": self.safety.mode,
+            "stopped": self.safety.stopped or self.program.stopped,
+            "speed_scaling_percent": round(100.0 * self.speed_scaling.fraction, 1),
+        }
         out["history"] = self.history.recent(10)
         out["sim"] = self.reset_client.service_is_ready()
         return out
@@ -233,13 +246,17 @@ class ConsoleNode(Node):
         name = message["cmd"]
         handler = {
             "stop": self.cmd_stop,
+            "recover": self.cmd_recover,
             "kit": self.cmd_kit,
             "reset_task": self.cmd_reset_task,
             "mark": self.cmd_mark,
             "render": self.cmd_render,
         }.get(name)
         if handler is None:
-            return {"success": False, "message": f"unknown command {name!r} (stop, kit, reset_task, mark, render)"}
+            return {
+                "success": False,
+                "message": f"unknown command {name!r} (stop, recover, kit, reset_task, mark, render)",
+            }
         return handler(message)
 
     def cmd_stop(self, _message: dict) -> dict:
@@ -247,6 +264,13 @@ class ConsoleNode(Node):
             answer = call_service(self.stop_client, Trigger.Request(), timeout_s=5.0, wait_for_service_s=2.0)
         except ServiceError as exc:
             return {"success": False, "message": f"stop not delivered: {exc}"}
+        return {"success": answer.success, "message": answer.message}
+
+    def cmd_recover(self, _message: dict) -> dict:
+        try:
+            answer = call_service(self.recover_client, Trigger.Request(), timeout_s=30.0, wait_for_service_s=2.0)
+        except ServiceError as exc:
+            return {"success": False, "message": f"recover not delivered: {exc}"}
         return {"success": answer.success, "message": answer.message}
 
     def cmd_kit(self, message: dict) -> dict:

@@ -57,6 +57,11 @@ function render(state) {
   }
   const g = state.grasped;
   $("grasp").textContent = g && g.value !== undefined ? (g.value ? "holding a part" : "empty") : "unknown";
+  const r = state.robot;
+  const program = r.program_running === null ? "program not reported" : (r.program_running ? "program running" : "program stopped");
+  $("robot").textContent = `${r.safety_mode ?? "safety not reported"}, ${program}, speed ${fmt(r.speed_scaling_percent, 0)} %`;
+  $("robot").className = r.stopped ? "badge bad" : "";
+  $("recover").hidden = !r.stopped;
   if (state.camera.seq !== cameraSeq && state.camera.age_s !== null) {
     cameraSeq = state.camera.seq;
     $("camera").src = withToken(`/camera.jpg?seq=${cameraSeq}`);
@@ -118,6 +123,7 @@ function escapeHtml(text) {
 }
 
 $("stop").onclick = () => send("stop");
+$("recover").onclick = () => send("recover");
 $("kit").onclick = () => send("kit", { dry_run: $("dry-run").checked });
 $("reset").onclick = () => send("reset_task", {
   task: $("task").value, seed: parseInt($("seed").value, 10), distribution: $("distribution").value,
