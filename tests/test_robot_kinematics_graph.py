@@ -14,25 +14,16 @@ from mira_bringup.processes import NodeSpec
 from mira_common.action_call import run_action
 from mira_common.frames import pose_error
 from mira_common.ros_conversions import capture_set_from_msg, time_from_msg, transform_from_msg
-from mira_common.ur_kinematics import JOINT_ORIGINS, NOMINAL_UR5, write_ur_calibration
+from mira_common.ur_kinematics import write_ur_calibration
 from mira_interfaces.action import Capture
+from mira_sim_bridge.robot_description import OFFSET_ARM_KINEMATICS
 
 pytestmark = pytest.mark.graph
-# Offsets of the kind a controller's calibration holds: a few millimetres, about a tenth of a degree.
-OFFSETS = {
-    "shoulder": (0.0, 0.0, 0.002, 0.001, 0.0, 0.0),
-    "upper_arm": (0.0, 0.0, 0.0, 0.0015, 0.0, 0.001),
-    "forearm": (-0.003, 0.0, 0.0, 0.0, 0.001, 0.0),
-    "wrist_1": (0.002, 0.0, -0.001, 0.0, 0.0, -0.001),
-    "wrist_2": (0.0, 0.001, 0.0, 0.0015, 0.0, 0.0),
-    "wrist_3": (0.0, -0.001, 0.0, 0.0, 0.0, 0.001),
-}
 
 
 @pytest.fixture(scope="module")
 def kinematics_file(tmp_path_factory):
-    arm = {n: tuple(a + b for a, b in zip(NOMINAL_UR5[n], OFFSETS[n])) for n in JOINT_ORIGINS}
-    return write_ur_calibration(tmp_path_factory.mktemp("arm") / "ur5_calibration.yaml", arm)
+    return write_ur_calibration(tmp_path_factory.mktemp("arm") / "ur5_calibration.yaml", OFFSET_ARM_KINEMATICS)
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ import numpy as np
 from mira_common.cell_geometry import SUCTION_CUP_LENGTH_M, SUCTION_CUP_RADIUS_M
 from mira_common.frames import rpy_from_rotation, translation
 from mira_common.ur5 import example_robot_data_dir, ur5_urdf_path
-from mira_common.ur_kinematics import calibrated_urdf
+from mira_common.ur_kinematics import JOINT_ORIGINS, NOMINAL_UR5, calibrated_urdf
 
 CUP_LINK = "suction_cup"
 TIP_LINK = "suction_tip"
@@ -25,6 +25,19 @@ CAMERA_BODY_LINK = "wrist_camera"
 CAMERA_OPTICAL_LINK = "wrist_camera_optical"
 
 CAMERA_BOX_SIZE_M = (0.06, 0.03, 0.03)  # housing, drawn behind the optical centre
+
+
+# An arm whose factory calibration differs from the nominal UR5 as real ones do (a few millimetres,
+# about a tenth of a degree per joint): for the kinematics tests and bench/kinematics.py.
+_ARM_OFFSETS = {
+    "shoulder": (0.0, 0.0, 0.002, 0.001, 0.0, 0.0),
+    "upper_arm": (0.0, 0.0, 0.0, 0.0015, 0.0, 0.001),
+    "forearm": (-0.003, 0.0, 0.0, 0.0, 0.001, 0.0),
+    "wrist_1": (0.002, 0.0, -0.001, 0.0, 0.0, -0.001),
+    "wrist_2": (0.0, 0.001, 0.0, 0.0015, 0.0, 0.0),
+    "wrist_3": (0.0, -0.001, 0.0, 0.0, 0.0, 0.001),
+}
+OFFSET_ARM_KINEMATICS = {n: tuple(a + b for a, b in zip(NOMINAL_UR5[n], _ARM_OFFSETS[n])) for n in JOINT_ORIGINS}
 
 
 @dataclass(frozen=True)
