@@ -70,6 +70,7 @@ def test_calibration_recovers_the_true_camera_from_a_wrong_guess(client_node, ca
     assert errors["intrinsics_error_px"] < 2.0, errors
     assert record["hand_eye_rms_px"] < 0.5, record
     assert abs(record["board_surface_z_m"] - T_BASE_BOARD[2, 3]) < 0.002, record
+    assert "from its configured height" in record["message"] and "CHECK" not in record["message"]
     for name in (CAMERA_INFO_FILE, HAND_EYE_FILE, REPORT_FILE):
         assert str(calibration_dir / name) in record["written_files"]
     kept = list((calibration_dir / "previous").glob(f"*/{HAND_EYE_FILE}"))

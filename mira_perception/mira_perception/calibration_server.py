@@ -34,6 +34,9 @@ if TYPE_CHECKING:
     from mira_perception.capture_node import CaptureNode
 
 MIN_IMAGES, MAX_IMAGES = 3, 100  # a solve needs 3 views; 100 take about 3 minutes
+# A board found farther than this from its configured height, or tilted more, is reported.
+BOARD_HEIGHT_TOLERANCE_MM = 2.0
+BOARD_TILT_TOLERANCE_DEG = 0.5
 
 
 class CalibrationServer:
@@ -177,9 +180,14 @@ class CalibrationServer:
     def summary(self, result: CalibrateCamera.Result, calibration, count: int) -> str:
         moved_mm, turned_rad = pose_error(calibration.T_flange_camera, self.node.T_flange_camera)
         written = f"; written to {self.directory}" if result.written_files else " (not written)"
+        # The table plane check: the board lies flat on the table, at the height configured for it.
+        height_mm = (result.board_surface_z_m - self.T_base_board_guess[2, 3]) * 1e3
+        plane = f"the board's surface {height_mm:+.1f} mm from its configured height, tilted {result.board_tilt_deg:.2f} deg"
+        if abs(height_mm) > BOARD_HEIGHT_TOLERANCE_MM or result.board_tilt_deg > BOARD_TILT_TOLERANCE_DEG:
+            plane += " (CHECK the table height, the board's flatness and the kinematics)"
         return (
             f"{result.images_used} of {count} images; reprojection {result.hand_eye_rms_px:.2f} px "
             f"(intrinsics alone {result.intrinsics_rms_px:.2f} px), hand-eye methods within "
             f"{result.method_spread_mm:.2f} mm / {result.method_spread_deg:.3f} deg; the mount is "
-            f"{moved_mm * 1e3:.1f} mm / {np.degrees(turned_rad):.2f} deg from the configured one{written}"
+            f"{moved_mm * 1e3:.1f} mm / {np.degrees(turned_rad):.2f} deg from the configured one; {plane}{written}"
         )
