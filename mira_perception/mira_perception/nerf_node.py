@@ -24,6 +24,7 @@ from mira_common.camera import CameraIntrinsics
 from mira_common.capture_set import CaptureSet
 from mira_common.data_dir import cell_data_dir, confined_path
 from mira_common.fit_budget import DEFAULT_FIT_ITERATIONS, ITERATION_FIT_TIME_LIMIT_S, fit_budget_problems
+from mira_common.freed_memory import release_freed_memory
 from mira_common.node_runner import run_node
 from mira_common.request_errors import unexpected_failure
 from mira_common.ros_conversions import capture_set_from_msg, depth_to_msg, rgb_to_msg, transforms_from_msgs
@@ -153,6 +154,8 @@ class NerfNode(Node):
             )
             self.get_logger().info(f"fit {result.message}")
             goal_handle.succeed()
+            del capture, scene
+            release_freed_memory()  # else each fit leaves the process at its peak size
             return result
 
     def keep(self, saved: SavedScene) -> str:
@@ -273,10 +276,12 @@ class NerfNode(Node):
         rgb = out.rgb_uint8()
         response.rgb = [rgb_to_msg(image, frame_id=request.scene_id) for image in rgb]
         response.depth = [depth_to_msg(depth, frame_id=request.scene_id) for depth in out.depth_m]
+        del out, rgb
+        release_freed_memory()
         response.render_s = time.perf_counter() - t0
         response.success = True
         response.message = (
-            f"{len(rgb)} {projection} views of {request.width}x{request.height} in {response.render_s:.2f} s"
+            f"{len(response.rgb)} {projection} views of {request.width}x{request.height} in {response.render_s:.2f} s"
         )
         self.get_logger().info(f"render {request.scene_id}: {response.message}")
         return response
