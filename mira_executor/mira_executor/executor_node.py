@@ -25,6 +25,7 @@ from mira_common.arm_client import ArmClient
 from mira_common.cell_stop import STOP_SERVICE, stop_announcer
 from mira_common.cycle_failure import FailureReason, parse_reason
 from mira_common.fit_budget import fit_budget_problems
+from mira_common.freed_memory import release_freed_memory
 from mira_common.node_runner import finish_goal, run_node, wait_for_goal_to_end
 from mira_common.ros_conversions import pose_to_msg, transform_from_msg, transform_from_xyz_rpy
 from mira_common.service_call import ServiceError, ServiceUnavailable, call_service, create_client
@@ -221,6 +222,7 @@ class ExecutorNode(Node):
                 result.failure_reason = exc.reason
             finally:
                 self.sub_goal = None
+                release_freed_memory()  # the cycle's capture set (28 MB at 640x480) passed through here
             result.max_joint_states_gap_s = max(result.max_joint_states_gap_s, self.arm.take_max_state_gap_s())
             result.capture_s, result.fit_s = times["capture"], times["fit"]
             result.render_s, result.policy_s, result.motion_s = times["render"], times["policy"], times["motion"]
