@@ -1,5 +1,6 @@
 """The README's results table, made from the shipped checkpoints' evaluation summaries
-(``checkpoints/<model>/evaluation-<task>-<distribution>.json``, written by ``bench/evaluate.py``).
+(``checkpoints/<model>/evaluation-<task>-<distribution>[-kit].json``, written by
+``bench/evaluate.py``: the benchmark runner's, and the default cycle's, ``--runner kit``).
 
     python scripts/results_table.py            # print the table
     python scripts/results_table.py --check    # exit 1 when README.md's table is not this one
@@ -34,16 +35,28 @@ def summaries(root: Path = ROOT) -> list[dict]:
 
 
 def table(root: Path = ROOT) -> str:
-    rows = []
+    by_row: dict[tuple[str, str], dict[str, dict]] = {}
     for summary in summaries(root):
         key = (summary["task"], summary["distribution"])
-        if key not in PAPER_PERCENT or summary["demos"] != 10:
-            continue
-        rate = round(100 * summary["successes"] / summary["episodes"])
-        rows.append(f"| {ROW_LABELS[summary['distribution']]} | **{rate} %** | {PAPER_PERCENT[key]} % |")
-    if not rows:
+        if key in PAPER_PERCENT and summary["demos"] == 10:
+            by_row.setdefault(key, {})[summary.get("runner", "bench")] = summary
+    if not by_row:
         raise SystemExit("no evaluation summaries beside the shipped checkpoints")
-    header = "| block-insertion, 10 demonstrations | shipped checkpoint | paper |\n|---|---|---|"
+
+    def cell(summary: dict | None) -> str:
+        if summary is None:
+            return "-"
+        rate = round(100 * summary["successes"] / summary["episodes"])
+        return f"**{rate} %** ({summary['successes']}/{summary['episodes']})"
+
+    rows = [
+        f"| {ROW_LABELS[key[1]]} | {cell(runs.get('bench'))} | {cell(runs.get('kit'))} | {PAPER_PERCENT[key]} % |"
+        for key, runs in sorted(by_row.items())
+    ]
+    header = (
+        "| block-insertion, 10 demonstrations | benchmark runner | the default cycle | paper |\n"
+        "|---|---|---|---|"
+    )
     return header + "\n" + "\n".join(rows)
 
 
