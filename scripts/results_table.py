@@ -46,8 +46,7 @@ def table(root: Path = ROOT) -> str:
     def cell(summary: dict | None) -> str:
         if summary is None:
             return "-"
-        rate = round(100 * summary["successes"] / summary["episodes"])
-        return f"**{rate} %** ({summary['successes']}/{summary['episodes']})"
+        return f"**{round(100 * summary['successes'] / summary['episodes'])} %**"  # counts live in results/
 
     rows = [
         f"| {ROW_LABELS[key[1]]} | {cell(runs.get('bench'))} | {cell(runs.get('kit'))} | {PAPER_PERCENT[key]} % |"
