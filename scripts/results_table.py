@@ -52,10 +52,7 @@ def table(root: Path = ROOT) -> str:
         f"| {ROW_LABELS[key[1]]} | {cell(runs.get('bench'))} | {cell(runs.get('kit'))} | {PAPER_PERCENT[key]} % |"
         for key, runs in sorted(by_row.items())
     ]
-    header = (
-        "| block-insertion, 10 demonstrations | benchmark runner | the default cycle | paper |\n"
-        "|---|---|---|---|"
-    )
+    header = "| block-insertion, 10 demonstrations | benchmark runner | the default cycle | paper |\n|---|---|---|---|"
     return header + "\n" + "\n".join(rows)
 
 
