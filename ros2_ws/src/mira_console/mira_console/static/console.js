@@ -57,11 +57,11 @@ function render(state) {
   }
   const g = state.grasped;
   $("grasp").textContent = g && g.value !== undefined ? (g.value ? "holding a part" : "empty") : "unknown";
-  const r = state.robot;
-  const program = r.program_running === null ? "program not reported" : (r.program_running ? "program running" : "program stopped");
-  $("robot").textContent = `${r.safety_mode ?? "safety not reported"}, ${program}, speed ${fmt(r.speed_scaling_percent, 0)} %`;
-  $("robot").className = r.stopped ? "badge bad" : "";
-  $("recover").hidden = !r.stopped;
+  const robot = state.robot;
+  const program = robot.program_running === null ? "program not reported" : (robot.program_running ? "program running" : "program stopped");
+  $("robot").textContent = `${robot.safety_mode ?? "safety not reported"}, ${program}, speed ${fmt(robot.speed_scaling_percent, 0)} %`;
+  $("robot").className = robot.stopped ? "badge bad" : "";
+  $("recover").hidden = !robot.stopped;
   if (state.camera.seq !== cameraSeq && state.camera.age_s !== null) {
     cameraSeq = state.camera.seq;
     $("camera").src = withToken(`/camera.jpg?seq=${cameraSeq}`);
