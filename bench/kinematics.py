@@ -23,6 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 from bench_common import machine
+from nerf import psnr_db  # the NeRF bench's held-out PSNR, the same figure
 
 from mira_common.capture_set import CaptureSet
 from mira_common.fit_budget import DEFAULT_FIT_ITERATIONS
@@ -36,11 +37,6 @@ from mira_sim_bridge.robot_description import OFFSET_ARM_KINEMATICS
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "mira_perception" / "test"))
 from nerf_cell_scene import ring_targets
-
-
-def psnr_db(a: np.ndarray, b: np.ndarray) -> float:
-    mse = np.mean((a.astype(np.float64) / 255.0 - b.astype(np.float64) / 255.0) ** 2)
-    return float(-10.0 * np.log10(max(mse, 1e-12)))
 
 
 def take(cell: SimCell, joints: list[np.ndarray], models: dict[str, UR5Model]) -> dict:

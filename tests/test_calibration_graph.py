@@ -64,7 +64,7 @@ def test_calibration_recovers_the_true_camera_from_a_wrong_guess(client_node, ca
         errors = bench.errors(outcome.result)
     print(output)
     assert record["images_used"] >= 8, output
-    # From 8 images with the noise on (the benchmark tabulates 5 to 40; 20 give about 0.1 mm and 0.15 px).
+    # From 8 images with the noise on: looser than the 20-image targets bench/calibration.py measures.
     assert errors["mount_error_mm"] < 2.0, errors
     assert errors["mount_error_deg"] < 0.3, errors
     assert errors["intrinsics_error_px"] < 2.0, errors

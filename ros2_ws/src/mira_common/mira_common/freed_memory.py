@@ -2,9 +2,9 @@
 
 glibc's malloc keeps freed blocks in its arenas (one per thread that allocated) instead of
 returning them: after each NeRF fit and 121-view render the process's resident size stays near
-its peak, and with several threads allocating it creeps up cycle after cycle (1.02 -> 1.37 GB
-from the 3rd to the 8th fit-and-render cycle, ``bench/nerf_memory.py``). ``malloc_trim(0)``
-returns the free pages (0.73 -> 0.79 GB). Where libc is not glibc this does nothing.
+its peak, and with several threads allocating it creeps up cycle after cycle.
+``malloc_trim(0)`` returns the free pages (``bench/nerf_memory.py`` measures both ways,
+``results/nerf-memory.md``). Where libc is not glibc this does nothing.
 """
 
 from __future__ import annotations

@@ -21,16 +21,9 @@ import numpy as np
 import yaml
 
 from mira_common.frames import invert_transform, make_transform, rotation_from_rpy, rotation_z, rpy_from_rotation
+from mira_common.ur5 import UR5_JOINT_NAMES
 
 JOINT_ORIGINS = ("shoulder", "upper_arm", "forearm", "wrist_1", "wrist_2", "wrist_3")
-URDF_JOINTS = (
-    "shoulder_pan_joint",
-    "shoulder_lift_joint",
-    "elbow_joint",
-    "wrist_1_joint",
-    "wrist_2_joint",
-    "wrist_3_joint",
-)
 # ur_description's config/ur5/default_kinematics.yaml: x, y, z (m), roll, pitch, yaw (rad).
 NOMINAL_UR5: dict[str, tuple[float, ...]] = {
     "shoulder": (0.0, 0.0, 0.089159, 0.0, 0.0, 0.0),
@@ -82,7 +75,7 @@ def write_ur_calibration(path: Path | str, kinematics: dict[str, tuple[float, ..
 
 def _urdf_joint_origins(root: ET.Element) -> dict[str, ET.Element]:
     joints = {j.get("name"): j for j in root.findall("joint")}  # not the transmissions' joint elements
-    return {name: joints[name].find("origin") for name in URDF_JOINTS}
+    return {name: joints[name].find("origin") for name in UR5_JOINT_NAMES}
 
 
 def _origin_transform(origin: ET.Element) -> np.ndarray:
@@ -103,10 +96,10 @@ def calibrated_urdf(urdf_text: str, kinematics: dict[str, tuple[float, ...]]) ->
     """``urdf_text`` (example-robot-data's UR5) with its six joint origins those of ``kinematics``."""
     root = ET.fromstring(urdf_text)
     origins = _urdf_joint_origins(root)
-    urdf_frames = _link_frames([_origin_transform(origins[j]) for j in URDF_JOINTS], np.eye(4))
+    urdf_frames = _link_frames([_origin_transform(origins[j]) for j in UR5_JOINT_NAMES], np.eye(4))
     nominal_frames = _link_frames([_transform(NOMINAL_UR5[n]) for n in JOINT_ORIGINS], _BASE_INERTIA)
     corrections = [invert_transform(a) @ b for a, b in zip(nominal_frames, urdf_frames)]
-    for k, (joint, name) in enumerate(zip(URDF_JOINTS, JOINT_ORIGINS)):
+    for k, (joint, name) in enumerate(zip(UR5_JOINT_NAMES, JOINT_ORIGINS)):
         origin = invert_transform(corrections[k]) @ _transform(kinematics[name]) @ corrections[k + 1]
         roll, pitch, yaw = rpy_from_rotation(origin[:3, :3])
         origins[joint].set("xyz", " ".join(f"{v:.12g}" for v in origin[:3, 3]))

@@ -260,17 +260,17 @@ class ConsoleNode(Node):
         return handler(message)
 
     def cmd_stop(self, _message: dict) -> dict:
-        try:
-            answer = call_service(self.stop_client, Trigger.Request(), timeout_s=5.0, wait_for_service_s=2.0)
-        except ServiceError as exc:
-            return {"success": False, "message": f"stop not delivered: {exc}"}
-        return {"success": answer.success, "message": answer.message}
+        return self.trigger(self.stop_client, "stop", 5.0)
 
     def cmd_recover(self, _message: dict) -> dict:
+        return self.trigger(self.recover_client, "recover", 30.0)
+
+    def trigger(self, client, what: str, timeout_s: float) -> dict:
+        """Call a std_srvs/Trigger of the graph; its answer, or why it was not delivered."""
         try:
-            answer = call_service(self.recover_client, Trigger.Request(), timeout_s=30.0, wait_for_service_s=2.0)
+            answer = call_service(client, Trigger.Request(), timeout_s=timeout_s, wait_for_service_s=2.0)
         except ServiceError as exc:
-            return {"success": False, "message": f"recover not delivered: {exc}"}
+            return {"success": False, "message": f"{what} not delivered: {exc}"}
         return {"success": answer.success, "message": answer.message}
 
     def cmd_kit(self, message: dict) -> dict:
