@@ -28,6 +28,11 @@ from mira_sim_bridge.tasks.charuco_board import BOARD, NOISY_CAMERA_PARAMETERS, 
 
 pytestmark = pytest.mark.graph
 
+# What a calibration from 8-12 noisy images is held to (bench/calibration.py measures the 20-image
+# figures); the mount guess it starts from is 49 mm and 7.6 deg off.
+MOUNT_TOLERANCE_MM = 2.0
+MOUNT_TOLERANCE_DEG = 0.3
+
 
 @pytest.fixture(scope="module")
 def calibration_dir(tmp_path_factory):
@@ -64,9 +69,8 @@ def test_calibration_recovers_the_true_camera_from_a_wrong_guess(client_node, ca
         errors = bench.errors(outcome.result)
     print(output)
     assert record["images_used"] >= 8, output
-    # From 8 images with the noise on: looser than the 20-image targets bench/calibration.py measures.
-    assert errors["mount_error_mm"] < 2.0, errors
-    assert errors["mount_error_deg"] < 0.3, errors
+    assert errors["mount_error_mm"] < MOUNT_TOLERANCE_MM, errors
+    assert errors["mount_error_deg"] < MOUNT_TOLERANCE_DEG, errors
     assert errors["intrinsics_error_px"] < 2.0, errors
     assert record["hand_eye_rms_px"] < 0.5, record
     assert abs(record["board_surface_z_m"] - T_BASE_BOARD[2, 3]) < 0.002, record
@@ -116,7 +120,9 @@ def test_a_cell_on_the_calibration_captures_true_poses_in_undistorted_images(cli
     for image, T_base_camera, stamp in zip(capture.images, capture.T_base_camera, capture.stamps_s):
         T_true = transform_from_msg(truth.messages[int(np.argmin(np.abs(stamps - stamp)))].pose)
         position_m, angle_rad = pose_error(T_base_camera, T_true)
-        assert position_m < 1e-3 and np.degrees(angle_rad) < 0.1, (position_m, np.degrees(angle_rad))
+        # the captured pose carries the calibration's own mount error (plus the joint noise)
+        error_mm, error_deg = 1e3 * position_m, np.degrees(angle_rad)
+        assert error_mm < MOUNT_TOLERANCE_MM and error_deg < MOUNT_TOLERANCE_DEG, (error_mm, error_deg)
         detection = detect_board(image, BOARD)
         if len(detection) < 8:
             continue
