@@ -36,7 +36,18 @@ DEFAULT_CHECKPOINTS = [
 ]
 DEFAULT_DATA = REPO / "data" / "demos" / "bi-it100-validation"
 # run.json entries that describe a run's history or outcome, not its recipe
-_NOT_SETTINGS = {"command", "status", "steps_done", "last_loss", "wall_s_last_run", "earlier_runs", "surface_offsets_m"}
+_NOT_SETTINGS = {
+    "command",
+    "status",
+    "steps_done",
+    "last_loss",
+    "wall_s_last_run",
+    "train_wall_s",
+    "earlier_runs",
+    "surface_offsets_m",
+    "recipe_overrides",
+    "assembled_from",
+}
 
 
 def one_decimal(value: float | None) -> str:
@@ -91,7 +102,7 @@ def main() -> int:
         results.append({
             **summary,
             "data": str(episodes),
-            "multiview_negatives": info.get("multiview_negatives", True),
+            "multiview_negatives": info.get("recipe", info).get("multiview_negatives", True),
             "projection": views_projection(info),
         })  # fmt: skip
     print("\n| checkpoint | multi-view negatives | projection | step | pick axis deg | pick axis within 15 deg "

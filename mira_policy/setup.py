@@ -20,6 +20,7 @@ setup(
         "console_scripts": [
             "collect_demos = mira_policy.collect:main",
             "train = mira_policy.train_cli:main",
+            "make_model = mira_policy.make_model:main",
             "assemble = mira_policy.assemble:main",
             "rerender_demos = mira_policy.rerender:main",
             "policy_node = mira_policy.policy_node:main",

@@ -259,3 +259,11 @@ def test_a_node_instance_is_renamed_remapped_and_keeps_the_parameter_files_value
     assert ("-p", "grid_k:=11") in pairs and ("-p", "confidence_floor:=0.0") in pairs
     assert ("-p", "checkpoint:='x.pt'") in pairs and instance.name == "policy_node_arm1"
     assert "__node" not in " ".join(policy.command())  # the original keeps its name
+
+
+def test_make_model_fits_its_demonstrations_as_the_cell_fits():
+    from mira_bringup.executables import config_file
+    from mira_policy.make_model import CELL_FIT_ITERATIONS
+
+    cell = yaml.safe_load(Path(config_file("cell.yaml")).read_text())
+    assert cell["nerf_node"]["ros__parameters"]["max_iterations"] == CELL_FIT_ITERATIONS

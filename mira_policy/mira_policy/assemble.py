@@ -89,8 +89,10 @@ def write_assembled(
     pick_sources: Sequence[TrainedCheckpoint],
     transport_source: TrainedCheckpoint,
     command: str,
+    record: dict | None = None,
 ) -> Path:
-    """``out_dir/last.pt`` (step 0, no optimiser state: it is not trained further) and its run.json."""
+    """``out_dir/last.pt`` (step 0, no optimiser state: it is not trained further) and its run.json
+    (with ``record``'s entries: what the command that assembled it adds)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / CHECKPOINT_NAME
@@ -106,6 +108,7 @@ def write_assembled(
         "surface_offsets_m": transport_source.info.get("surface_offsets_m"),
         "projection": views_projection(transport_source.info),
         "data": transport_source.info.get("data"),
+        **(record or {}),
     }
     write_run_info(out_dir, info, agent.config)
     return path

@@ -17,28 +17,15 @@ the place label moves to where the tool would have to go to put the part in the 
 held there. The part is rigid in the cup, so the tool's offset turns with the part:
 ``place' = place + R(theta) delta`` (``theta`` the place rotation, image u toward v). A pick that
 lands on another spot of the part (the other end of an L block) is then still placed right.
-
-Pick view switch: the Transport is asked from another rendered view near the demonstrated pick
-view, at the pixel where that view sees the demonstrated pick point. The pick network's argmax
-lands in such views (a grid step or two off the demonstrated one), and the cup then holds the part
-turned as that view: ``T_place' = T_place T_pick^-1 T_pick'`` keeps the place point and turns the
-tool by ``R_pick^T R_pick'``. The place label moves to the view most aligned with ``T_place'`` and
-takes its angle there (the residual tilt, under half a grid step, is dropped as the grid drops it).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 import torch
 import torch.nn.functional as F
-
-from mira_common.frames import make_transform, rotation_z
-from mira_common.views import View
-from mira_policy.agent import pose_to_pixel
 
 
 def rotate_pixel(u: float, v: float, angle_rad: float, width: int, height: int) -> tuple[float, float]:
@@ -124,44 +111,3 @@ def draw_pick_offset(rng: np.random.Generator, radius_px: float) -> tuple[float,
     r = radius_px * math.sqrt(float(rng.uniform()))
     a = float(rng.uniform(-math.pi, math.pi))
     return r * math.cos(a), r * math.sin(a)
-
-
-@dataclass(frozen=True)
-class SwitchedPick:
-    """The Transport's question and answer when the pick is made from another view."""
-
-    pick_view_index: int
-    pick_uv: tuple[float, float]
-    place_view_index: int
-    place_uv: tuple[float, float]
-    place_angle_rad: float  # about the new place view's axis, as ``agent.pose_to_pixel`` gives it
-
-
-def switch_pick_view(
-    views: Sequence[View],
-    pick_view_index: int,
-    pick_point_base: np.ndarray,
-    place_view_index: int,
-    place_point_base: np.ndarray,
-    place_angle_rad: float,
-    new_pick_view_index: int,
-) -> SwitchedPick:
-    """The place for a pick of the same point made from ``new_pick_view_index`` (see the module doc).
-
-    A pick from view ``i`` holds the tool as that view (``agent.pixel_to_pose``: rotation
-    ``R_view_i``); a place in view ``j`` at angle ``a`` holds it as ``R_view_j Rz(a)``.
-    """
-    R_pick = views[pick_view_index].T_base_view[:3, :3]
-    R_new = views[new_pick_view_index].T_base_view[:3, :3]
-    R_place = views[place_view_index].T_base_view[:3, :3] @ rotation_z(place_angle_rad)
-    R_place_new = R_place @ R_pick.T @ R_new
-    place_view = int(np.argmax([float(view.direction @ R_place_new[:, 2]) for view in views]))
-    qu, qv, _, angle = pose_to_pixel(views[place_view], make_transform(R_place_new, place_point_base))
-    pu, pv, _ = views[new_pick_view_index].point_to_pixel(pick_point_base)
-    return SwitchedPick(
-        pick_view_index=int(new_pick_view_index),
-        pick_uv=(float(pu), float(pv)),
-        place_view_index=place_view,
-        place_uv=(float(qu), float(qv)),
-        place_angle_rad=float(angle),
-    )

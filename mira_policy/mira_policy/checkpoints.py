@@ -81,6 +81,9 @@ def agent_config_from_dict(d: dict) -> AgentConfig:
     inputs = dict(d["inputs"])
     inputs["center_base"] = tuple(inputs["center_base"])
     inputs.setdefault("slope_channel", False)  # checkpoints from before the slope channel
+    # the Transport reads only the base channels: weights trained reading the relief cannot be rebuilt
+    if inputs.pop("transport_relief", False):
+        raise CheckpointUnusable("trained with the Transport reading the relief, which this version no longer builds")
     rest = {k: v for k, v in d.items() if k not in ("pick", "transport", "inputs")}
     return AgentConfig(pick=pick, transport=transport, inputs=InputConfig(**inputs), **rest)
 

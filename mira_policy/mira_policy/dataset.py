@@ -17,7 +17,6 @@ import numpy as np
 import torch
 
 from mira_common.views import View
-from mira_policy.agent import rotation_bin as nearest_rotation_bin
 from mira_policy.augment import (
     check_rotation_fill,
     draw_pick_offset,
@@ -26,13 +25,9 @@ from mira_policy.augment import (
     offset_place_pixel,
     rotate_images,
     rotate_pixel,
-    switch_pick_view,
 )
 from mira_policy.inputs import InputConfig, view_inputs
 from mira_policy.models.transport import rotation_angle_rad
-
-# a switched pick's point must read within this of the render's depth in its new view (not hidden)
-_SWITCH_VISIBLE_M = 0.01
 
 
 @dataclass(frozen=True)
@@ -50,9 +45,6 @@ class Demonstration:
     views: Sequence[View]
     pick: PixelLabel
     place: PixelLabel
-    # the tips' depths along their label views' rays (None: the render's at the label pixel)
-    pick_depth_m: float | None = None
-    place_depth_m: float | None = None
 
     def __post_init__(self) -> None:
         n, h, w = self.depth_m.shape
@@ -84,12 +76,11 @@ class InMemoryEpisodes:
 class TrainingExample:
     pick_inputs: torch.Tensor  # (1 + n_neg, C, H, W): positive pick view first
     pick_label: PixelLabel  # view_index indexes pick_inputs
-    pick_view_input: torch.Tensor  # (1, C, H, W): the pick view the Transport is asked from
+    pick_view_input: torch.Tensor  # (1, C, H, W): the demonstrated pick view, for the Transport query
     pick_uv: tuple[int, int]  # the Transport's query pixel (the label's, or offset from it)
     place_inputs: torch.Tensor  # (1 + n_neg, C, H, W)
     place_label: PixelLabel  # view_index indexes place_inputs
     source_views: tuple[tuple[int, ...], tuple[int, ...]]  # view indices of the demo used, pick and place
-    pick_query_view: int  # the demo's view ``pick_view_input`` is (its pick view, or a switched one)
 
 
 class DemoDataset:
@@ -109,7 +100,6 @@ class DemoDataset:
         n_place_hard_negatives: int | None = None,
         place_rotation_augmentation: bool = False,
         rotation_fill: str = "zeros",
-        pick_view_switch_rad: float = 0.0,
     ):
         self.source = source
         self.rotation_augmentation = rotation_augmentation
@@ -133,16 +123,11 @@ class DemoDataset:
         # Half of the examples ask the Transport with a pick up to this far from the demonstrated
         # one (see augment.py); the pick network's own label never moves.
         self.pick_offset_px = pick_offset_px
-        # Half of the examples ask the Transport from another view within this angle of the
-        # demonstrated pick view (see augment.py), as the pick network's argmax may.
-        self.pick_view_switch_rad = pick_view_switch_rad
         self.n_rotations = n_rotations
         self.input_config = input_config if input_config is not None else InputConfig()
         self._inputs: dict[int, torch.Tensor] = {}
         # labels and views of each demonstration, kept so a step does not reload its images
         self._meta: dict[int, tuple[Sequence[View], PixelLabel, PixelLabel]] = {}
-        self._points: dict[int, tuple[np.ndarray, np.ndarray] | None] = {}  # pick and place tip points
-        self._switch_views: dict[int, list[int]] = {}  # index -> views a Transport example may ask from
         self.hard_views: dict[int, tuple[tuple[int, ...], tuple[int, ...]]] = {}  # index -> (pick, place)
 
     def __len__(self) -> int:
@@ -153,9 +138,6 @@ class DemoDataset:
             demo = self.source[index]
             self._inputs[index] = view_inputs(demo.rgb, demo.depth_m, demo.views, self.input_config)
             self._meta[index] = (list(demo.views), demo.pick, demo.place)
-            if self.pick_view_switch_rad > 0.0:
-                self._points[index] = _tip_points(demo)
-                self._switch_views[index] = self._visible_near_views(demo, self._points[index])
         return self._inputs[index]
 
     def views(self, index: int) -> Sequence[View]:
@@ -167,10 +149,9 @@ class DemoDataset:
         self.inputs(index)
         return self._meta[index][1 if kind == "pick" else 2]
 
-    def negative_candidates(self, index: int, kind: str, positive: int | None = None) -> list[int]:
-        """Views of demonstration ``index`` that may be negatives for its ``kind`` ("pick"/"place") label
-        (or for a positive in view ``positive``)."""
-        positive = self.label(index, kind).view_index if positive is None else positive
+    def negative_candidates(self, index: int, kind: str) -> list[int]:
+        """Views of demonstration ``index`` that may be negatives for its ``kind`` ("pick"/"place") label."""
+        positive = self.label(index, kind).view_index
         views = self.views(index)
         axis = views[positive].direction
         cos_near = np.cos(self.near_positive_rad)
@@ -183,11 +164,9 @@ class DemoDataset:
     def set_hard_views(self, index: int, pick: Sequence[int], place: Sequence[int]) -> None:
         self.hard_views[index] = (tuple(int(i) for i in pick), tuple(int(i) for i in place))
 
-    def _views_with(
-        self, index: int, kind: str, rng: np.random.Generator, positive: int | None = None
-    ) -> tuple[int, ...]:
-        positive = self.label(index, kind).view_index if positive is None else positive
-        candidates = self.negative_candidates(index, kind, positive)
+    def _views_with(self, index: int, kind: str, rng: np.random.Generator) -> tuple[int, ...]:
+        positive = self.label(index, kind).view_index
+        candidates = self.negative_candidates(index, kind)
         hard_pool = [i for i in self.hard_views.get(index, ((), ()))[kind == "place"] if i in candidates]
         n_negatives = self.n_place_negatives if kind == "place" else self.n_negatives
         n_hard = self.n_place_hard_negatives if kind == "place" else self.n_hard_negatives
@@ -197,54 +176,16 @@ class DemoDataset:
         k = min(n_negatives - n_hard, len(rest))
         return (positive, *hard, *(int(i) for i in rng.choice(rest, size=k, replace=False)))
 
-    def switch_candidates(self, index: int) -> list[int]:
-        """Views a Transport example of demonstration ``index`` may be asked from instead of its
-        pick view: within ``pick_view_switch_rad`` of it, seeing the pick point unhidden."""
-        self.inputs(index)
-        return self._switch_views.get(index, [])
-
-    def _visible_near_views(self, demo: Demonstration, points: tuple[np.ndarray, np.ndarray] | None) -> list[int]:
-        """``switch_candidates`` of ``demo``, found once when its inputs are made (its depth is not kept)."""
-        if points is None:
-            return []
-        axis = demo.views[demo.pick.view_index].direction
-        found = []
-        for i, view in enumerate(demo.views):
-            if i == demo.pick.view_index or float(view.direction @ axis) < np.cos(self.pick_view_switch_rad):
-                continue
-            u, v, d = view.point_to_pixel(points[0])
-            iu, iv = round(float(u)), round(float(v))
-            visible = 0 <= iu < view.width and 0 <= iv < view.height
-            if visible and abs(float(demo.depth_m[i, iv, iu]) - d) < _SWITCH_VISIBLE_M:
-                found.append(i)
-        return found
-
     def example(self, index: int, rng: np.random.Generator) -> TrainingExample:
         x = self.inputs(index)
         pick, place = self.label(index, "pick"), self.label(index, "place")
         pick_views = self._views_with(index, "pick", rng)
+        place_views = self._views_with(index, "place", rng)
+        pick_in, place_in = x[list(pick_views)], x[list(place_views)]
         (pu, pv), (qu, qv) = (pick.u, pick.v), (place.u, place.v)
         (tu, tv) = (pu, pv)  # the pick the Transport is asked with
-        query_view, place_view = pick.view_index, place.view_index
         rotation_bin = place.rotation_bin
         h, w = x.shape[-2:]
-        if self.pick_view_switch_rad > 0.0 and rng.uniform() < 0.5:
-            candidates = self.switch_candidates(index)
-            if candidates:
-                pick_point, place_point = self._points[index]
-                angle = rotation_angle_rad(place.rotation_bin, self.n_rotations)
-                new = int(rng.choice(candidates))
-                switched = switch_pick_view(
-                    self.views(index), pick.view_index, pick_point, place.view_index, place_point, angle, new
-                )
-                su, sv = (round(c) for c in switched.place_uv)
-                if 0 <= su < w and 0 <= sv < h:
-                    query_view, place_view = switched.pick_view_index, switched.place_view_index
-                    (tu, tv), (qu, qv) = (round(c) for c in switched.pick_uv), (su, sv)
-                    rotation_bin = nearest_rotation_bin(switched.place_angle_rad, self.n_rotations)
-        place_views = self._views_with(index, "place", rng, positive=place_view)
-        pick_in, place_in = x[list(pick_views)], x[list(place_views)]
-        query_in = x[query_view : query_view + 1]
         if self.pick_offset_px > 0.0 and rng.uniform() < 0.5:
             du, dv = (round(c) for c in draw_pick_offset(rng, self.pick_offset_px))
             angle = rotation_angle_rad(rotation_bin, self.n_rotations)
@@ -256,7 +197,6 @@ class DemoDataset:
             if angle != 0.0:
                 fill = self.rotation_fill
                 pick_in, place_in = rotate_images(pick_in, angle, fill), rotate_images(place_in, angle, fill)
-                query_in = pick_in[:1] if query_view == pick.view_index else rotate_images(query_in, angle, fill)
                 (pu, pv), (tu, tv), (qu, qv) = (
                     tuple(round(c) for c in rotate_pixel(u, v, angle, w, h)) for u, v in ((pu, pv), (tu, tv), (qu, qv))
                 )
@@ -270,21 +210,9 @@ class DemoDataset:
         return TrainingExample(
             pick_inputs=pick_in,
             pick_label=PixelLabel(0, pu, pv),
-            pick_view_input=query_in,
+            pick_view_input=pick_in[:1],  # the positive pick view comes first (_views_with)
             pick_uv=(tu, tv),
             place_inputs=place_in,
             place_label=PixelLabel(0, qu, qv, rotation_bin),
             source_views=(pick_views, place_views),
-            pick_query_view=query_view,
         )
-
-
-def _tip_points(demo: Demonstration) -> tuple[np.ndarray, np.ndarray] | None:
-    """Base-frame points of the demonstrated pick and place tips (None where a depth is unknown)."""
-    points = []
-    for label, depth in ((demo.pick, demo.pick_depth_m), (demo.place, demo.place_depth_m)):
-        d = float(demo.depth_m[label.view_index, label.v, label.u]) if depth is None else float(depth)
-        if not np.isfinite(d):
-            return None
-        points.append(demo.views[label.view_index].pixel_to_point(label.u, label.v, d))
-    return points[0], points[1]

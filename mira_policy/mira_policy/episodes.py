@@ -13,9 +13,8 @@ Layout of ``<root>/seed_000042/`` (``episode_name(seed)``)::
 ``episode.json`` fields: ``views`` is a list of ``{role, rgb, depth, T_base_view (4x4 row-major),
 width, height, pixel_size_m, near_m, far_m, roll_rad, pitch_rad}`` (perspective views, the
 ablation, add ``projection: perspective`` and ``focal_px``; depth is then camera z) with role ``pick`` (the view
-aligned with the pick tip), ``place`` (aligned with the place tip for that pick), ``negative`` (a view
-of the test-time grid) or ``steep_negative`` (steeper than the grid, ``rerender_demos --steep-negatives``:
-only ever a negative, never searched at test time);
+aligned with the pick tip), ``place`` (aligned with the place tip for that pick) or ``negative`` (a view
+of the test-time grid);
 ``labels.pick`` / ``labels.place`` are ``{view_index, u, v, depth_m, angle_rad}`` with continuous
 pixel coordinates (column u, row v; the integer label is the nearest pixel); ``labels`` also keeps
 ``theta_pick_rad`` and the tip poses the labels were made from (``T_base_tip_pick``,
@@ -48,7 +47,7 @@ from mira_policy.surface_depth import reference_depth_m
 FORMAT_VERSION = 1
 EPISODE_FILE = "episode.json"
 SKIPPED_FILE = "skipped.jsonl"  # training seeds that gave no episode, with the reason; not tried again
-ROLES = ("pick", "place", "negative", "steep_negative")
+ROLES = ("pick", "place", "negative")
 
 
 def episode_name(seed: int) -> str:
@@ -103,8 +102,6 @@ class StoredEpisode:
             views=list(self.views),
             pick=PixelLabel(self.pick.view_index, pu, pv),
             place=PixelLabel(self.place.view_index, qu, qv, rotation_bin(self.place.angle_rad, n_rotations)),
-            pick_depth_m=float(self.pick.depth_m),
-            place_depth_m=float(self.place.depth_m),
         )
 
 

@@ -10,10 +10,9 @@ Switches (each measured; the evidence is in docs/design_notes.md, "Network input
 
 - ``table_relative``: depth is the distance along each ray to the table plane
   (``z = table_height_m``), so the table looks the same from every view.
-- ``transport_relief``: one more channel for the Transport, the depth's mean over a
-  ``relief_window_px`` square minus the depth (raised parts positive, cavities negative), zero on
-  any plane whatever its tilt, so a part's own tilt does not turn the match.
-- ``pick_relief``: the pick network reads that relief in the depth's place too.
+- ``pick_relief``: one more channel, the depth's mean over a ``relief_window_px`` square minus the
+  depth (raised parts positive, cavities negative), zero on any plane whatever its tilt; the pick
+  network reads it in the depth's place.
 - ``mask_table`` (needs ``table_relative``): every channel reads zero where the view sees the
   table, whose look changes with the view's tilt.
 - ``no_surface_rgb``: pixels where no surface was hit read mid-grey instead of the NeRF's
@@ -45,8 +44,7 @@ class InputConfig:
     table_relative: bool = False
     table_height_m: float = DEFAULT_WORKSPACE.table_height_m
     table_band_m: float = 0.004  # points this close to the table plane are table (NeRF depth noise ~2 mm)
-    transport_relief: bool = False  # append a relief channel for the Transport (module doc)
-    pick_relief: bool = False  # the pick reads that relief channel instead of the depth (module doc)
+    pick_relief: bool = False  # append a relief channel the pick reads instead of the depth (module doc)
     mask_table: bool = False  # every channel zero on the table (module doc; needs table_relative)
     relief_window_px: int = 15  # 47 mm at 3.125 mm a pixel: wider than the L's 30 mm arm
     relief_scale_m: float = 0.02  # the 30 mm block reads ~1, NeRF depth noise ~0.1
@@ -60,7 +58,7 @@ class InputConfig:
 
     @property
     def relief_channel(self) -> bool:
-        return self.transport_relief or self.pick_relief
+        return self.pick_relief
 
     @property
     def channels(self) -> int:
@@ -70,19 +68,16 @@ class InputConfig:
     def _base_channels(self) -> int:
         return 5 if self.slope_channel else 4  # RGB, depth (and slope)
 
-    def _reading_relief(self, relief: bool) -> tuple[int, ...]:
-        base = tuple(range(self._base_channels))
-        return (0, 1, 2, self.channels - 1, *base[4:]) if relief else base
-
     @property
     def pick_channels(self) -> tuple[int, ...]:
         """The channels the pick network reads: RGB, depth or relief (and slope)."""
-        return self._reading_relief(self.pick_relief)
+        base = self.transport_channels
+        return (0, 1, 2, self.channels - 1, *base[4:]) if self.pick_relief else base
 
     @property
     def transport_channels(self) -> tuple[int, ...]:
-        """The channels the Transport's networks read: RGB, depth or relief (and slope)."""
-        return self._reading_relief(self.transport_relief)
+        """The channels the Transport's networks read: RGB, depth (and slope)."""
+        return tuple(range(self._base_channels))
 
 
 def center_depth_m(view: View, center_base: Sequence[float]) -> float:

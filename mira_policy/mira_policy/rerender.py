@@ -4,11 +4,7 @@
 
 Each episode keeps the images the NeRF was fitted to (``mira_policy.episodes``), so a longer fit
 (or a better NeRF) can replace its renders without the sim cell: the same views, labels, oracle
-poses and capture set, new RGB and depth. ``--steep-negatives 60 75`` adds views tilted that far
-from straight down (``--steep-azimuths`` around each tilt; role ``steep_negative``, replacing any
-the episode had): negatives from beyond the test grid's +-45 deg, where the demonstrations' side
-faces are seen square on, as the grid sees them on parts leaning further than any demonstration
-(out of distribution). Runs in-process (no ROS graph), one episode at a time,
+poses and capture set, new RGB and depth. Runs in-process (no ROS graph), one episode at a time,
 written atomically under ``--out``; episodes already there are skipped, so an interrupted run resumes.
 """
 
@@ -25,7 +21,7 @@ import numpy as np
 
 from mira_common.camera import CameraIntrinsics
 from mira_common.fit_budget import FitBudget
-from mira_common.views import View, view_ring
+from mira_common.views import View
 from mira_perception.nerf import FitConfig, Scene, SceneRender, fit_scene
 from mira_policy.episodes import (
     StoredEpisode,
@@ -64,48 +60,15 @@ def render_views(scene: Scene, views: Sequence[View], depth: str = "median") -> 
     return scene.render_perspective(poses, intrinsics, first.near_m, first.far_m, depth=depth)
 
 
-def steep_views(episode: StoredEpisode, tilts_rad: Sequence[float], n_azimuths: int) -> list[View]:
-    """Rings of views tilted ``tilts_rad`` from straight down, framed as the episode's grid views."""
-    grid = [view for view, role in zip(episode.views, episode.roles) if role == "negative"]
-    if not grid:
-        raise ValueError(f"episode of seed {episode.seed} has no grid views to frame steep views like")
-    first = grid[0]
-    if first.projection != "orthographic" or len(grid) < 2:
-        raise ValueError("steep negatives are made for orthographic episodes with a view grid only")
-    # The grid's central rays all pass through its centre (``orthographic_view``): the point
-    # nearest them all in least squares, and the standoff of the views' planes from it.
-    A, b = np.zeros((3, 3)), np.zeros(3)
-    for view in grid:
-        projector = np.eye(3) - np.outer(view.direction, view.direction)
-        A, b = A + projector, b + projector @ view.T_base_view[:3, 3]
-    center = np.linalg.solve(A, b)
-    frame = {
-        "center_base": tuple(float(c) for c in center),
-        "standoff_m": float((center - first.T_base_view[:3, 3]) @ first.direction),
-        "width": first.width,
-        "height": first.height,
-        "pixel_size_m": first.pixel_size_m,
-        "depth_range_m": first.far_m,
-    }
-    return [view for tilt in tilts_rad for view in view_ring(float(tilt), n_azimuths, **frame)]
-
-
-def rerender_episode(
-    episode: StoredEpisode, config: FitConfig, depth: str = "median", extra_views: Sequence[View] = ()
-) -> StoredEpisode:
+def rerender_episode(episode: StoredEpisode, config: FitConfig, depth: str = "median") -> StoredEpisode:
     """``episode`` with its views rendered from a new fit to its capture set; ``info`` records the fit
-    and keeps the old ``info`` under ``rendered_before``. ``extra_views`` (role ``steep_negative``)
-    replace the episode's steep negatives, if any."""
+    and keeps the old ``info`` under ``rendered_before``."""
     if episode.capture is None:
         raise ValueError(f"episode of seed {episode.seed} keeps no capture set to fit")
-    # labels index the pick and place views, the first two: dropping the old steep views after them keeps them
-    kept = [i for i, role in enumerate(episode.roles) if role != "steep_negative"]
-    views = [episode.views[i] for i in kept] + list(extra_views)
-    roles = [episode.roles[i] for i in kept] + ["steep_negative"] * len(extra_views)
     t = time.monotonic()
     scene, stats = fit_scene(episode.capture, config)
     fit_s, t = time.monotonic() - t, time.monotonic()
-    render = render_views(scene, views, depth)
+    render = render_views(scene, episode.views, depth)
     rgb, depth_m = render.rgb_uint8(), render.depth_m.astype(np.float32)
     info = {
         "fit_message": f"refit in-process: {stats.iterations} iterations in {stats.elapsed_s:.1f} s, "
@@ -121,7 +84,7 @@ def rerender_episode(
         "times_s": {"fit_s": round(fit_s, 2), "render_s": round(time.monotonic() - t, 2)},
         "rendered_before": episode.info,
     }
-    return replace(episode, views=views, roles=roles, rgb=rgb, depth_m=depth_m, info=info)
+    return replace(episode, rgb=rgb, depth_m=depth_m, info=info)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -133,21 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fit-seed", type=int, default=0, help="the fit's seed (the NeRF node's is 0)")
     parser.add_argument("--depth", default="median", choices=("median", "expected"), help="depth estimator")
     parser.add_argument("--device", default=None, help="cpu | cuda (default: CUDA when present)")
-    parser.add_argument(
-        "--steep-negatives",
-        type=float,
-        nargs="*",
-        default=[],
-        metavar="TILT_DEG",
-        help="add rings of negative views tilted this far from straight down (beyond the grid's 45)",
-    )
-    parser.add_argument("--steep-azimuths", type=int, default=8, help="views around each steep tilt")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
-    if any(not 45.0 < tilt < 90.0 for tilt in args.steep_negatives):
-        parser.error("--steep-negatives tilts must lie between 45 (the grid's edge) and 90 deg")
-    if args.steep_azimuths < 1:
-        parser.error("--steep-azimuths must be >= 1")
-    steep_tilts_rad = [float(np.radians(tilt)) for tilt in args.steep_negatives]
     try:
         config = fit_config(FitBudget(args.fit_seconds, args.fit_iterations), args.fit_seed, args.device)
     except ValueError as exc:
@@ -169,8 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     for i, path in enumerate(todo, 1):
         try:
             episode = load_episode(path, with_capture=True)
-            extra = steep_views(episode, steep_tilts_rad, args.steep_azimuths) if steep_tilts_rad else ()
-            episode = rerender_episode(episode, config, args.depth, extra)
+            episode = rerender_episode(episode, config, args.depth)
         except (ValueError, OSError) as exc:  # one bad episode does not stop the others
             failed += 1
             print(f"{path.name}: not rendered - {exc}", flush=True)

@@ -46,10 +46,6 @@ class TrainConfig:
     # drawn per step (0: all). The coarse term keeps every rotation; sampling cuts the step's FFT
     # correlation cost by n_rotations / (1 + this).
     fine_place_rotations: int = 0
-    # With sampled rotations, always keep the quarter and half turns of the demonstrated one among
-    # them: the place's misses are those turns (the square outlines of stand and fixture match at
-    # all four), and drawn at random each is in only ~1 step of 3.
-    turn_negatives: bool = False
     # Hard negatives: every ``hard_mining_every`` steps the model scores ``hard_mining_views``
     # random candidate views of each demonstration (plus its current hard ones) and keeps the
     # ``hard_pool`` highest as that demonstration's hard views (the dataset draws up to its
@@ -207,19 +203,10 @@ def mine_hard_views(
     return hard_pick, top(place_views, place_scores)
 
 
-def turn_bins(label_bin: int, n_rotations: int) -> list[int]:
-    """The rotation bins a quarter, half and three-quarter turn from ``label_bin``."""
-    return [(label_bin + k * n_rotations // 4) % n_rotations for k in (1, 2, 3)] if n_rotations % 4 == 0 else []
-
-
-def sampled_rotations(
-    label_bin: int, n_rotations: int, k: int, rng: np.random.Generator, turns: bool = False
-) -> list[int]:
-    """``k`` rotation bins other than ``label_bin`` drawn at random; with ``turns`` its quarter and
-    half turns first."""
-    kept = turn_bins(label_bin, n_rotations)[:k] if turns else []
-    rest = [r for r in range(n_rotations) if r != label_bin and r not in kept]
-    return kept + [int(r) for r in rng.choice(rest, size=k - len(kept), replace=False)]
+def sampled_rotations(label_bin: int, n_rotations: int, k: int, rng: np.random.Generator) -> list[int]:
+    """``k`` rotation bins other than ``label_bin`` drawn at random."""
+    rest = [r for r in range(n_rotations) if r != label_bin]
+    return [int(r) for r in rng.choice(rest, size=k, replace=False)]
 
 
 def example_losses(
@@ -232,7 +219,6 @@ def example_losses(
     fine_place_rotations: int = 0,
     rng: np.random.Generator | None = None,
     train_pick: bool = True,
-    turn_negatives: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """(pick loss, place loss) of one example; without multi-view negatives only the positive view is run.
 
@@ -260,7 +246,7 @@ def example_losses(
     if 0 < fine_place_rotations < n_rot - 1:
         if rng is None:
             raise ValueError("fine_place_rotations needs an rng")
-        others = sampled_rotations(label_bin, n_rot, fine_place_rotations, rng, turn_negatives)
+        others = sampled_rotations(label_bin, n_rot, fine_place_rotations, rng)
         kernels, label_bin = kernels[[label_bin, *others]], 0
     logits = fft_correlate(fine_keys, kernels)
     l_place = place_loss(logits, ql.view_index if fine_negatives else 0, ql.u, ql.v, label_bin, fine_negatives)
@@ -319,7 +305,6 @@ def train(
                 config.fine_place_rotations,
                 rng,
                 config.train_pick,
-                config.turn_negatives,
             )
             ((l_pick + l_place) / config.batch_demos).backward()
             pick_total += l_pick.item() / config.batch_demos

@@ -132,17 +132,18 @@ def test_no_surface_pixels_read_one_grey_whatever_background_the_fit_learnt():
     assert torch.allclose(as_rendered[0, :3, :, 30:], torch.tensor(0.22 - 0.5))
 
 
-def test_relief_drops_the_tilt_keeps_the_shapes_and_only_the_transport_reads_it():
+def test_relief_drops_the_tilt_keeps_the_shapes_and_the_pick_reads_it_in_the_depths_place():
     views = view_grid(k=1, width=80, height=60, pixel_size_m=0.003125)
     u, v = np.meshgrid(np.arange(80), np.arange(60))
-    config = InputConfig(table_relative=True, transport_relief=True)
+    config = InputConfig(table_relative=True, pick_relief=True)
     rgb = np.zeros((1, 60, 80, 3))
     for tilt_deg, direction in ((0.0, (1.0, 0.0)), (40.0, (0.6, -0.8))):
         # a plane tilted toward ``direction`` with a 20 mm square boss standing out toward the view
         depth = 0.5 + np.tan(np.radians(tilt_deg)) * (direction[0] * u + direction[1] * v) * 0.003125
         depth[35:45, 45:55] -= 0.02
         x = view_inputs(rgb, depth[None], views, config)
-        assert x.shape[1] == 6 and config.transport_channels == (0, 1, 2, 5, 4)
+        assert x.shape[1] == 6 and config.pick_channels == (0, 1, 2, 5, 4)
+        assert config.transport_channels == (0, 1, 2, 3, 4)
         rel = x[0, 5].numpy()
         # the plane itself, at any tilt, reads zero (a window's half away from the border and the boss)
         assert np.allclose(rel[8:26, 8:36], 0.0, atol=1e-4)
@@ -158,10 +159,13 @@ def test_relief_drops_the_tilt_keeps_the_shapes_and_only_the_transport_reads_it(
     )
     agent = MiraAgent(config_6)
     x = torch.rand(2, 6, 32, 32)
-    changed = x.clone()
-    changed[:, 5] += 1.0
-    assert torch.equal(agent.pick_logits(x), agent.pick_logits(changed))  # the pick never reads the relief
-    assert not torch.equal(agent.transport.query(x), agent.transport.query(changed))
+    relief_changed, depth_changed = x.clone(), x.clone()
+    relief_changed[:, 5] += 1.0
+    depth_changed[:, 3] += 1.0
+    assert not torch.equal(agent.pick_logits(x), agent.pick_logits(relief_changed))
+    assert torch.equal(agent.pick_logits(x), agent.pick_logits(depth_changed))  # the relief in the depth's place
+    assert torch.equal(agent.transport.query(x), agent.transport.query(relief_changed))  # never the relief
+    assert not torch.equal(agent.transport.query(x), agent.transport.query(depth_changed))
     with pytest.raises(ValueError, match="reads input channels"):
         AgentConfig(inputs=config)  # default networks would read all six channels
 

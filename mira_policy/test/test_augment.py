@@ -10,11 +10,8 @@ import pytest
 import torch
 
 from mira_common.views import view_grid
-from mira_policy.agent import pixel_to_pose
-from mira_policy.augment import draw_rotation, rotate_images, rotate_pixel, switch_pick_view
+from mira_policy.augment import draw_rotation, rotate_images, rotate_pixel
 from mira_policy.dataset import DemoDataset, Demonstration, InMemoryEpisodes, PixelLabel
-from mira_policy.inputs import table_depth_m
-from mira_policy.labels import aligned_view
 from mira_policy.synthetic import SyntheticConfig, synthetic_demonstration
 
 
@@ -129,83 +126,3 @@ def test_a_place_turn_moves_the_rotation_bin_with_the_goal():
         assert abs(turn - math.pi) < math.radians(15), (ex.place_label.rotation_bin, math.degrees(turn - math.pi))
         bins.add(ex.place_label.rotation_bin)
     assert len(bins) >= 4  # the label's bin did move
-
-
-def _tool_pose(view, point_base: np.ndarray, angle_rad: float = 0.0) -> np.ndarray:
-    u, v, depth = view.point_to_pixel(point_base)
-    return pixel_to_pose(view, u, v, depth, angle_rad)
-
-
-def test_a_pick_switched_to_another_view_turns_the_place_as_the_part_turns_in_the_cup():
-    grid = view_grid(5, width=64, height=32, pixel_size_m=0.0156)
-    pick_view, place_view, new_view, angle = 12, 6, 13, 0.7  # top-down, a tilted place, a neighbour
-    pick_point, place_point = np.array([0.45, 0.05, 0.02]), np.array([0.6, -0.2, 0.01])
-    T_pick, T_place = _tool_pose(grid[pick_view], pick_point), _tool_pose(grid[place_view], place_point, angle)
-    # the tool held as the new view at the same point; the part rides along rigidly
-    T_pick_new = _tool_pose(grid[new_view], pick_point)
-    T_place_new = T_place @ np.linalg.inv(T_pick) @ T_pick_new
-    views = [*grid, aligned_view(T_place_new, width=64, height=32, pixel_size_m=0.0156)]
-
-    switched = switch_pick_view(views, pick_view, pick_point, place_view, place_point, angle, new_view)
-
-    assert switched.pick_view_index == new_view and switched.place_view_index == len(grid)
-    assert np.allclose(switched.pick_uv, grid[new_view].point_to_pixel(pick_point)[:2])
-    T = _tool_pose(views[switched.place_view_index], place_point, switched.place_angle_rad)
-    assert np.allclose(T, T_place_new, atol=1e-9)
-    # asked from the demonstrated view itself, the demonstration comes back
-    same = switch_pick_view(grid, pick_view, pick_point, place_view, place_point, angle, pick_view)
-    assert same.place_view_index == place_view and math.isclose(same.place_angle_rad, angle)
-    assert np.allclose(same.place_uv, grid[place_view].point_to_pixel(place_point)[:2])
-
-
-def _table_demo(views, pick_view: int, place_view: int, pick_point, place_point, rotation_bin: int):
-    depth = np.stack([table_depth_m(v, v.height, v.width, 0.0) for v in views]).astype(np.float32)
-    rgb = np.full((len(views), views[0].height, views[0].width, 3), 0.5, np.float32)
-    (pu, pv, pd), (qu, qv, qd) = (
-        views[pick_view].point_to_pixel(pick_point),
-        views[place_view].point_to_pixel(place_point),
-    )
-    # the labels' pixels are whole: the tips sit on the rays through them
-    pick_point = views[pick_view].pixel_to_point(round(pu), round(pv), pd)
-    place_point = views[place_view].pixel_to_point(round(qu), round(qv), qd)
-    demo = Demonstration(
-        rgb,
-        depth,
-        views,
-        PixelLabel(pick_view, round(pu), round(pv)),
-        PixelLabel(place_view, round(qu), round(qv), rotation_bin),
-        pick_depth_m=pd,
-        place_depth_m=qd,
-    )
-    return demo, pick_point, place_point
-
-
-def test_switched_examples_ask_the_transport_from_a_near_view_where_it_sees_the_pick_point():
-    views = view_grid(5, width=64, height=32, pixel_size_m=0.0156)  # 22.5 deg steps
-    demo, pick_point, place_point = _table_demo(
-        views, 12, 12, np.array([0.4, 0.1, 0.0]), np.array([0.6, -0.15, 0.0]), rotation_bin=3
-    )
-    demo.depth_m[7] += 0.05  # view 7 sees something else in front of the pick point
-    data = DemoDataset(InMemoryEpisodes([demo]), n_negatives=2, n_rotations=8, pick_view_switch_rad=np.radians(25))
-    x = data.inputs(0)
-    # the four edge neighbours of the top-down view are 22.5 deg off it; view 7 has the point hidden
-    assert data.switch_candidates(0) == [11, 13, 17]
-    rng = np.random.default_rng(0)
-    asked_from = set()
-    for _ in range(40):
-        ex = data.example(0, rng)
-        k, place_positive = ex.pick_query_view, ex.source_views[1][0]
-        asked_from.add(k)
-        assert torch.equal(ex.pick_view_input[0], x[k]) and torch.equal(ex.place_inputs[0], x[place_positive])
-        assert ex.pick_label == PixelLabel(0, demo.pick.u, demo.pick.v)  # the pick network's label never moves
-        if k == 12:
-            assert ex.pick_uv == (demo.pick.u, demo.pick.v)
-            assert ex.place_label == PixelLabel(0, demo.place.u, demo.place.v, 3)
-            continue
-        switched = switch_pick_view(views, 12, pick_point, 12, place_point, 3 * 2 * math.pi / 8, k)
-        assert ex.pick_uv == tuple(round(c) for c in views[k].point_to_pixel(pick_point)[:2])
-        assert place_positive == switched.place_view_index
-        qu, qv = (round(c) for c in switched.place_uv)
-        assert (ex.place_label.u, ex.place_label.v) == (qu, qv)
-        assert ex.place_label.rotation_bin == round(switched.place_angle_rad / (2 * math.pi / 8)) % 8
-    assert asked_from == {11, 12, 13, 17}

@@ -27,6 +27,15 @@ def test_agent_config_survives_json():
     assert agent_config_from_dict(agent_config_to_dict(AgentConfig())) == AgentConfig()
 
 
+def test_a_run_with_the_transport_reading_the_relief_is_refused():
+    d = agent_config_to_dict(SMALL)
+    d["inputs"]["transport_relief"] = False  # run.json of the shipped checkpoint and its peers
+    assert agent_config_from_dict(d) == SMALL
+    d["inputs"]["transport_relief"] = True
+    with pytest.raises(ValueError, match="Transport reading the relief, which this version no longer builds"):
+        agent_config_from_dict(d)
+
+
 @pytest.fixture(scope="module")
 def policy(tmp_path_factory):
     torch.manual_seed(0)

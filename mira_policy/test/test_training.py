@@ -245,13 +245,10 @@ def test_with_coarse_networks_each_place_loss_trains_only_its_own_networks():
     assert torch.allclose(positive_only[1], expected, atol=1e-5)
 
 
-def test_sampled_place_rotations_keep_the_turns_of_the_label_when_asked():
+def test_sampled_place_rotations_are_distinct_and_never_the_label():
     rng = np.random.default_rng(0)
     for label in (0, 7, 35):
-        turns = {(label + 9) % 36, (label + 18) % 36, (label + 27) % 36}
         for _ in range(20):
-            drawn = training.sampled_rotations(label, 36, 11, rng, turns=True)
-            assert len(set(drawn)) == 11 and label not in drawn and turns <= set(drawn)
-    plain = [training.sampled_rotations(3, 36, 11, rng) for _ in range(30)]
-    assert not all({12, 21, 30} <= set(d) for d in plain)  # drawn at random they are often missing
-    assert training.turn_bins(5, 10) == []  # no quarter turn on a 10-bin circle
+            drawn = training.sampled_rotations(label, 36, 11, rng)
+            assert len(set(drawn)) == 11 and label not in drawn and all(0 <= r < 36 for r in drawn)
+    assert sorted(training.sampled_rotations(3, 8, 7, rng)) == [0, 1, 2, 4, 5, 6, 7]  # all the others

@@ -196,21 +196,3 @@ def view_grid(
         raise ValueError("k must be >= 1")
     angles = np.linspace(-max_tilt_rad, max_tilt_rad, k) if k > 1 else np.zeros(1)
     return [make_view(projection, float(r), float(p), **view_kwargs) for r in angles for p in angles]
-
-
-def view_ring(tilt_rad: float, n_azimuths: int = 8, projection: str = "orthographic", **view_kwargs) -> list[View]:
-    """``n_azimuths`` views whose axes are tilted ``tilt_rad`` from straight down, evenly around it
-    (azimuth 0: looking toward base +x). For views steeper than the grid's: where a tilted part's side face
-    is seen square on, as the grid sees it when the part leans further than the demonstrations'."""
-    if n_azimuths < 1:
-        raise ValueError("n_azimuths must be >= 1")
-    if not 0.0 <= tilt_rad < np.pi / 2:
-        raise ValueError(f"tilt_rad must be in [0, pi/2), got {tilt_rad}")
-    views = []
-    for azimuth in np.arange(n_azimuths) * 2 * np.pi / n_azimuths:
-        # The axis of tilted_view_rotation(r, p) is (-sin p, sin r cos p, -cos r cos p): solve for
-        # a horizontal part sin(tilt) (cos a, sin a).
-        pitch = float(np.arcsin(-np.sin(tilt_rad) * np.cos(azimuth)))
-        roll = float(np.arcsin(np.clip(np.sin(tilt_rad) * np.sin(azimuth) / np.cos(pitch), -1.0, 1.0)))
-        views.append(make_view(projection, roll, pitch, **view_kwargs))
-    return views

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from mira_common.views import orthographic_view, perspective_view, view_ring
+from mira_common.views import orthographic_view, perspective_view
 
 
 @pytest.mark.parametrize("make_view", [orthographic_view, perspective_view])
@@ -19,17 +19,3 @@ def test_arrays_of_pixels_unproject_like_single_pixels(make_view):
         assert view.point_to_pixel(single) == pytest.approx((u[i], v[i], d[i]))
     # A scalar depth broadcasts over the pixels.
     assert np.allclose(view.pixel_to_point(u, v, 0.5), view.pixel_to_point(u, v, np.full_like(u, 0.5)))
-
-
-def test_a_view_ring_tilts_every_axis_by_the_same_angle_evenly_around():
-    ring = view_ring(np.radians(70.0), 6)
-    axes = np.array([view.direction for view in ring])
-    assert np.allclose(np.degrees(np.arccos(-axes[:, 2])), 70.0)  # tilt from straight down
-    azimuths = np.degrees(np.arctan2(axes[:, 1], axes[:, 0])) % 360.0
-    assert np.allclose(azimuths, np.arange(6) * 60.0)
-    center = np.array([0.5, 0.0, 0.0])
-    for view in ring:  # every central ray still passes through the workspace centre
-        point = view.pixel_to_point(view.cx, view.cy, 0.5)
-        assert np.allclose(point, center, atol=1e-9)
-    with pytest.raises(ValueError):
-        view_ring(np.radians(90.0))
