@@ -180,3 +180,20 @@ def test_the_readme_results_table_is_the_one_the_summaries_make():
         [sys.executable, str(ROOT / "scripts/results_table.py"), "--check"], capture_output=True, text=True
     )
     assert done.returncode == 0, done.stderr
+
+
+def test_the_results_chart_draws_a_bar_per_runner_and_the_papers(tmp_path):
+    import subprocess
+    import sys
+
+    import cv2
+
+    chart = tmp_path / "results.png"
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "scripts/results_table.py"), "--chart", str(chart)], capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    image = cv2.imread(str(chart))
+    # the benchmark runner's, the default cycle's and the paper's bar colours (BGR) are all there
+    for colour in ((180, 120, 40), (60, 160, 60), (170, 170, 170)):
+        assert (image == colour).all(axis=2).sum() > 500, colour
