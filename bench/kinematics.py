@@ -33,6 +33,7 @@ from mira_common.ur_kinematics import write_ur_calibration
 from mira_perception.capture_path import CirclePath, plan_capture
 from mira_perception.nerf import FitConfig, fit_scene
 from mira_sim_bridge.cell import SimCell, SimCellConfig
+from mira_sim_bridge.layouts import reset_solvable_task
 from mira_sim_bridge.robot_description import OFFSET_ARM_KINEMATICS
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "mira_perception" / "test"))
@@ -62,7 +63,7 @@ def main() -> int:
         models = {"nominal model": UR5Model(), "arm's calibration": UR5Model.from_kinematics_file(calibration)}
     rows = {}
     with SimCell(SimCellConfig(kinematics=OFFSET_ARM_KINEMATICS)) as cell:
-        cell.reset_task("block-insertion", args.seed, "in-distribution")
+        reset_solvable_task(cell, "block-insertion", args.seed, "in-distribution")  # the bridge's scene
         calibrated = models["arm's calibration"]
         plan = plan_capture(CirclePath(), calibrated, cell.config.T_flange_camera, HOME_JOINT_POSITIONS)
         train = take(cell, list(plan.joint_positions), models)

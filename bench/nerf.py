@@ -1,7 +1,7 @@
 """Benchmark of mira_perception.nerf on the sim cell's task scenes: quality against fit time, and render speed.
 
 Run: ``. ./env.sh && python bench/nerf.py [--fit-seconds 10 20 60] [--scenes 0:in-distribution 1:out-of-distribution]``.
-Scenes are the sim bridge's block-insertion layouts (``SimCell.reset_task``); the 30 training views
+Scenes are the sim bridge's block-insertion layouts (``layouts.reset_solvable_task``); the 30 training views
 are the capture node's planned circle (``nerf_cell_scene``: the arm at each IK solution, the image and
 the camera's pose as recorded), 5 held-out views lie midway between them on the circle. Ground truth
 is pybullet's orthographic RGB and depth (160x320, 3.125 mm pixels): top-down and roll 20 / pitch -30 deg.
@@ -33,6 +33,7 @@ from bench_common import machine
 from mira_common.views import orthographic_view, view_grid
 from mira_perception.nerf import FitConfig, fit_scene
 from mira_sim_bridge.cell import SimCell
+from mira_sim_bridge.layouts import reset_solvable_task
 
 OBJECT_HEIGHT_M = 0.005
 
@@ -50,7 +51,7 @@ def surface_points(view, depth_m: np.ndarray) -> np.ndarray:
 
 
 def make_scene(cell: SimCell, seed: int, distribution: str) -> dict:
-    cell.reset_task("block-insertion", seed, distribution)
+    reset_solvable_task(cell, "block-insertion", seed, distribution)
     views = [orthographic_view(0.0, 0.0), orthographic_view(np.deg2rad(20), np.deg2rad(-30))]
     gt = [cell.render_orthographic(v.T_base_view, v.width, v.height, v.pixel_size_m, v.near_m, v.far_m) for v in views]
     return {

@@ -90,13 +90,14 @@ def place_for_demonstrated_pick(agent, ep, x: torch.Tensor, order: list[int]) ->
 def replay(policy: Policy, ep: StoredEpisode, grid: list[int], x_grid: torch.Tensor, executor) -> dict:
     """The node's answer on the episode's grid views (``x_grid`` their inputs), executed in the
     episode's scene rebuilt from its seed; the settled part against the goal (``final_*``)."""
+    from mira_sim_bridge.layouts import reset_solvable_task
     from mira_sim_bridge.scripted_execution import run_pick_and_place
 
     views = [ep.views[i] for i in grid]
     prepared = PreparedViews(ep.rgb[grid], ep.depth_m[grid].astype(np.float32), views, x_grid)
     pick = policy.pick(prepared)
     place = policy.place(prepared, pick.view_index, pick.u, pick.v)
-    executor.cell.reset_task(ep.task, ep.seed, ep.distribution)
+    reset_solvable_task(executor.cell, ep.task, ep.seed, ep.distribution)  # the scene the bridge recorded
     name, T_part, T_goal = goal_pose(executor.cell)
     transfer = rigid_transfer_error(T_goal, T_part, pick.T_base_tip, place.T_base_tip)
     run = run_pick_and_place(executor.cell, pick.T_base_tip, place.T_base_tip, executor)

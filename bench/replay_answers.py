@@ -87,10 +87,11 @@ def arm_after_capture(q_home: np.ndarray) -> np.ndarray:
 
 
 def replay(executor, record: dict, after_capture: bool = False) -> dict:
+    from mira_sim_bridge.layouts import reset_solvable_task
     from mira_sim_bridge.scripted_execution import run_pick_and_place
 
     cell = executor.cell
-    cell.reset_task(record["task"], int(record["seed"]), record["distribution"])
+    reset_solvable_task(cell, record["task"], int(record["seed"]), record["distribution"])  # the bridge's scene
     if after_capture:
         cell.reset_joints(arm_after_capture(cell.joint_positions()))
     name, T_part_start, T_goal = goal_pose(cell)

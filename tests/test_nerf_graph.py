@@ -17,6 +17,7 @@ from mira_common.views import orthographic_view
 from mira_interfaces.action import Capture, FitScene
 from mira_interfaces.srv import LoadScene, RenderViews, ResetTask, SaveScene
 from mira_sim_bridge.cell import SimCell
+from mira_sim_bridge.layouts import reset_solvable_task
 
 pytestmark = pytest.mark.graph
 SEED = 5
@@ -106,7 +107,7 @@ def test_the_node_fits_a_capture_and_serves_renders_to_another_process(client_no
     # bounds leave room for a loaded CI machine but fail a fit that explains the table with haze.
     view = orthographic_view(0.0, 0.0)
     with SimCell() as truth:
-        truth.reset_task("block-insertion", SEED, "in-distribution")
+        reset_solvable_task(truth, "block-insertion", SEED, "in-distribution")  # the bridge's scene
         rgb_true, depth_true = truth.render_orthographic(
             view.T_base_view, view.width, view.height, view.pixel_size_m, 0.0, 1.0
         )

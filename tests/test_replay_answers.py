@@ -21,11 +21,12 @@ def test_the_oracle_answers_seat_and_a_half_turned_place_is_told_apart(replay_an
     from bench_common import sim_cell_config
 
     from mira_sim_bridge.cell import SimCell
-    from mira_sim_bridge.scripted_execution import ExecutionConfig, WaypointExecutor
+    from mira_sim_bridge.layouts import reset_solvable_task
+    from mira_sim_bridge.scripted_execution import ExecutionConfig, WaypointExecutor, verify_oracle
 
     with SimCell(sim_cell_config(9.0)) as cell:
-        cell.reset_task("block-insertion", SEED, "in-distribution")
-        oracle = cell.verified_oracle(max_trials=2).poses
+        reset_solvable_task(cell, "block-insertion", SEED, "in-distribution")
+        oracle = verify_oracle(cell, max_trials=2).poses
     T_place_turned = oracle.T_base_tip_place.copy()
     T_place_turned[:3, :3] = T_place_turned[:3, :3] @ np.diag([-1.0, -1.0, 1.0])  # half a turn about the tip axis
     base = {"task": "block-insertion", "distribution": "in-distribution", "seed": SEED, "slot_clearance_mm": 9.0}
@@ -79,12 +80,13 @@ def test_from_where_the_capture_leaves_the_arm_a_cup_turn_seats_a_refused_episod
     from mira_common.primitive_planning import PrimitivePlanningError
     from mira_common.suction_primitive import plan_suction_primitive
     from mira_sim_bridge.cell import SimCell
+    from mira_sim_bridge.layouts import reset_solvable_task
     from mira_sim_bridge.scripted_execution import ExecutionConfig, WaypointExecutor
 
     executor = WaypointExecutor(SimCell(sim_cell_config(9.0)), config=ExecutionConfig(stop_when_blocked=True))
     try:
         cell = executor.cell
-        cell.reset_task("block-insertion", 53, "out-of-distribution")
+        reset_solvable_task(cell, "block-insertion", 53, "out-of-distribution")  # the graph's scene
         q_after_capture = replay_answers.arm_after_capture(cell.joint_positions())
         # As the graph found: the primitive as asked is refused from there ...
         unturned = plan_suction_primitive(np.array(SEED53["T_base_tip_pick"]), np.array(SEED53["T_base_tip_place"]))

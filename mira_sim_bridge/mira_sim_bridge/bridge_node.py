@@ -44,6 +44,8 @@ from mira_common.ur5 import UR5_JOINT_NAMES, UR5Model
 from mira_common.ur_kinematics import load_ur_calibration
 from mira_interfaces.srv import EvaluateTask, GetCameraPose, GetOraclePoses, InjectFault, ResetTask
 from mira_sim_bridge.cell import SimCell, SimCellConfig
+from mira_sim_bridge.layouts import reset_solvable_task
+from mira_sim_bridge.scripted_execution import verify_oracle
 from mira_sim_bridge.tasks.block_insertion import SLOT_CLEARANCE_M
 from mira_sim_bridge.trajectory import JointLimits, TrajectoryRejected, hold_plan, plan_trajectory
 
@@ -160,7 +162,7 @@ class SimBridge(Node):
         self.create_service(Trigger, "/dashboard_client/play", self.on_play, callback_group=services)
 
         if initial_task:
-            names = self.cell.reset_task(initial_task, initial_seed, initial_distribution)
+            names = reset_solvable_task(self.cell, initial_task, initial_seed, initial_distribution)
             self.plan = hold_plan(self.cell.joint_positions(), self.sim_now())
             self.get_logger().info(f"task {initial_task} seed {initial_seed} ({initial_distribution}): {names}")
         self.running = True
@@ -375,7 +377,7 @@ class SimBridge(Node):
     def on_reset_task(self, request: ResetTask.Request, response: ResetTask.Response) -> ResetTask.Response:
         try:
             with self.lock:
-                names = self.cell.reset_task(request.task, int(request.seed), request.distribution)
+                names = reset_solvable_task(self.cell, request.task, int(request.seed), request.distribution)
                 self.plan = hold_plan(self.cell.joint_positions(), self.sim_now())
         except ValueError as exc:
             response.success, response.message = False, str(exc)
@@ -406,7 +408,7 @@ class SimBridge(Node):
     def on_oracle(self, request: GetOraclePoses.Request, response: GetOraclePoses.Response) -> GetOraclePoses.Response:
         try:
             with self.lock:
-                verified = self.cell.verified_oracle()  # planned and trial-run under the lock
+                verified = verify_oracle(self.cell)  # planned and trial-run under the lock
         except (ValueError, RuntimeError) as exc:
             response.success, response.message = False, str(exc)
             return response

@@ -11,7 +11,7 @@ import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, TypeVar
+from typing import TypeVar
 
 import numpy as np
 import pybullet as p
@@ -27,13 +27,9 @@ from mira_sim_bridge.robot_description import write_cell_robot_urdf
 from mira_sim_bridge.table_texture import create_table
 from mira_sim_bridge.tasks import OraclePoses, Task, TaskEvaluation, make_task
 
-if TYPE_CHECKING:
-    from mira_common.suction_primitive import SuctionPrimitiveConfig
-    from mira_sim_bridge.scripted_execution import VerifiedOracle, WaypointExecutor
-
 Result = TypeVar("Result")
 
-# Layouts drawn per reset before giving up on finding one the oracle solves.
+# Layouts drawn per reset before giving up on finding one that the caller accepts.
 MAX_LAYOUT_ATTEMPTS = 6
 
 # Table: a thin slab whose top is z = 0, under the workspace and the robot base.
@@ -303,8 +299,19 @@ class SimCell:
         )
 
     # ---- tasks
-    def reset_task(self, name: str, seed: int, distribution: str) -> list[str]:
-        """Replace the scene by a fresh one of task ``name`` drawn with ``seed``; returns object names."""
+    def reset_task(
+        self,
+        name: str,
+        seed: int,
+        distribution: str,
+        layout_accepted: Callable[[SimCell], bool] | None = None,
+    ) -> list[str]:
+        """Replace the scene by a fresh one of task ``name`` drawn with ``seed``; returns object names.
+
+        For a task with ``needs_solvable_layout``, ``layout_accepted(self)`` judges each built and
+        settled layout (None: the first is kept); a rejected one is redrawn (``layout_attempts``
+        counts the layouts built).
+        ``mira_sim_bridge.layouts.reset_solvable_task`` accepts those the oracle solves."""
         check_distribution(distribution)
         options = self.config.task_options.get(name, {})
         task = make_task(name, **options)
@@ -315,15 +322,19 @@ class SimCell:
         self.task, self.task_name = None, None
         self.reset_joints(self.config.initial_joints)
         rng = np.random.default_rng(seed)
-        # A layout the ground-truth oracle cannot solve with the cell's suction primitive (the arm
-        # would hit a raised part on the way) is redrawn from the same generator, so a seed still
-        # names one scene and every scene has a solution.
+        # A rejected layout is redrawn from the same generator, so that a seed and the same judge
+        # still name one scene; the last attempt is kept whatever the judge says.
         for attempt in range(1, MAX_LAYOUT_ATTEMPTS + 1):
             task = task if attempt == 1 else make_task(name, **options)  # a task keeps per-layout state
             names = task.build(self.client_id, rng, distribution)
             self.task, self.task_name = task, name
             self.step(round(self.config.settle_time_s * self.config.physics_hz))
-            if not task.needs_solvable_layout or attempt == MAX_LAYOUT_ATTEMPTS or self._layout_solvable():
+            if (
+                layout_accepted is None
+                or not task.needs_solvable_layout
+                or attempt == MAX_LAYOUT_ATTEMPTS
+                or layout_accepted(self)
+            ):
                 break
             task.remove(self.client_id)
             self.reset_joints(self.config.initial_joints)
@@ -343,27 +354,6 @@ class SimCell:
 
     def oracle_candidates(self) -> list[OraclePoses]:
         return self._require_task().oracle_candidates(self.client_id)
-
-    def verified_oracle(
-        self,
-        executor: WaypointExecutor | None = None,
-        primitive: SuctionPrimitiveConfig | None = None,
-        max_candidates: int = 24,
-        max_trials: int = 4,
-    ) -> VerifiedOracle:
-        """The first oracle candidate that the shared primitive planner can execute from here and
-        that solves the task in a trial run from the present state (scripted_execution.verify_oracle)."""
-        from mira_sim_bridge.scripted_execution import verify_oracle  # it drives this cell
-
-        self._require_task()
-        return verify_oracle(self, executor, primitive, max_candidates, max_trials)
-
-    def _layout_solvable(self) -> bool:
-        """Whether a trial run of the oracle solves the fresh scene. No wall-clock limit here: the
-        answer must depend on the scene only, never on the machine's load."""
-        from mira_sim_bridge.scripted_execution import verify_oracle
-
-        return verify_oracle(self, max_trials=4, max_wall_s=float("inf")).verified
 
     def trial(self, run: Callable[[], Result]) -> Result:
         """Run ``run()`` (which may step, move and grip), then put the cell back exactly as it was:

@@ -261,10 +261,10 @@ def run_oracle_episode(
     max_candidates: int = 24,
     max_trials: int = 4,
 ) -> ScriptedEpisode:
-    """Ask the cell's verified oracle for the pick and place, then run_pick_and_place them."""
+    """Ask verify_oracle for the pick and place, then run_pick_and_place them."""
     executor = executor or WaypointExecutor(cell)
     start_wall, start_sim = time.perf_counter(), cell.time_s
-    oracle = cell.verified_oracle(executor, primitive, max_candidates, max_trials)
+    oracle = verify_oracle(cell, executor, primitive, max_candidates, max_trials)
     run = run_pick_and_place(cell, oracle.poses.T_base_tip_pick, oracle.poses.T_base_tip_place, executor, primitive)
     return dataclasses.replace(run, wall_time_s=time.perf_counter() - start_wall, sim_time_s=cell.time_s - start_sim)
 

@@ -13,12 +13,14 @@ import pytest
 
 from mira_common.frames import quat_xyzw_from_rotation, rotated_about_point, rotation_about_axis
 from mira_sim_bridge.cell import SimCell, SimCellConfig
+from mira_sim_bridge.layouts import reset_solvable_task
 from mira_sim_bridge.pose_distribution import DISTRIBUTIONS, sample_tilt
 from mira_sim_bridge.scripted_execution import (
     ExecutionConfig,
     WaypointExecutor,
     run_oracle_episode,
     run_pick_and_place,
+    verify_oracle,
 )
 from mira_sim_bridge.tasks import TASKS, make_task
 
@@ -36,8 +38,8 @@ def cell():
 @pytest.fixture(scope="module")
 def seed4_oracle(cell):
     """block-insertion seed 4's verified oracle poses, solved once for the replay-style tests."""
-    cell.reset_task("block-insertion", 4, "in-distribution")
-    return cell.verified_oracle(WaypointExecutor(cell)).poses
+    reset_solvable_task(cell, "block-insertion", 4, "in-distribution")
+    return verify_oracle(cell, WaypointExecutor(cell)).poses
 
 
 def test_registry_and_invalid_names(cell):
@@ -114,7 +116,7 @@ def test_oracle_solves_the_task(cell, task, distribution):
     executor = WaypointExecutor(cell)
     failures = []
     for seed in range(100, 100 + ORACLE_SEEDS):
-        cell.reset_task(task, seed, distribution)
+        reset_solvable_task(cell, task, seed, distribution)  # the bridge's scene
         episode = run_oracle_episode(cell, executor)
         if not episode.evaluation.success:
             failures.append(f"seed {seed}: {episode.execution.message}; {episode.evaluation.message}")
@@ -126,7 +128,7 @@ def test_pick_and_place_is_judged_by_what_happened(cell, seed4_oracle):
     """The oracle's poses solve a scene rebuilt from its seed; a pick beside the part grips nothing
     (policy_fit's replay counts picks and successes this way)."""
     executor, poses = WaypointExecutor(cell), seed4_oracle
-    cell.reset_task("block-insertion", 4, "in-distribution")  # the same scene again, as a replay sees it
+    reset_solvable_task(cell, "block-insertion", 4, "in-distribution")  # the same scene again, as a replay sees it
     good = run_pick_and_place(cell, poses.T_base_tip_pick, poses.T_base_tip_place, executor)
     assert good.picked and good.success, good
     # 10 cm sideways, away from the slot: over the table, nothing to grip
@@ -136,7 +138,7 @@ def test_pick_and_place_is_judged_by_what_happened(cell, seed4_oracle):
         sideways = -sideways  # towards the base's x axis keeps the pick in reach
     beside = poses.T_base_tip_pick.copy()
     beside[:3, 3] += 0.10 * sideways
-    cell.reset_task("block-insertion", 4, "in-distribution")
+    reset_solvable_task(cell, "block-insertion", 4, "in-distribution")
     missed = run_pick_and_place(cell, beside, poses.T_base_tip_place, executor)
     assert not missed.picked and not missed.success, missed
     assert "did not grip" in missed.execution.message or "touched nothing" in missed.execution.message
@@ -146,12 +148,12 @@ def test_a_blocked_place_stops_with_the_part_held(cell, seed4_oracle):
     """With stop_when_blocked (policy_fit's replay) the executor stops where the ROS executor's arm
     client does: a place 3 cm into the slot's floor is not reached, the part stays held."""
     executor, poses = WaypointExecutor(cell, config=ExecutionConfig(stop_when_blocked=True)), seed4_oracle
-    cell.reset_task("block-insertion", 4, "in-distribution")
+    reset_solvable_task(cell, "block-insertion", 4, "in-distribution")
     good = run_pick_and_place(cell, poses.T_base_tip_pick, poses.T_base_tip_place, executor)
     assert good.success, good  # unblocked moves are reached
     too_deep = poses.T_base_tip_place.copy()
     too_deep[:3, 3] += too_deep[:3, 2] * 0.03  # tip z points into the surface
-    cell.reset_task("block-insertion", 4, "in-distribution")
+    reset_solvable_task(cell, "block-insertion", 4, "in-distribution")
     blocked = run_pick_and_place(cell, poses.T_base_tip_pick, too_deep, executor)
     assert blocked.picked and not blocked.success, blocked
     assert blocked.execution.message.startswith("place: target not reached"), blocked.execution.message
@@ -174,10 +176,10 @@ def test_the_default_slot_forgives_a_twist_the_tight_one_does_not(cell):
     try:
         outcomes, blocks = {}, {}
         for name, sim in (("default", cell), ("tight", tight)):
-            sim.reset_task("block-insertion", 4, "in-distribution")
+            reset_solvable_task(sim, "block-insertion", 4, "in-distribution")
             blocks[name] = sim.object_poses()["block"]
             executor = WaypointExecutor(sim, config=ExecutionConfig(stop_when_blocked=True))
-            poses = sim.verified_oracle(executor).poses
+            poses = verify_oracle(sim, executor).poses
             T_twisted = twisted_about_goal(poses.T_base_tip_place, sim.task.T_base_goal, np.radians(8.0))
             outcomes[name] = run_pick_and_place(sim, poses.T_base_tip_pick, T_twisted, executor)
         assert np.allclose(blocks["default"], blocks["tight"])  # the seed names the same layout
