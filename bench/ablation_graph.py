@@ -241,7 +241,9 @@ def main() -> int:
     )
     specs = base + [
         node_instance(
-            dataclasses.replace(policy, parameters={**arm.parameters, "checkpoint": str(arm.checkpoint)}),
+            dataclasses.replace(
+                policy, parameters={**arm.parameters, "checkpoint": str(arm.checkpoint), "task": args.task}
+            ),
             f"policy_node_arm{i}",
             {"/mira/query_pick": f"{arm.namespace}/query_pick", "/mira/query_place": f"{arm.namespace}/query_place"},
         )

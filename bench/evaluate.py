@@ -142,7 +142,9 @@ def main() -> int:
     seeds = [split_seed(args.split, args.seed_offset + i) for i in range(args.episodes)]
     done = read_results(results_path, digest, slot_mm, budget, args.runner, policy_parameters)
 
-    overrides: dict[str, dict[str, object]] = {"policy_node": {**policy_parameters, "checkpoint": str(checkpoint)}}
+    # the checkpoint is the policy node's model of the evaluated task (its default task)
+    served = {"checkpoint": str(checkpoint), "task": args.task}
+    overrides: dict[str, dict[str, object]] = {"policy_node": {**policy_parameters, **served}}
     if slot_mm is not None:
         overrides["sim_bridge"] = {"block_insertion.slot_clearance_m": slot_mm * 1e-3}
     # the bench runner runs the suction primitive itself: no executor node beside it

@@ -41,6 +41,7 @@ from mira_interfaces.srv import (
     RenderViews,
     ResetTask,
     SaveScene,
+    SetTaskModel,
 )
 
 pytestmark = pytest.mark.graph
@@ -169,9 +170,29 @@ def service_cases(scene_id: str, data_dir) -> list[Case]:
         for value in (10_000, HUGE_U32):
             add(Case("/mira/query_place", f"{field} {value}",
                      QueryPlace.Request(scene_id=scene_id, view_grid_size=2, **{field: value}), "pick_u, pick_v"))  # fmt: skip
+    for label, (task, reason) in {"unknown": ("juggling", "has no model"), "long": (LONG, "is not a task name"),
+                                  "path-like": ("../block-insertion", "is not a task name")}.items():  # fmt: skip
+        add(Case("/mira/query_pick", f"task {label}", QueryPick.Request(scene_id=scene_id, task=task), reason))
+        add(Case("/mira/query_place", f"task {label}", QueryPlace.Request(scene_id=scene_id, task=task), reason))
     for label, pose in bad_poses().items():
         add(Case("/mira/query_place", f"pick_pose {label}",
                  QueryPlace.Request(scene_id=scene_id, view_grid_size=2, pick_pose=pose), "pick_pose"))  # fmt: skip
+
+    # /mira/set_task_model: files outside the cell's data, missing or not checkpoints; the model served stays
+    for label, path in {"empty": "", "outside": "/etc/passwd", "climbing": "../../etc/passwd", "long": LONG,
+                        "NUL": "a\0b"}.items():  # fmt: skip
+        add(Case("/mira/set_task_model", f"checkpoint {label}", SetTaskModel.Request(checkpoint=path), "checkpoint"))
+    add(Case("/mira/set_task_model", "checkpoint missing", SetTaskModel.Request(checkpoint="none/last.pt"), "no file"))
+    add(
+        Case(
+            "/mira/set_task_model", "checkpoint junk", SetTaskModel.Request(checkpoint=str(junk)), "could not be loaded"
+        )
+    )
+    for label, task in {"long": LONG, "path-like": "../block-insertion", "with =": "a=b"}.items():
+        add(Case("/mira/set_task_model", f"task {label}", SetTaskModel.Request(task=task, checkpoint=str(junk)),
+                 "is not a task name"))  # fmt: skip
+    add(Case("/mira/set_task_model", "a new task, junk file", SetTaskModel.Request(task="juggling",
+             checkpoint=str(junk)), "could not be loaded"))  # fmt: skip
 
     # /mira_sim/reset_task
     for label, task in {"unknown": "juggling", "empty": "", "long": LONG, "path-like": "../block-insertion"}.items():
@@ -219,6 +240,11 @@ def action_cases(capture_set_msg, data_dir) -> list[Case]:
         add(Case("/mira/kit", f"view_grid_size {value}", Kit.Goal(view_grid_size=value), "view_grid_size"))
     for label, path in {"parent": "../x.scene", "outside": "/etc/hostname", "long": LONG}.items():
         add(Case("/mira/kit", f"scene_file {label}", Kit.Goal(scene_file=path, dry_run=True), "path"))
+    for label, (task, reason) in {
+        "unknown": ("juggling", "has no model"),
+        "long": (LONG, "is not a task name"),
+    }.items():
+        add(Case("/mira/kit", f"task {label}", Kit.Goal(task=task), reason))
     add(Case("/mira/kit", "scene_file missing", Kit.Goal(scene_file="missing.scene", dry_run=True), "no scene file"))
     # /mira/capture: counts, lengths, centre, save_dir
     for value in (361, 100_000, HUGE_U32):
@@ -278,7 +304,7 @@ SERVICES = {
     "/mira/query_pick": QueryPick, "/mira/query_place": QueryPlace, "/mira_sim/reset_task": ResetTask,
     "/mira_sim/oracle": GetOraclePoses, "/mira_sim/evaluate": EvaluateTask, "/mira_sim/camera_pose": GetCameraPose,
     "/mira/suction": SetBool, "/mira/stop": Trigger, "/mira_sim/inject_fault": InjectFault,
-    "/mira/recover_robot": Trigger,
+    "/mira/recover_robot": Trigger, "/mira/set_task_model": SetTaskModel,
 }  # fmt: skip
 
 
@@ -309,7 +335,7 @@ def cell(client_node, data_dir):
         NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params),
         NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=params, parameters=data),
         NodeSpec("mira_perception", "nerf_node", "nerf_node", parameter_files=params, parameters=data),
-        NodeSpec("mira_policy", "policy_node", "policy_node", parameter_files=params),
+        NodeSpec("mira_policy", "policy_node", "policy_node", parameter_files=params, parameters=data),
         NodeSpec("mira_executor", "executor_node", "executor_node", parameter_files=params),
     ]
     group = start_graph(specs)

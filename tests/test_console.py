@@ -15,6 +15,7 @@ import urllib.request
 
 import numpy as np
 import pytest
+import torch
 from browser import browser, screenshot
 from graph_client import TopicRecorder, call, start_graph
 from playwright.sync_api import expect
@@ -23,6 +24,10 @@ from sensor_msgs.msg import JointState
 from mira_bringup.executables import config_file, resolve_executable
 from mira_bringup.processes import NodeSpec
 from mira_interfaces.srv import InjectFault, ResetTask
+from mira_policy.agent import AgentConfig, MiraAgent
+from mira_policy.checkpoints import checkpoint_digest, shipped_checkpoint, write_run_info
+from mira_policy.models import FCNConfig, PickConfig
+from mira_policy.training import save_checkpoint
 
 pytestmark = pytest.mark.graph
 NODES = ["sim_bridge", "capture_node", "nerf_node", "policy_node", "executor_node"]
@@ -35,14 +40,21 @@ def free_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def console(client_node, tmp_path_factory):
+def data_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("cell-data")
+
+
+@pytest.fixture(scope="module")
+def console(client_node, data_dir):
     params = [config_file("cell.yaml")]
     port = free_port()
     specs = [
         NodeSpec("mira_sim_bridge", "sim_bridge", "sim_bridge", parameter_files=params),
         NodeSpec("mira_perception", "capture_node", "capture_node", parameter_files=params),
         NodeSpec("mira_perception", "nerf_node", "nerf_node", parameter_files=params),
-        NodeSpec("mira_policy", "policy_node", "policy_node", parameter_files=params),
+        NodeSpec(
+            "mira_policy", "policy_node", "policy_node", parameter_files=params, parameters={"data_dir": str(data_dir)}
+        ),
         # The shipped policy on a short fit: the cycle shows every stage and the policy's answer;
         # whether so short a fit seats the part is not this test's business.
         NodeSpec(
@@ -57,7 +69,7 @@ def console(client_node, tmp_path_factory):
             "console_node",
             "console_node",
             parameter_files=params,
-            parameters={"port": port, "watched_nodes": NODES, "data_dir": str(tmp_path_factory.mktemp("console"))},
+            parameters={"port": port, "watched_nodes": NODES, "data_dir": str(data_dir)},
         ),
     ]
     group = start_graph(specs)
@@ -85,6 +97,12 @@ def test_the_page_shows_the_cell_live(console):
         expect(page.locator("#sim-tools")).to_be_visible()
         expect(page.locator("#robot")).to_have_text("normal, program running, speed 100 %", timeout=10_000)
         expect(page.locator("#recover")).to_be_hidden()
+        # the policy node's models (/mira/policy_models), and the kit cycle offers them
+        sha = checkpoint_digest(shipped_checkpoint("block-insertion", 10).read_bytes())
+        expect(page.locator("#models")).to_have_text(
+            re.compile(rf"^block-insertion \(default\): step \d+, {sha}, orthographic$"), timeout=10_000
+        )
+        expect(page.locator("#kit-task option")).to_have_text(["default", "block-insertion"])
         screenshot(page, "cell")
 
 
@@ -187,6 +205,35 @@ def test_stop_mid_cycle_stops_the_arm(console, client_node):
             screenshot(page, "stopped")
     finally:
         joints.close()
+
+
+def test_the_models_panel_lists_checkpoints_on_disk_and_switches_the_served_one(console, data_dir):
+    # a model make_model would have written under the cell's data (small networks: any answer will do)
+    out = data_dir / "checkpoints" / "block-insertion-taught-2demos"
+    out.mkdir(parents=True)
+    torch.manual_seed(0)
+    config = AgentConfig(pick=PickConfig(FCNConfig(out_channels=1, base_width=4, levels=2)))
+    agent = MiraAgent(config)
+    save_checkpoint(out / "last.pt", agent, torch.optim.Adam(agent.parameters()), 0, np.random.default_rng(0))
+    write_run_info(out, {"command": "test", "task": "block-insertion", "recipe_name": "mira"}, config)
+    (out / "MODEL_CARD.md").write_text("# block-insertion, 2 demonstrations\n")
+    taught = checkpoint_digest((out / "last.pt").read_bytes())
+    shipped = checkpoint_digest(shipped_checkpoint("block-insertion", 10).read_bytes())
+    with browser() as b:
+        page = b.new_page()
+        page.goto(console)
+        row = page.locator('[data-model="block-insertion-taught-2demos"]')
+        expect(row).to_contain_text(taught, timeout=15_000)
+        expect(page.locator('[data-model="block-insertion-10demos"]')).to_contain_text("served", timeout=10_000)
+        href = row.locator("a.card").get_attribute("href")  # the page links the card
+        with urllib.request.urlopen(f"{console.rstrip('/')}{href}", timeout=10) as answer:
+            assert answer.read().decode().startswith("# block-insertion, 2 demonstrations")
+        row.locator("button").click()
+        expect(page.locator("#models")).to_contain_text(f"block-insertion (default): step 0, {taught}", timeout=20_000)
+        expect(row).to_contain_text("served")
+        screenshot(page, "models")
+        page.locator('[data-model="block-insertion-10demos"] button').click()  # back to the shipped model
+        expect(page.locator("#models")).to_contain_text(shipped, timeout=20_000)
 
 
 def test_a_public_address_needs_a_token(tmp_path):

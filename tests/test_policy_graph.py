@@ -6,6 +6,8 @@ only that the node answers, refuses clearly and keeps serving); views are a 2 x 
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 import torch
@@ -18,10 +20,11 @@ from mira_bringup.processes import NodeSpec
 from mira_bringup.stack import node_instance
 from mira_common.action_call import run_action
 from mira_common.ros_conversions import image_from_msg, transform_from_msg
+from mira_common.served_models import ServedModelsListener
 from mira_interfaces.action import Capture, FitScene
-from mira_interfaces.srv import QueryPick, QueryPlace, ResetTask
+from mira_interfaces.srv import QueryPick, QueryPlace, ResetTask, SetTaskModel
 from mira_policy.agent import AgentConfig, MiraAgent
-from mira_policy.checkpoints import write_run_info
+from mira_policy.checkpoints import checkpoint_digest, write_run_info
 from mira_policy.models import FCNConfig, PickConfig, TransportConfig
 from mira_policy.training import save_checkpoint
 
@@ -84,6 +87,19 @@ def test_without_a_model_queries_are_refused_with_the_reason(client_node, scene_
             assert not pick.success and "no model loaded" in pick.message
         place = call(client_node, QueryPlace, "/mira/query_place", QueryPlace.Request(scene_id=scene_id), 30.0)
         assert not place.success and "no model loaded" in place.message
+        assert group["policy_node"].running()
+    finally:
+        group.stop()
+
+
+def test_the_default_tasks_model_is_set_at_run_time_by_its_parameter(client_node, scene_id, checkpoint):
+    group = start_graph([policy_spec(checkpoint="", **VIEWS)])  # no task_checkpoints at all
+    try:
+        value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=checkpoint)
+        request = SetParameters.Request(parameters=[Parameter(name="checkpoint", value=value)])
+        assert call(client_node, SetParameters, "/policy_node/set_parameters", request, 30.0).results[0].successful
+        pick = call(client_node, QueryPick, "/mira/query_pick", QueryPick.Request(scene_id=scene_id), 120.0)
+        assert pick.success, pick.message
         assert group["policy_node"].running()
     finally:
         group.stop()
@@ -180,3 +196,106 @@ def test_a_second_policy_node_serves_its_own_checkpoint_on_remapped_services(cli
         assert group["policy_node"].running() and group["policy_node_arm0"].running()
     finally:
         group.stop()
+
+
+def test_one_node_serves_a_checkpoint_per_task_and_refuses_a_task_it_has_none_for(client_node, scene_id, tmp_path):
+    # the second task's model renders its grid in perspective, so which model answered shows
+    torch.manual_seed(1)
+    agent = MiraAgent(SMALL)
+    save_checkpoint(tmp_path / "last.pt", agent, torch.optim.Adam(agent.parameters()), 0, np.random.default_rng(1))
+    write_run_info(tmp_path, {"command": "random init (test)", "projection": "perspective"}, SMALL)
+    second = f"place-red-in-green={tmp_path / 'last.pt'}"
+    group = start_graph([policy_spec(checkpoint="", task_checkpoints=[second, "not-an-entry"], **VIEWS)])
+    try:
+        assert "task_checkpoints entry 'not-an-entry' is not TASK=PATH" in group["policy_node"].output
+    finally:
+        group.stop()
+    group = start_graph([
+        policy_spec(checkpoint=checkpoint_of(tmp_path / "default"), task_checkpoints=[second], data_dir=str(tmp_path),
+                    **VIEWS)
+    ])  # fmt: skip
+    try:
+        answers = {}
+        for task in ("", "block-insertion", "place-red-in-green"):
+            pick = call(
+                client_node, QueryPick, "/mira/query_pick", QueryPick.Request(scene_id=scene_id, task=task), 120.0
+            )
+            assert pick.success, pick.message
+            place_request = QueryPlace.Request(
+                scene_id=scene_id, pick_view_index=pick.view_index, pick_u=pick.u, pick_v=pick.v, pick_pose=pick.pick_pose,
+                task=task,
+            )  # fmt: skip
+            place = call(client_node, QueryPlace, "/mira/query_place", place_request, 120.0)
+            assert place.success and "cached views" in place.message, place.message  # that task's own grid
+            answers[task] = (pick.message, place.message)
+        assert all(m.startswith("block-insertion ") for m in answers[""] + answers["block-insertion"])
+        assert all(m.startswith("place-red-in-green ") for m in answers["place-red-in-green"])
+        output = group["policy_node"].output
+        assert "place-red-in-green: model step 0" in output and "(perspective)" in output
+        served = ServedModelsListener(client_node)  # latched: what the executor and the console read
+        assert wait_until(lambda: served.latest is not None, 10.0)
+        assert served.latest.default_task == "block-insertion"
+        assert served.latest.models["place-red-in-green"]["projection"] == "perspective"
+        assert served.latest.models["block-insertion"]["sha256"] == checkpoint_digest(
+            (tmp_path / "default" / "last.pt").read_bytes()
+        )
+        t0 = time.monotonic()
+        refused = call(client_node, QueryPick, "/mira/query_pick", QueryPick.Request(scene_id=scene_id, task="hanging-disks"), 30.0)  # fmt: skip
+        assert not refused.success and time.monotonic() - t0 < 5.0
+        assert "'hanging-disks' has no model" in refused.message and "place-red-in-green" in refused.message
+        place = call(
+            client_node, QueryPlace, "/mira/query_place", QueryPlace.Request(scene_id=scene_id, task="x"), 30.0
+        )
+        assert not place.success and "'x' has no model" in place.message
+        # switched at run time, as the console's model switch does; bad entries refused with the reason
+        for entries, reason in (
+            (["nonsense"], "is not TASK=PATH"),
+            ([f"hanging-disks={tmp_path / 'none.pt'}"], "no file"),
+            ([f"block-insertion={tmp_path / 'last.pt'}"], "names the default task"),
+        ):
+            result = set_task_checkpoints(client_node, entries)
+            assert not result.successful and reason in result.reason, result.reason
+        assert set_task_checkpoints(client_node, [f"hanging-disks={tmp_path / 'last.pt'}"]).successful
+        pick = call(client_node, QueryPick, "/mira/query_pick", QueryPick.Request(scene_id=scene_id, task="hanging-disks"), 120.0)  # fmt: skip
+        assert pick.success and pick.message.startswith("hanging-disks "), pick.message
+        gone = call(client_node, QueryPick, "/mira/query_pick", QueryPick.Request(scene_id=scene_id, task="place-red-in-green"), 30.0)  # fmt: skip
+        assert not gone.success and "has no model" in gone.message
+        assert wait_until(lambda: set(served.latest.models) == {"block-insertion", "hanging-disks"}, 10.0)
+        # the console's model switch: one task's checkpoint set by a service, files confined to the cell's data
+        switch = call(client_node, SetTaskModel, "/mira/set_task_model",
+                      SetTaskModel.Request(task="stacking-objects", checkpoint="last.pt"), 30.0)  # fmt: skip
+        assert switch.success and "stacking-objects: model step 0" in switch.message, switch.message
+        pick = call(client_node, QueryPick, "/mira/query_pick", QueryPick.Request(scene_id=scene_id, task="stacking-objects"), 120.0)  # fmt: skip
+        assert pick.success and pick.message.startswith("stacking-objects "), pick.message
+        outside = call(client_node, SetTaskModel, "/mira/set_task_model",
+                       SetTaskModel.Request(task="", checkpoint="/etc/hostname"), 30.0)  # fmt: skip
+        assert not outside.success and "outside the cell's data directory" in outside.message
+        assert wait_until(lambda: "stacking-objects" in served.latest.models, 10.0)
+        assert served.latest.models["block-insertion"]["checkpoint"] == str(tmp_path / "default" / "last.pt")
+        served.close()
+        assert group["policy_node"].running()
+    finally:
+        group.stop()
+
+
+def wait_until(predicate, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not predicate():
+        time.sleep(0.05)
+    return predicate()
+
+
+def set_task_checkpoints(client_node, entries: list[str]):
+    value = ParameterValue(type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=entries)
+    request = SetParameters.Request(parameters=[Parameter(name="task_checkpoints", value=value)])
+    return call(client_node, SetParameters, "/policy_node/set_parameters", request, 30.0).results[0]
+
+
+def checkpoint_of(out) -> str:
+    """A small randomly initialised orthographic checkpoint written to ``out``."""
+    torch.manual_seed(0)
+    agent = MiraAgent(SMALL)
+    out.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(out / "last.pt", agent, torch.optim.Adam(agent.parameters()), 0, np.random.default_rng(0))
+    write_run_info(out, {"command": "random init (test)"}, SMALL)
+    return str(out / "last.pt")

@@ -28,6 +28,7 @@ from mira_common.fit_budget import fit_budget_problems
 from mira_common.freed_memory import release_freed_memory
 from mira_common.node_runner import finish_goal, run_node, wait_for_goal_to_end
 from mira_common.ros_conversions import pose_to_msg, transform_from_msg, transform_from_xyz_rpy
+from mira_common.served_models import ServedModelsListener, task_name_problem
 from mira_common.service_call import ServiceError, ServiceUnavailable, call_service, create_client
 from mira_common.suction_primitive import (
     SuctionPrimitiveConfig,
@@ -66,6 +67,9 @@ def service_failure_reason(exc: ServiceError) -> FailureReason:
     return FailureReason.NODE_LEFT if isinstance(exc, ServiceUnavailable) else FailureReason.NO_ANSWER
 
 
+MODELS_WAIT_S = 2.0  # for the policy node's latched /mira/policy_models before a cycle
+
+
 class ExecutorNode(Node):
     def __init__(self) -> None:
         super().__init__("executor_node")
@@ -93,6 +97,7 @@ class ExecutorNode(Node):
         # The arm's own kinematics (ur_calibration's file; "": the nominal UR5) for the primitive's IK.
         model = UR5Model.from_kinematics_file(p("kinematics_file", "").value)
         self.arm = ArmClient(self, model, on_demand=True)
+        self.served_models = ServedModelsListener(self)
         self.suction = SuctionClient(self, on_demand=True)
         speeds = {
             "transfer": p("speeds.transfer_fraction", 0.5).value,
@@ -311,6 +316,14 @@ class ExecutorNode(Node):
         problems = fit_budget_problems(request.fit_time_budget_s, request.fit_max_iterations, prefix="fit_")
         if request.view_grid_size > MAX_GRID_K:
             problems.append(f"view_grid_size must be 0..{MAX_GRID_K}, got {request.view_grid_size}")
+        if request.task and (problem := task_name_problem(request.task)):
+            problems.append(problem)
+        elif self.pose_source == "policy":
+            # None: no policy node has said what it serves (latched: it would have come by now);
+            # the pick query then fails with the reason.
+            served = self.served_models.wait(MODELS_WAIT_S)
+            if served is not None and (refusal := served.refusal(request.task)):
+                problems.append(refusal)
         if problems:  # before anything moves
             raise CycleFailed("refused: " + "; ".join(problems), FailureReason.BAD_REQUEST)
         if request.scene_file:
@@ -320,7 +333,7 @@ class ExecutorNode(Node):
         result.scene_id = scene_id
         t0 = time.monotonic()
         T_pick, T_place = self.choose_poses(
-            goal_handle, scene_id, request.view_grid_size or self.view_grid_size, times, result
+            goal_handle, scene_id, request.view_grid_size or self.view_grid_size, times, result, request.task
         )
         times["policy"] = time.monotonic() - t0
         result.pick_pose, result.place_pose = pose_to_msg(T_pick), pose_to_msg(T_place)
@@ -385,9 +398,16 @@ class ExecutorNode(Node):
         return loaded.scene_id
 
     def choose_poses(
-        self, goal_handle, scene_id: str, grid: int, times: dict[str, float], result: Kit.Result | None = None
+        self,
+        goal_handle,
+        scene_id: str,
+        grid: int,
+        times: dict[str, float],
+        result: Kit.Result | None = None,
+        task: str = "",
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(T_base_tip at pick, at place); ``result``, when given, gets the answers' pictures."""
+        """(T_base_tip at pick, at place) from ``task``'s model ("": the policy node's default);
+        ``result``, when given, gets the answers' pictures."""
         try:
             if self.pose_source == "oracle":
                 self.feedback(goal_handle, "picking", 0.0, "oracle")
@@ -397,7 +417,9 @@ class ExecutorNode(Node):
                 self.feedback(goal_handle, "placing", 1.0, "oracle")
                 return transform_from_msg(oracle.pick_pose), transform_from_msg(oracle.place_pose)
             self.feedback(goal_handle, "picking", 0.0)
-            pick = call_service(self.pick_client, QueryPick.Request(scene_id=scene_id, view_grid_size=grid), 300.0)
+            pick = call_service(
+                self.pick_client, QueryPick.Request(scene_id=scene_id, view_grid_size=grid, task=task), 300.0
+            )
             if not pick.success:
                 raise CycleFailed(
                     f"picking: {pick.message}", parse_reason(pick.failure_reason) or FailureReason.POLICY_REFUSED
@@ -415,6 +437,7 @@ class ExecutorNode(Node):
                     pick_u=pick.u,
                     pick_v=pick.v,
                     pick_pose=pick.pick_pose,
+                    task=task,
                 ),
                 300.0,
             )

@@ -28,6 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     args_in = remove_ros_args(sys.argv if argv is None else argv)[1:]
     parser = argparse.ArgumentParser(prog="kit_once", description=__doc__.splitlines()[0])
     parser.add_argument("--view-grid", type=int, default=0, help="k for a k x k view grid (0: the policy's default)")
+    parser.add_argument("--task", default="", help="whose model chooses the poses (default: the policy node's task)")
     parser.add_argument("--dry-run", action="store_true", help="plan the poses but do not move the parts")
     parser.add_argument("--timeout", type=float, default=1800.0, help="seconds to wait for the cycle")
     parser.add_argument("--json", action="store_true", help="also print the result as one JSON line")
@@ -54,7 +55,12 @@ def run_cycle(node, args: argparse.Namespace) -> int:
 
     try:
         outcome = run_action(
-            node, Kit, "/mira/kit", Kit.Goal(view_grid_size=args.view_grid, dry_run=args.dry_run), args.timeout, show
+            node,
+            Kit,
+            "/mira/kit",
+            Kit.Goal(view_grid_size=args.view_grid, dry_run=args.dry_run, task=args.task),
+            args.timeout,
+            show,
         )
     except TimeoutError as exc:  # no result: the cycle timed out, or the executor went away
         print(f"\nkit cycle: FAILURE - {exc}", flush=True)

@@ -2,13 +2,15 @@
 
     ros2 run mira_policy make_model --task block-insertion --demos 10 [--recipe mira] [recipe fields ...]
 
-1. Demonstrations: ``--data`` (default ``data/demos/<task>-<N>demos``) is topped up to N episodes
-   in the simulated cell by ``collect_demos`` with the cell's fits (800 iterations, 120 negative
-   views), which needs the perception stack running (``ros2 run mira_bringup stack
+1. Demonstrations: ``--data`` (default ``<cell data>/demos/<task>-<N>demos``, the data directory
+   being ``$MIRA_DATA_DIR`` or the repository's ``data/``) is topped up to N episodes in the
+   simulated cell by ``collect_demos`` with the cell's fits (800 iterations, 120 negative views,
+   the recipe's projection), which needs the perception stack running (``ros2 run mira_bringup stack
    sim-perception``); a taught or collected dataset that already holds N episodes is used as it is
    (``--no-collect`` refuses to collect).
-2. ``train`` with the recipe into ``--out`` (default ``data/checkpoints/<task>-<N>demos``); any
-   option this command does not know is passed to ``train`` (recipe fields, ``--device``).
+2. ``train`` with the recipe into ``--out`` (default ``<cell data>/checkpoints/<task>-<N>demos``,
+   where the console lists it); any option this command does not know is passed to ``train``
+   (recipe fields, ``--device``) and checked before anything is collected.
 3. ``MODEL_CARD.md`` beside the checkpoint, from its records (``mira_policy.model_card``).
 
 Every step resumes: run the same command again after a stop, or after ``bench/evaluate.py``
@@ -21,8 +23,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from mira_common.data_dir import cell_data_dir
 from mira_policy import collect, train_cli
-from mira_policy.checkpoints import data_root
 from mira_policy.episodes import complete_seeds
 from mira_policy.model_card import write_model_card
 from mira_policy.recipe import RECIPES
@@ -59,8 +61,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.demos < 1:
         parser.error("--demos must be >= 1")
     name = f"{args.task}-{args.demos}demos"
-    data = args.data or data_root() / "demos" / name
-    out = args.out or data_root() / "checkpoints" / name
+    data = args.data or cell_data_dir() / "demos" / name
+    out = args.out or cell_data_dir() / "checkpoints" / name
+    train = ["--data", str(data), "--out", str(out), "--recipe", args.recipe, "--seed", str(args.seed)]
+    train += ["--demos", str(args.demos), *train_args]
+    # the recipe before any collection: a wrong option fails now, and the views are collected in
+    # the projection it trains on
+    train_parser = train_cli.build_parser()
+    try:
+        recipe, _ = train_cli.recipe_from_args(train_parser.parse_args(train))
+    except ValueError as exc:
+        train_parser.error(str(exc))
     have = len(complete_seeds(data)) if data.is_dir() else 0
     if have < args.demos:
         if not args.collect:
@@ -71,14 +82,14 @@ def main(argv: list[str] | None = None) -> int:
             "collect_demos", "--task", args.task, "--distribution", args.distribution,
             "--episodes", str(args.demos), "--out", str(data),
             "--fit-iterations", str(args.fit_iterations), "--negatives", str(DEMO_NEGATIVE_VIEWS),
+            "--projection", recipe.projection,
         ])  # fmt: skip
         if code != 0:
             print(f"make_model: collection stopped (exit {code}); run the command again to resume", file=sys.stderr)
             return code
     else:
         print(f"make_model: {data} holds {have} demonstrations; training on the first {args.demos}", flush=True)
-    train = ["--data", str(data), "--out", str(out), "--recipe", args.recipe, "--seed", str(args.seed)]
-    code = train_cli.main([*train, "--demos", str(args.demos), *train_args])
+    code = train_cli.main(train)
     if code != 0:
         return code
     card = write_model_card(out)

@@ -1,12 +1,15 @@
 """Policy node: ``/mira/query_pick`` and ``/mira/query_place`` over the rendered view grid of a fitted scene.
 
-A thin adapter over ``mira_policy.inference``: it renders the k x k orthographic grid through
+A thin adapter over ``mira_policy.inference``: it renders the k x k view grid (orthographic, or
+perspective for a model trained on such views) through
 ``/mira/render_views`` (its own callback group, so the call can be made from inside a service
 callback on the node's multi-threaded executor), runs the agent and converts the answer. The grid rendered
-for a pick is kept per (scene id, k) for the place query. It answers ``success=false`` with the
-reason when no checkpoint is loaded, the request is malformed, the scene is unknown to the NeRF
-node, or the best score is below ``confidence_floor`` (read at every query, so it can be changed
-at run time).
+for a pick is kept per (task, scene id, k) for the place query. It serves one checkpoint per task:
+``checkpoint`` is the model of ``task``, served when a query names no task, and each
+``task_checkpoints`` entry ``TASK=PATH`` adds one. It answers ``success=false`` with the reason
+when the query's task has no model or its checkpoint did not load, the request is malformed, the
+scene is unknown to the NeRF node, or the best score is below ``confidence_floor`` (read at every
+query, so it can be changed at run time).
 """
 
 from __future__ import annotations
@@ -15,22 +18,33 @@ import math
 import threading
 import time
 from collections import OrderedDict
+from pathlib import Path
 
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import String
 
 from mira_common.cycle_failure import FailureReason
+from mira_common.data_dir import PathRefused, cell_data_dir, confined_path
+from mira_common.driver_state import LATCHED
 from mira_common.node_runner import run_node
 from mira_common.request_errors import unexpected_failure
 from mira_common.ros_conversions import pose_to_msg, rgb_to_msg, transform_from_msg
 from mira_common.ros_views import render_arrays, render_request
+from mira_common.served_models import POLICY_MODELS_TOPIC, ServedModels, task_label, task_name_problem
 from mira_common.service_call import ServiceError, ServiceUnavailable, call_service, create_client
 from mira_common.torch_device import torch_device
-from mira_common.views import MAX_GRID_K, PROJECTIONS, View, coarsened, view_grid
-from mira_interfaces.srv import QueryPick, QueryPlace, RenderViews
-from mira_policy.checkpoints import read_run_info, resolve_checkpoint, views_projection
-from mira_policy.inference import Policy, PolicyAnswer, PreparedViews, heat_map
+from mira_common.views import MAX_GRID_K, View, coarsened, view_grid
+from mira_interfaces.srv import QueryPick, QueryPlace, RenderViews, SetTaskModel
+from mira_policy.checkpoints import (
+    repository_root,
+    resolve_checkpoint,
+)
+from mira_policy.inference import PolicyAnswer, PreparedViews, heat_map
+from mira_policy.task_models import ModelLoader, TaskModel, checkpoint_file_problem, parse_task_checkpoints
 
 
 class QueryRefused(Exception):
@@ -45,7 +59,10 @@ class PolicyNode(Node):
     def __init__(self) -> None:
         super().__init__("policy_node")
         p = self.declare_parameter
+        self.default_task = str(p("task", "block-insertion").value)
+        self.data_dir = cell_data_dir(p("data_dir", "").value)  # where /mira/set_task_model may read
         self.checkpoint = resolve_checkpoint(p("checkpoint", "").value)
+        task_checkpoints = p("task_checkpoints", Parameter.Type.STRING_ARRAY).value
         # A device that is not there stops the node at start with the reason (not a failed checkpoint load).
         self.torch_device = torch_device(p("device", "cpu").value)
         self.grid_k = int(p("grid_k", 11).value)
@@ -53,8 +70,6 @@ class PolicyNode(Node):
         self.view_height = int(p("view_height", 160).value)
         self.pixel_size_m = float(p("pixel_size_m", 0.003125).value)
         self.max_tilt_rad = float(p("max_tilt_rad", math.pi / 4).value)
-        # auto: the projection the checkpoint's demonstrations were rendered with (run.json)
-        self.projection = str(p("projection", "auto").value)
         self.render_timeout_s = float(p("render_timeout_s", 600.0).value)
         self.cache_size = int(p("cache_size", 2).value)
         p("confidence_floor", 0.0)
@@ -74,23 +89,26 @@ class PolicyNode(Node):
                 f"coarse_render_factor {self.coarse_render_factor} must be >= 1 and divide the view size "
                 f"{self.view_width}x{self.view_height}"
             )
-        self.policy: Policy | None = None
-        self.load_error = "no checkpoint configured (parameter 'checkpoint' is empty)"
-        if self.projection == "auto":
-            info = (read_run_info(self.checkpoint) if self.checkpoint else None) or {}
-            self.projection = views_projection(info)
-        if self.projection not in PROJECTIONS:
-            self.load_error = f"projection must be auto or one of {sorted(PROJECTIONS)}, got {self.projection!r}"
-            self.get_logger().error(self.load_error)
-        elif self.checkpoint:  # no model is loaded for a projection the node cannot render
-            try:
-                self.policy = Policy.from_checkpoint(
-                    self.checkpoint, str(self.torch_device), self.refine_place, pick_fine_views
-                )
-            except (OSError, RuntimeError, KeyError, ValueError) as exc:
-                self.load_error = f"checkpoint {self.checkpoint!r} could not be loaded: {exc}"
-                self.get_logger().error(self.load_error)
-        self.cache: OrderedDict[tuple[str, int], PreparedViews] = OrderedDict()
+        self.loader = ModelLoader(
+            str(self.torch_device), self.refine_place, pick_fine_views, p("projection", "auto").value
+        )
+        extra, problems = parse_task_checkpoints(task_checkpoints)
+        for problem in problems:  # the other entries are served
+            self.get_logger().error(problem)
+        self.models_pub = self.create_publisher(String, POLICY_MODELS_TOPIC, LATCHED)
+        self.models_lock = threading.Lock()  # one switch at a time
+        self.staged: dict[str, TaskModel] = {}  # loaded by /mira/set_task_model for the switch it asks
+        self.models = self.loader.load_all(self.served_checkpoints(self.checkpoint, extra))
+        for model in self.models.values():
+            if model.policy is None:
+                self.get_logger().error(f"task {model.task}: {model.load_error}")
+        self.publish_models()
+        # The models can be switched at run time (the console's model switch): entries are checked
+        # before they are taken; then what changed is loaded.
+        self.add_on_set_parameters_callback(self.check_model_parameters)
+        self.add_post_set_parameters_callback(self.reload_models)
+        # (task, its model's sha256, scene id, k): a grid prepared for one model is never another's
+        self.cache: OrderedDict[tuple[str, str, str, int], PreparedViews] = OrderedDict()
         self.cache_lock = threading.Lock()
         self.render_client = create_client(
             self, RenderViews, "/mira/render_views", callback_group=ReentrantCallbackGroup()
@@ -98,22 +116,74 @@ class PolicyNode(Node):
         queries = MutuallyExclusiveCallbackGroup()  # one query at a time: the agent is not thread-safe
         self.create_service(QueryPick, "/mira/query_pick", self.on_query_pick, callback_group=queries)
         self.create_service(QueryPlace, "/mira/query_place", self.on_query_place, callback_group=queries)
-        model = f"model step {self.policy.step} from {self.checkpoint}" if self.policy else "NO MODEL"
+        self.create_service(SetTaskModel, "/mira/set_task_model", self.on_set_task_model, callback_group=queries)
+        models = "; ".join(model.describe() for model in self.models.values())
         refined = ", place refined between rotation bins and pixels" if self.refine_place else ""
         self.get_logger().info(
-            f"policy node ready: {model}, grid {self.grid_k}x{self.grid_k} {self.projection}{refined}"
+            f"policy node ready: {models}; default task {self.default_task}, grid {self.grid_k}x{self.grid_k}{refined}"
         )
+
+    def served_checkpoints(self, checkpoint: str, extra: dict[str, str]) -> dict[str, str]:
+        """task -> checkpoint: the default task's ``checkpoint`` and the other tasks' entries."""
+        if self.default_task in extra:
+            self.get_logger().error(
+                f"task_checkpoints names the default task {self.default_task!r}: its model is 'checkpoint'"
+            )
+        return {
+            **{task: path for task, path in extra.items() if task != self.default_task},
+            self.default_task: checkpoint,
+        }
+
+    def task_checkpoint_entries(self) -> list[str]:
+        return list(self.get_parameter_or("task_checkpoints").value or [])  # unset: none
+
+    def check_model_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        problems = []
+        for parameter in parameters:
+            if parameter.name == "task_checkpoints":
+                entries, problems = parse_task_checkpoints(list(parameter.value or []))
+                if self.default_task in entries:
+                    problems.append(
+                        f"task_checkpoints names the default task {self.default_task!r}: its model is 'checkpoint'"
+                    )
+                problems += [p for path in entries.values() if (p := checkpoint_file_problem(path, "task_checkpoints"))]
+            elif parameter.name == "checkpoint" and parameter.value:
+                problems += [p for p in [checkpoint_file_problem(str(parameter.value), "checkpoint")] if p]
+            elif parameter.name == "task":
+                problems.append("task is read at start only")
+        return SetParametersResult(successful=not problems, reason="; ".join(problems))
+
+    def reload_models(self, parameters: list[Parameter]) -> None:
+        if not {parameter.name for parameter in parameters} & {"checkpoint", "task_checkpoints"}:
+            return
+        with self.models_lock:
+            try:
+                self.checkpoint = resolve_checkpoint(self.get_parameter("checkpoint").value)
+                extra, _ = parse_task_checkpoints(self.task_checkpoint_entries())  # checked before they were set
+                wanted = self.served_checkpoints(self.checkpoint, extra)
+                self.models = self.loader.load_all(wanted, self.models, self.staged)
+            except Exception as exc:  # a parameter service must not take the node down: keep what is served
+                unexpected_failure(self.get_logger(), "switching models", exc)
+                return
+            finally:
+                self.staged = {}
+            self.publish_models()
+        self.get_logger().info("models now: " + "; ".join(model.describe() for model in self.models.values()))
+
+    def publish_models(self) -> None:
+        served = ServedModels(self.default_task, {task: model.record() for task, model in self.models.items()})
+        self.models_pub.publish(served.to_msg())
 
     @property
     def confidence_floor(self) -> float:
         return float(self.get_parameter("confidence_floor").value)
 
     # -- views -------------------------------------------------------------------------------
-    def grid(self, k: int) -> list[View]:
+    def grid(self, k: int, projection: str) -> list[View]:
         return view_grid(
             k=k,
             max_tilt_rad=self.max_tilt_rad,
-            projection=self.projection,
+            projection=projection,
             width=self.view_width,
             height=self.view_height,
             pixel_size_m=self.pixel_size_m,
@@ -131,12 +201,13 @@ class PolicyNode(Node):
             raise QueryRefused(f"rendering refused: {response.message}")
         return (*render_arrays(response, len(views)), float(response.render_s))
 
-    def render_grid(self, scene_id: str, k: int) -> tuple[PreparedViews, float]:
-        """The grid's prepared views (coarse ones with ``coarse_render_factor``), and the NeRF
-        node's time for the request; the rest of the call is the transfer and this node's
+    def render_grid(self, model: TaskModel, scene_id: str, k: int) -> tuple[PreparedViews, float]:
+        """The grid's prepared views for ``model`` (coarse ones with ``coarse_render_factor``), and
+        the NeRF node's time for the request; the rest of the call is the transfer and this node's
         conversion and inputs."""
-        assert self.policy is not None
-        views = self.grid(k)
+        policy = model.policy
+        assert policy is not None
+        views = self.grid(k, model.projection)
         factor = self.coarse_render_factor
         if factor > 1:
             rgb, depth, nerf_s = self.render_views(scene_id, [coarsened(view, factor) for view in views])
@@ -145,30 +216,40 @@ class PolicyNode(Node):
                 rgb_full, depth_full, _ = self.render_views(scene_id, [views[i] for i in indices])
                 return rgb_full, depth_full
 
-            prepared = self.policy.prepare_coarse(rgb, depth, views, factor, render_full)
+            prepared = policy.prepare_coarse(rgb, depth, views, factor, render_full)
         else:
             rgb, depth, nerf_s = self.render_views(scene_id, views)
-            prepared = self.policy.prepare(rgb, depth, views)
+            prepared = policy.prepare(rgb, depth, views)
+        key = (model.task, model.sha256, scene_id, k)
         with self.cache_lock:
-            self.cache[(scene_id, k)] = prepared
-            self.cache.move_to_end((scene_id, k))
+            self.cache[key] = prepared
+            self.cache.move_to_end(key)
             while len(self.cache) > self.cache_size:
                 self.cache.popitem(last=False)
         return prepared, nerf_s
 
-    def check_request(self, scene_id: str, k_requested: int) -> int:
-        if self.policy is None:
-            raise QueryRefused(f"no model loaded: {self.load_error}")
+    def check_request(self, task: str, scene_id: str, k_requested: int) -> tuple[TaskModel, int]:
+        """The model of the query's task (empty: the default task) and the grid size, or QueryRefused."""
+        if task and (problem := task_name_problem(task)):
+            raise QueryRefused(problem)
+        model = self.models.get(task or self.default_task)
+        if model is None:
+            raise QueryRefused(
+                f"task {task_label(task)} has no model here: this node serves {sorted(self.models)} "
+                "(parameters 'task', 'checkpoint' and 'task_checkpoints')"
+            )
+        if model.policy is None:
+            raise QueryRefused(f"no model loaded for task {model.task}: {model.load_error}")
         if not scene_id:
             raise QueryRefused("empty scene id")
         k = int(k_requested) or self.grid_k
         if not 1 <= k <= MAX_GRID_K:
             raise QueryRefused(f"view_grid_size {k} outside 1..{MAX_GRID_K}")
-        return k
+        return model, k
 
-    def check_pick(self, request: QueryPlace.Request, k: int) -> None:
+    def check_pick(self, request: QueryPlace.Request, model: TaskModel, k: int) -> None:
         """The pick a place query is conditioned on, checked before any render."""
-        views = self.grid(k)
+        views = self.grid(k, model.projection)
         if request.pick_view_index >= len(views):
             raise QueryRefused(f"pick_view_index {request.pick_view_index} outside the {len(views)} views of the grid")
         view = views[request.pick_view_index]
@@ -194,14 +275,65 @@ class PolicyNode(Node):
         response.view_rgb = rgb_to_msg(prepared.rgb[answer.view_index], frame_id="view")
 
     # -- services ----------------------------------------------------------------------------
+    def model_file(self, requested: str) -> Path:
+        """``requested`` inside the cell's data directory or the shipped checkpoints; PathRefused otherwise."""
+        try:
+            return confined_path(requested, self.data_dir, "checkpoint")
+        except PathRefused as refused:
+            shipped = repository_root() / "checkpoints"
+            if Path(requested).is_absolute() and shipped.is_dir():
+                try:
+                    return confined_path(requested, shipped, "checkpoint")
+                except PathRefused:
+                    pass
+            raise refused from None
+
+    def on_set_task_model(self, request: SetTaskModel.Request, response: SetTaskModel.Response):
+        try:
+            return self.set_task_model(request, response)
+        except Exception as exc:  # answer instead of leaving the caller waiting
+            response.success, response.message = False, unexpected_failure(self.get_logger(), "set_task_model", exc)
+            return response
+
+    def set_task_model(self, request: SetTaskModel.Request, response: SetTaskModel.Response):
+        task = request.task or self.default_task
+        problem = task_name_problem(task)
+        try:
+            path = None if problem else self.model_file(request.checkpoint)
+        except PathRefused as exc:
+            problem = f"{exc} (or a shipped model under checkpoints/)"
+        if problem is None:
+            problem = checkpoint_file_problem(str(path), "checkpoint")
+        if problem is not None:
+            response.success, response.message = False, problem
+            return response
+        model = self.loader.load(task, str(path))  # before anything changes: a bad file leaves the old model
+        if model.policy is None:
+            response.success, response.message = False, f"task {task}: {model.load_error}"
+            return response
+        if task == self.default_task:
+            update = Parameter("checkpoint", Parameter.Type.STRING, str(path))
+        else:
+            entries, _ = parse_task_checkpoints(self.task_checkpoint_entries())
+            entries[task] = str(path)
+            value = [f"{name}={checkpoint}" for name, checkpoint in entries.items()]
+            update = Parameter("task_checkpoints", Parameter.Type.STRING_ARRAY, value)
+        with self.models_lock:
+            self.staged = {task: model}
+        result = self.set_parameters([update])[0]  # the parameters say what is served; reload_models swaps it in
+        served = self.models.get(task)
+        response.success = result.successful and served is model
+        response.message = model.describe() if response.success else (result.reason or "the switch did not take")
+        return response
+
     def on_query_pick(self, request: QueryPick.Request, response: QueryPick.Response) -> QueryPick.Response:
         t0 = time.perf_counter()
         try:
-            k = self.check_request(request.scene_id, request.view_grid_size)
-            prepared, nerf_s = self.render_grid(request.scene_id, k)
+            model, k = self.check_request(request.task, request.scene_id, request.view_grid_size)
+            prepared, nerf_s = self.render_grid(model, request.scene_id, k)
             t1 = time.perf_counter()
             filled_s = prepared.fill_s
-            answer = self.policy.pick(prepared)
+            answer = model.policy.pick(prepared)
             self.check_score("pick", answer)
             fill_s = prepared.fill_s - filled_s  # full-size renders of the views that could win
         except (QueryRefused, ValueError) as exc:
@@ -220,7 +352,7 @@ class PolicyNode(Node):
         response.render_s = t1 - t0 + fill_s
         response.inference_s = time.perf_counter() - t1 - fill_s
         response.message = (
-            f"pick in view {answer.view_index} at ({answer.u}, {answer.v}), p = {answer.score:.3g}; "
+            f"{model.task} pick in view {answer.view_index} at ({answer.u}, {answer.v}), p = {answer.score:.3g}; "
             f"render {response.render_s:.1f} s (NeRF node {nerf_s:.1f} s for the grid), "
             f"policy {response.inference_s:.1f} s"
         )
@@ -230,16 +362,18 @@ class PolicyNode(Node):
     def on_query_place(self, request: QueryPlace.Request, response: QueryPlace.Response) -> QueryPlace.Response:
         t0 = time.perf_counter()
         try:
-            k = self.check_request(request.scene_id, request.view_grid_size)
-            self.check_pick(request, k)
+            model, k = self.check_request(request.task, request.scene_id, request.view_grid_size)
+            self.check_pick(request, model, k)
             with self.cache_lock:
-                prepared = self.cache.get((request.scene_id, k))
+                prepared = self.cache.get((model.task, model.sha256, request.scene_id, k))
             rendered = prepared is None
             if prepared is None:
-                prepared, _ = self.render_grid(request.scene_id, k)
+                prepared, _ = self.render_grid(model, request.scene_id, k)
             t1 = time.perf_counter()
             filled_s = prepared.fill_s
-            answer = self.policy.place(prepared, int(request.pick_view_index), int(request.pick_u), int(request.pick_v))
+            answer = model.policy.place(
+                prepared, int(request.pick_view_index), int(request.pick_u), int(request.pick_v)
+            )
             self.check_score("place", answer)
             fill_s = prepared.fill_s - filled_s
         except (QueryRefused, ValueError) as exc:
@@ -259,7 +393,7 @@ class PolicyNode(Node):
         response.render_s = ((t1 - t0) if rendered else 0.0) + fill_s
         response.inference_s = time.perf_counter() - t1 - fill_s
         response.message = (
-            f"place in view {answer.view_index} at ({answer.u}, {answer.v}), rotation "
+            f"{model.task} place in view {answer.view_index} at ({answer.u}, {answer.v}), rotation "
             f"{math.degrees(answer.angle_rad):.0f} deg, p = {answer.score:.3g}; "
             f"{'render' if rendered else 'cached views'} {t1 - t0:.1f} s, policy {time.perf_counter() - t1:.1f} s"
         )

@@ -116,8 +116,16 @@ class Recipe:
             )
             if getattr(self, name) < low
         ]
-        if not (np.isfinite(self.learning_rate) and self.learning_rate >= 0.0):
-            problems.append("learning_rate must be finite and >= 0")
+        for name in (
+            "learning_rate",
+            "final_learning_rate",
+            "coarse_place_weight",
+            "near_positive_deg",
+            "pick_offset_px",
+        ):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0.0):
+                problems.append(f"{name} must be finite and >= 0")
         if self.mask_table and not self.table_relative_depth:
             problems.append("mask_table needs table_relative_depth (the table is found from it)")
         if self.rotation_fill not in ROTATION_FILLS:

@@ -32,6 +32,7 @@ from mira_policy.assemble import AssemblyRefused, assemble, read_source, write_a
 from mira_policy.checkpoints import (
     CheckpointUnusable,
     agent_config_from_dict,
+    checkpoint_digest,
     read_run_info,
     read_trained_checkpoint,
     write_run_info,
@@ -156,6 +157,13 @@ def train_network(
     """Train (or resume) one network of the recipe into ``out``; its final run.json."""
     config = recipe.agent_config()
     previous = read_run_info(out / CHECKPOINT_NAME)
+    if previous is not None and "recipe" in previous:
+        differing = recipe_differences(Recipe.from_dict(previous["recipe"]), recipe)
+        if differing:
+            raise TrainingRefused(
+                f"{out} was trained with another recipe ({', '.join(differing)} differ; only steps may change "
+                "on resuming); choose another --out"
+            )
     if previous is not None and previous.get("episode_seeds") != source.seeds():
         raise TrainingRefused(f"{out} was trained on other episodes {previous.get('episode_seeds')}")
     if (
@@ -179,6 +187,10 @@ def train_network(
             raise TrainingRefused(f"{out} was not started from {options.init_from} (from {started_from})")
     elif options.init_from is not None:
         init_from = copy_initial_weights(options.init_from, out, config)
+    finished = previous is not None and previous.get("status") == "done" and (out / CHECKPOINT_NAME).is_file()
+    if finished and previous.get("steps_done", 0) >= recipe.steps:
+        print(f"train: {out} holds this network trained ({previous['steps_done']} steps); kept", flush=True)
+        return previous
     info = {**record, "seed": seed, "freeze_pick": options.freeze_pick, "device": str(torch_device(options.device))}
     if init_from is not None:
         info["init_from"] = init_from
@@ -231,6 +243,12 @@ def train_network(
     write_run_info(out, done, config)
     print(f"train: {result.steps_done} steps, last loss {result.last_loss:.3f}; checkpoint {result.checkpoint_path}")
     return done
+
+
+def recipe_differences(before: Recipe, now: Recipe) -> list[str]:
+    """The fields other than ``steps`` in which two recipes differ."""
+    a, b = before.to_dict(), now.to_dict()
+    return [name for name in a if name != "steps" and a[name] != b[name]]
 
 
 def data_record(recipe: Recipe, options: RunOptions, source: EpisodeDirectory) -> dict:
@@ -309,8 +327,14 @@ def run(recipe_name: str, recipe: Recipe, overrides: dict, options: RunOptions, 
         out = options.out / f"member-{i + 1}"
         print(f"train: network {i + 1} of {recipe.pick_ensemble} (seed {options.seed + i}) in {out}", flush=True)
         members.append(train_network(recipe, options, out, options.seed + i, source, record))
+    member_paths = [options.out / f"member-{i + 1}" / CHECKPOINT_NAME for i in range(len(members))]
+    digests = [checkpoint_digest(path.read_bytes()) for path in member_paths]
+    assembled = [s.get("sha256") for s in ((previous or {}).get("assembled_from") or {}).get("pick", [])]
+    if previous is not None and previous.get("status") == "done" and assembled == digests:
+        print(f"train: {options.out / CHECKPOINT_NAME} holds these networks assembled; kept", flush=True)
+        return options.out / CHECKPOINT_NAME
     try:
-        sources = [read_source(options.out / f"member-{i + 1}" / CHECKPOINT_NAME) for i in range(len(members))]
+        sources = [read_source(path) for path in member_paths]
         agent = assemble(sources, sources[0])
     except AssemblyRefused as exc:
         raise TrainingRefused(str(exc)) from exc

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from test_episodes import tiny_episode
 
 from mira_policy.checkpoints import checkpoint_digest
@@ -39,7 +40,9 @@ def test_make_model_trains_the_recipe_and_writes_the_card_from_the_records(tmp_p
     (out / "evaluation-block-insertion-in-distribution.json").write_text(json.dumps(summary))
     stale = {**summary, "distribution": "out-of-distribution", "checkpoint_sha256": "0" * 16}
     (out / "evaluation-block-insertion-out-of-distribution.json").write_text(json.dumps(stale))
+    record = (out / "run.json").read_text()
     assert main([*args, *small]) == 0  # trained already: the card is brought up to date
+    assert (out / "run.json").read_text() == record  # and the record kept as it was
     card = (out / "MODEL_CARD.md").read_text()
     assert "| in-distribution | 3/4 (75 %) | 201, 203, 205, 207 | 800-iteration fits | kit |" in card
     assert "out-of-distribution |" not in card  # a summary of other weights is not this model's score
@@ -53,3 +56,14 @@ def test_make_model_without_enough_demonstrations_and_no_collection_says_so(tmp_
     args = ["--task", "block-insertion", "--demos", "10", "--data", str(data), "--out", str(tmp_path / "m")]
     assert main([*args, "--no-collect"]) == 1
     assert "holds 1 of 10 demonstrations" in capsys.readouterr().err and not (tmp_path / "m").exists()
+
+
+def test_make_model_checks_its_training_options_before_collecting_anything(tmp_path, capsys):
+    args = ["--task", "block-insertion", "--demos", "10", "--data", str(tmp_path / "d"), "--out", str(tmp_path / "m")]
+    with pytest.raises(SystemExit):
+        main([*args, "--stepz", "5"])
+    assert "unrecognized arguments: --stepz" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([*args, "--no-table-relative-depth"])
+    assert "mask_table needs table_relative_depth" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists() and not (tmp_path / "m").exists()

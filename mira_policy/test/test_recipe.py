@@ -35,6 +35,8 @@ def test_the_training_loop_gets_the_recipes_settings_and_the_runs_own():
         ({"rotation_fill": "mirror"}, "rotation_fill must be one of"),
         ({"projection": "fisheye"}, "projection must be one of"),
         ({"learning_rate": float("inf")}, "learning_rate must be finite"),
+        ({"final_learning_rate": float("nan")}, "final_learning_rate must be finite"),
+        ({"pick_offset_px": -1.0}, "pick_offset_px must be finite and >= 0"),
     ],
 )
 def test_an_impossible_recipe_names_the_field(fields, reason):

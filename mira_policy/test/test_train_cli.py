@@ -5,9 +5,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import subprocess
-import sys
-import time
+import shutil
 
 import numpy as np
 import pytest
@@ -123,39 +121,50 @@ def test_an_invalid_recipe_is_refused_before_any_step(tmp_path, capsys):
     assert not (tmp_path / "x").exists()
 
 
-def test_an_ensemble_recipe_trains_each_network_resumes_mid_way_and_assembles(tmp_path):
+def test_an_ensemble_recipe_trains_each_network_resumes_mid_way_and_assembles(tmp_path, capsys):
     base = one_step_on_two_demos(tmp_path)
     out = tmp_path / "ensemble"
-    command = [sys.executable, "-m", "mira_policy.train_cli", *base[:2], "--negatives", "1", "--out", str(out)]
-    command += ["--steps", "20", "--checkpoint-every", "1", "--place-negatives", "1", "--fine-place-rotations", "2"]
-    # killed while the second network trains: the first is finished, the second has checkpoints
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.monotonic() + 240.0
-    while not (out / "member-2" / "last.pt").exists() and process.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.05)
-    process.kill()
-    output, _ = process.communicate()
-    first = out / "member-1" / "last.pt"
-    assert first.exists() and (out / "member-2" / "last.pt").exists(), output
-    assert not (out / "last.pt").exists(), "killed too late: make the run longer"
-    first_bytes = first.read_bytes()
-    again = subprocess.run(command, capture_output=True, text=True, timeout=600)
-    assert again.returncode == 0, again.stdout + again.stderr
-    assert first.read_bytes() == first_bytes  # the finished network was not trained again
-    assert f"resuming from {out / 'member-2' / 'last.pt'}" in again.stdout
+    args = [*base[:2], "--negatives", "1", "--place-negatives", "1", "--fine-place-rotations", "2", "--steps", "6",
+            "--checkpoint-every", "3", "--keep-every", "3", "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
+    uninterrupted = torch.load(out / "member-2" / "last.pt", weights_only=True)["agent"]
+    first_record = (out / "member-1" / "run.json").read_text()
+    # What a kill during the second network's steps 4-6 leaves: its checkpoint of step 3, its
+    # run.json still "training", nothing assembled.
+    second = out / "member-2"
+    shutil.copy(second / "step-000003.pt", second / "last.pt")
+    record = json.loads((second / "run.json").read_text())
+    record = {k: v for k, v in record.items() if k not in ("steps_done", "last_loss")} | {"status": "training"}
+    (second / "run.json").write_text(json.dumps(record))
+    (out / "last.pt").unlink()
+    (out / "run.json").unlink()
+    capsys.readouterr()
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert f"{out / 'member-1'} holds this network trained (6 steps); kept" in printed
+    assert f"resuming from {second / 'last.pt'}" in printed
+    assert (out / "member-1" / "run.json").read_text() == first_record  # the finished network untouched
+    resumed = torch.load(second / "last.pt", weights_only=True)["agent"]
+    assert all(torch.equal(resumed[k], uninterrupted[k]) for k in uninterrupted)  # as if never stopped
     info = json.loads((out / "run.json").read_text())
     assert info["status"] == "done" and info["recipe"]["pick_ensemble"] == 2 and info["train_wall_s"] > 0
     assert [s["checkpoint"] for s in info["assembled_from"]["pick"]] == [
         str(out / f"member-{i}" / "last.pt") for i in (1, 2)
     ]
     members = [json.loads((out / f"member-{i}" / "run.json").read_text()) for i in (1, 2)]
-    assert [m["seed"] for m in members] == [0, 1] and all(m["steps_done"] == 20 for m in members)
+    assert [m["seed"] for m in members] == [0, 1] and all(m["steps_done"] == 6 for m in members)
     policy = Policy.from_checkpoint(out / "last.pt")
     assert policy.agent.config.pick_ensemble == 2
-    second = Policy.from_checkpoint(out / "member-2" / "last.pt").agent.state_dict()
     assembled = policy.agent.state_dict()
     assert all(torch.equal(v, assembled[f"extra_pick_nets.0.{k[len('pick_net.') :]}"])
-               for k, v in second.items() if k.startswith("pick_net."))  # fmt: skip
+               for k, v in uninterrupted.items() if k.startswith("pick_net."))  # fmt: skip
+    # run again when all is done: nothing is trained or rewritten
+    files = {path: path.read_bytes() for path in out.rglob("*") if path.is_file()}
+    assert main(args) == 0
+    assert all(path.read_bytes() == data for path, data in files.items())
+    # resumed with another recipe than steps: refused, the members' records keep theirs
+    assert main([*args, "--learning-rate", "0.01"]) == 1
+    assert "another recipe (learning_rate differ" in capsys.readouterr().err
 
 
 def test_train_refuses_a_dataset_holding_held_out_episodes(tmp_path, capsys):
@@ -179,7 +188,8 @@ def test_train_sizes_the_transport_and_refuses_to_resume_other_sizes(tmp_path, c
     assert policy.agent.transport.config.fcn.base_width == 4
     capsys.readouterr()
     assert main([*args[:5], "2", *args[6:], *ONE_NETWORK]) == 1  # default sizes into a run of other sizes
-    assert "another configuration" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "another recipe (" in err and "transport_width, transport_levels differ" in err
     assert main([*args[:5], "2", *args[6:]]) == 1  # an ensemble into a run of one network
     assert "holds a run of 1 network" in capsys.readouterr().err
 
@@ -332,4 +342,5 @@ def test_a_run_may_measure_the_inputs_from_the_table_starting_from_weights_train
     assert all(torch.equal(a.state_dict()[k], v) for k, v in b.state_dict().items())
     capsys.readouterr()  # resuming with the other inputs is refused: its weights adapted to these
     assert main([*base, "--out", str(tmp_path / "table")]) == 1
-    assert "another configuration" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "another recipe (" in err and "table_relative_depth" in err

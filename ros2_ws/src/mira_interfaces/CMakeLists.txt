@@ -20,6 +20,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/QueryPick.srv"
   "srv/QueryPlace.srv"
   "srv/InjectFault.srv"
+  "srv/SetTaskModel.srv"
   "action/Capture.action"
   "action/CalibrateCamera.action"
   "action/FitScene.action"

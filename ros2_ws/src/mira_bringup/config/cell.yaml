@@ -109,6 +109,10 @@ policy_node:
     # last.pt written by `ros2 run mira_policy train` (relative: to the repository root); "" = no model
     # (queries refused). The default is the shipped one: 10 block-insertion demonstrations.
     checkpoint: checkpoints/block-insertion-10demos/last.pt
+    task: block-insertion        # the task of `checkpoint`, answered when a query or kit goal names no task
+    # More tasks' models, one TASK=PATH entry each (a query's or kit goal's `task` field picks one):
+    # task_checkpoints: [place-red-in-green=checkpoints/place-red-in-green-10demos/last.pt]
+    data_dir: ""                 # /mira/set_task_model reads checkpoints here or the shipped ones ("": as capture_node)
     device: cpu                  # cpu | cuda | auto (CUDA when present)
     grid_k: 11                   # default k x k roll/pitch grid of orthographic views (121 views)
     projection: auto             # auto (the checkpoint's demonstrations') | orthographic | perspective (ablation)

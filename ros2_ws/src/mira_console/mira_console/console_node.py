@@ -10,9 +10,11 @@ fits nothing.
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 from contextlib import ExitStack
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -31,14 +33,17 @@ from mira_common.node_runner import run_node
 from mira_common.on_demand_subscription import OnDemandSubscription
 from mira_common.ros_conversions import image_from_msg
 from mira_common.ros_views import render_arrays, render_request
+from mira_common.served_models import ServedModelsListener, task_name_problem
 from mira_common.service_call import ServiceError, call_service, create_client
 from mira_common.views import orthographic_view
 from mira_console.cycle_history import PICTURES, CycleHistory, new_cycle_id
+from mira_console.model_files import ModelFile, ModelFiles
 from mira_console.web_server import ConsoleServer, ServerConfig
 from mira_interfaces.action import Kit
-from mira_interfaces.srv import RenderViews, ResetTask
+from mira_interfaces.srv import RenderViews, ResetTask, SetTaskModel
 
 KIT_TIMEOUT_S = 3600.0
+MODEL_SCAN_PERIOD_S = 5.0  # checkpoints written by make_model appear in the list within this
 RENDER_TIMEOUT_S = 60.0
 MAX_TILT_DEG = 45.0  # the view grid's span
 TASKS = ("block-insertion", "place-red-in-green")
@@ -97,7 +102,13 @@ class ConsoleNode(Node):
         self.watched = list(
             p("watched_nodes", ["sim_bridge", "capture_node", "nerf_node", "policy_node", "executor_node"]).value
         )
-        self.history = CycleHistory(cell_data_dir(p("data_dir", "").value) / "console" / "cycles.jsonl")
+        data_dir = cell_data_dir(p("data_dir", "").value)
+        self.history = CycleHistory(data_dir / "console" / "cycles.jsonl")
+        # The checkpoints it offers to serve: the cell's own and the shipped ones.
+        shipped = Path(os.environ.get("MIRA_ROOT", ".")) / "checkpoints"
+        self.model_files = ModelFiles([data_dir / "checkpoints", shipped])
+        self.model_list: list[ModelFile] = []
+        self.model_scan_at = -math.inf
         self.group = ReentrantCallbackGroup()
         self.lock = threading.Lock()
         self.joints: dict = {}
@@ -120,11 +131,13 @@ class ConsoleNode(Node):
         self.program = ProgramState(self, self.group)
         self.safety = SafetyState(self, self.group)
         self.speed_scaling = SpeedScaling(self, self.group, on_demand=True)
+        self.served_models = ServedModelsListener(self, self.group)
         self.topics.append(self.speed_scaling)
         self.watching = ExitStack()
         self.watching_pages = 0
         self.stop_client = create_client(self, Trigger, STOP_SERVICE, callback_group=self.group)
         self.recover_client = create_client(self, Trigger, "/mira/recover_robot", callback_group=self.group)
+        self.model_client = create_client(self, SetTaskModel, "/mira/set_task_model", callback_group=self.group)
         self.reset_client = create_client(self, ResetTask, "/mira_sim/reset_task", callback_group=self.group)
         self.render_client = create_client(self, RenderViews, "/mira/render_views", callback_group=self.group)
         self.render: dict = {}  # the latest view rendered for the scene browser
@@ -166,6 +179,10 @@ class ConsoleNode(Node):
                 self.camera_seq += 1
 
     def poll_graph(self) -> None:
+        if time.monotonic() - self.model_scan_at > MODEL_SCAN_PERIOD_S:
+            models = self.model_files.scan()
+            with self.lock:
+                self.model_list, self.model_scan_at = models, time.monotonic()
         names = {name for name, _ns in self.get_node_names_and_namespaces()}
         pages = self.server.pages
         with self.lock:
@@ -186,6 +203,7 @@ class ConsoleNode(Node):
             joints = dict(self.joints)
             grasped = dict(self.grasped)
             out = {
+                "model_files": [m.summary() for m in self.model_list],
                 "nodes": dict(self.alive),
                 "camera": {"seq": self.camera_seq, "age_s": now - self.camera_at if self.camera else None},
                 "cycle": dict(self.cycle),
@@ -203,6 +221,8 @@ class ConsoleNode(Node):
             "stopped": self.safety.stopped or self.program.stopped,
             "speed_scaling_percent": round(100.0 * self.speed_scaling.fraction, 1),
         }
+        served = self.served_models.latest
+        out["models"] = None if served is None else {"default_task": served.default_task, "models": served.models}
         out["history"] = self.history.recent(10)
         out["sim"] = self.reset_client.service_is_ready()
         return out
@@ -219,6 +239,10 @@ class ConsoleNode(Node):
                 png = self.render_pngs.get(path.removeprefix("/render/").removesuffix(".png"))
             return (png, "image/png") if png is not None else None
         parts = path.strip("/").split("/")
+        if len(parts) == 2 and parts[0] == "model-card":  # /model-card/<sha256 prefix>
+            with self.lock:
+                cards = [m.card for m in self.model_list if m.sha256 == parts[1] and m.card]
+            return (cards[0].encode(), "text/plain; charset=utf-8") if cards else None
         if len(parts) == 3 and parts[0] == "cycles" and parts[2].endswith(".png"):
             png = self.history.picture(parts[1], parts[2].removesuffix(".png"))
             return (png, "image/png") if png is not None else None
@@ -248,6 +272,7 @@ class ConsoleNode(Node):
             "stop": self.cmd_stop,
             "recover": self.cmd_recover,
             "kit": self.cmd_kit,
+            "serve_model": self.cmd_serve_model,
             "reset_task": self.cmd_reset_task,
             "mark": self.cmd_mark,
             "render": self.cmd_render,
@@ -255,7 +280,7 @@ class ConsoleNode(Node):
         if handler is None:
             return {
                 "success": False,
-                "message": f"unknown command {name!r} (stop, recover, kit, reset_task, mark, render)",
+                "message": f"unknown command {name!r} (stop, recover, kit, serve_model, reset_task, mark, render)",
             }
         return handler(message)
 
@@ -273,19 +298,32 @@ class ConsoleNode(Node):
             return {"success": False, "message": f"{what} not delivered: {exc}"}
         return {"success": answer.success, "message": answer.message}
 
+    def cmd_serve_model(self, message: dict) -> dict:
+        task, checkpoint = message.get("task", ""), message.get("checkpoint", "")
+        if not isinstance(task, str) or not isinstance(checkpoint, str) or not checkpoint:
+            return {"success": False, "message": "serve_model needs a task name and a checkpoint path"}
+        try:
+            request = SetTaskModel.Request(task=task, checkpoint=checkpoint)
+            answer = call_service(self.model_client, request, timeout_s=60.0, wait_for_service_s=2.0)
+        except ServiceError as exc:
+            return {"success": False, "message": f"model switch not delivered: {exc}"}
+        return {"success": answer.success, "message": answer.message}
+
     def cmd_kit(self, message: dict) -> dict:
-        dry_run = message.get("dry_run", False)
+        dry_run, task = message.get("dry_run", False), message.get("task", "")
         if not isinstance(dry_run, bool):
             return {"success": False, "message": f"dry_run must be true or false, got {dry_run!r}"}
+        if not isinstance(task, str) or (task and task_name_problem(task)):
+            return {"success": False, "message": f"task must be a task name or empty, got {str(task)[:80]!r}"}
         with self.lock:
             if self.cycle.get("running"):
                 return {"success": False, "message": "a cycle started from this console is still running"}
             self.cycle = {"running": True, "stage": "starting", "progress": 0.0, "detail": "", "dry_run": dry_run}
             self.cycle["started_at_s"] = time.time()
-        threading.Thread(target=self.run_kit, args=(dry_run,), name="console-kit", daemon=True).start()
+        threading.Thread(target=self.run_kit, args=(dry_run, task), name="console-kit", daemon=True).start()
         return {"success": True, "message": "kit cycle sent"}
 
-    def run_kit(self, dry_run: bool) -> None:
+    def run_kit(self, dry_run: bool, task: str = "") -> None:
         started = time.monotonic()
         stages: dict[str, float] = {}
 
@@ -296,9 +334,10 @@ class ConsoleNode(Node):
                 self.cycle.update(stage=feedback.stage, progress=float(feedback.progress), detail=feedback.detail)
 
         cycle_id = new_cycle_id()
-        record: dict = {"id": cycle_id, "dry_run": dry_run}
+        record: dict = {"id": cycle_id, "dry_run": dry_run, "task": task}
         try:
-            outcome = run_action(self, Kit, "/mira/kit", Kit.Goal(dry_run=dry_run), KIT_TIMEOUT_S, on_feedback)
+            goal = Kit.Goal(dry_run=dry_run, task=task)
+            outcome = run_action(self, Kit, "/mira/kit", goal, KIT_TIMEOUT_S, on_feedback)
             if not outcome.accepted:
                 record.update(success=False, message="the executor refused the goal: another cycle is running")
             else:

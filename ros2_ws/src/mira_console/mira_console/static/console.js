@@ -68,6 +68,8 @@ function render(state) {
   }
   $("camera-age").textContent = state.camera.age_s === null ? "no frame yet" : `frame ${fmt(state.camera.age_s, 1)} s old`;
   $("sim-tools").hidden = !state.sim;
+  modelFiles = state.model_files || [];
+  showModels(state.models);
   const c = state.cycle;
   $("kit").disabled = !!c.running;
   $("stage").textContent = c.running ? c.stage : (c.last_id ? (c.success ? "done: success" : "done: failed") : "idle");
@@ -96,7 +98,7 @@ function render(state) {
     "<tr><th></th><th>ended</th><th>outcome</th><th>total</th><th>operator</th></tr>" + state.history.map((h) =>
       `<tr><td>${(h.pictures || []).includes("pick_value") ? `<img class="thumb" src="${withToken(`/cycles/${h.id}/pick_value.png`)}" alt="pick">` : ""}</td>`
       + `<td>${new Date(h.ended_at_s * 1000).toLocaleTimeString()}</td>`
-      + `<td>${h.success ? "success" : (h.failure_reason || "failed")}${h.dry_run ? " (dry run)" : ""}</td>`
+      + `<td>${h.success ? "success" : (h.failure_reason || "failed")}${h.dry_run ? " (dry run)" : ""}${h.task ? ` [${escapeHtml(h.task)}]` : ""}</td>`
       + `<td>${fmt(h.total_s ?? h.wall_s)} s</td>`
       + `<td>${h.operator_seated === undefined ? "" : (h.operator_seated ? "seated" : "not seated")}`
       + ` <button data-mark="${h.id}" data-seated="true">seated</button><button data-mark="${h.id}" data-seated="false">not</button></td></tr>`).join("");
@@ -124,7 +126,46 @@ function escapeHtml(text) {
 
 $("stop").onclick = () => send("stop");
 $("recover").onclick = () => send("recover");
-$("kit").onclick = () => send("kit", { dry_run: $("dry-run").checked });
+function showModels(served) {
+  if (!served) { showModelFiles(null); return; }
+  const tasks = Object.keys(served.models).sort();
+  $("models").textContent = tasks.map((t) => {
+    const m = served.models[t];
+    const what = m.error ? `no model (${m.error})` : `step ${m.step}, ${m.sha256}, ${m.projection}`;
+    return `${t}${t === served.default_task ? " (default)" : ""}: ${what}`;
+  }).join("; ");
+  showModelFiles(served);
+  const select = $("kit-task");
+  const offered = Array.from(select.options).map((o) => o.value).slice(1);
+  if (offered.join() !== tasks.join()) {  // the served tasks changed: offer them, keep the choice if still there
+    const chosen = select.value;
+    select.replaceChildren(new Option("default", ""), ...tasks.map((t) => new Option(t, t)));
+    select.value = tasks.includes(chosen) ? chosen : "";
+  }
+}
+
+let modelFiles = [];
+let modelRows = "";
+
+function showModelFiles(served) {
+  const rows = modelFiles.map((m, i) => {
+    const current = served && served.models[m.task] && served.models[m.task].sha256 === m.sha256;
+    const card = `<a class="card" href="${withToken(`/model-card/${encodeURIComponent(m.sha256)}`)}" target="_blank">card</a>`;
+    const [task, name] = [escapeHtml(m.task), escapeHtml(m.name)];
+    return `<tr data-model="${name}"><td>${task}</td><td>${name}</td><td class="muted">${escapeHtml(m.sha256)}</td>`
+      + `<td>${escapeHtml(m.recipe || "")}</td><td>${current ? "<b>served</b>" : `<button data-serve="${i}">Serve</button>`}</td>`
+      + `<td>${m.has_card ? card : ""}</td></tr>`;
+  }).join("") || "<tr><td>none found</td></tr>";
+  if (rows === modelRows) return;  // unchanged: keep the buttons the operator may be pressing
+  modelRows = rows;
+  $("model-files").innerHTML = rows;
+  for (const button of $("model-files").querySelectorAll("button[data-serve]")) {
+    const m = modelFiles[Number(button.dataset.serve)];
+    button.onclick = () => send("serve_model", { task: m.task, checkpoint: m.path });
+  }
+}
+
+$("kit").onclick = () => send("kit", { dry_run: $("dry-run").checked, task: $("kit-task").value });
 $("reset").onclick = () => send("reset_task", {
   task: $("task").value, seed: parseInt($("seed").value, 10), distribution: $("distribution").value,
 });
