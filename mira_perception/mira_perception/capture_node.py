@@ -29,7 +29,7 @@ from mira_common.capture_set import CaptureSet
 from mira_common.cell_stop import on_stop_announced
 from mira_common.cycle_failure import FailureReason
 from mira_common.data_dir import PathRefused, cell_data_dir, confined_path
-from mira_common.node_runner import finish_goal, run_node, wait_for_goal_to_end
+from mira_common.node_runner import FINISHED_GOAL_KEPT_S, finish_goal, run_node, wait_for_goal_to_end
 from mira_common.ros_conversions import (
     capture_set_to_msg,
     image_from_msg,
@@ -48,9 +48,6 @@ from mira_perception.capture_path import CirclePath, UnreachablePath, plan_captu
 class Frame:
     rgb_msg: Image
     stamp_s: float
-
-
-RESULT_KEPT_S = 60
 
 
 class CaptureNode(Node):
@@ -97,8 +94,7 @@ class CaptureNode(Node):
             goal_callback=self.on_goal,
             cancel_callback=self.on_cancel,
             callback_group=self.group,
-            # A result holds 30 images (about 28 MB): kept a minute for its caller, not rclpy's 15.
-            result_timeout=RESULT_KEPT_S,
+            result_timeout=FINISHED_GOAL_KEPT_S,  # a result holds 30 images
         )
         on_stop_announced(self, self.on_cell_stop, callback_group=self.group)
         self.calibration = CalibrationServer(self)

@@ -25,7 +25,7 @@ from mira_common.capture_set import CaptureSet
 from mira_common.data_dir import cell_data_dir, confined_path
 from mira_common.fit_budget import DEFAULT_FIT_ITERATIONS, ITERATION_FIT_TIME_LIMIT_S, fit_budget_problems
 from mira_common.freed_memory import release_freed_memory
-from mira_common.node_runner import run_node
+from mira_common.node_runner import FINISHED_GOAL_KEPT_S, run_node
 from mira_common.request_errors import unexpected_failure
 from mira_common.ros_conversions import capture_set_from_msg, depth_to_msg, rgb_to_msg, transforms_from_msgs
 from mira_common.torch_device import torch_device
@@ -64,6 +64,7 @@ class NerfNode(Node):
             execute_callback=self.execute_fit,
             goal_callback=self.on_fit_goal,
             callback_group=ReentrantCallbackGroup(),
+            result_timeout=FINISHED_GOAL_KEPT_S,  # a goal holds its capture set
         )
         self.create_service(
             RenderViews, "/mira/render_views", self.on_render, callback_group=MutuallyExclusiveCallbackGroup()

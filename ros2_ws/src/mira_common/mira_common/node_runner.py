@@ -234,6 +234,11 @@ def node_in_background(
         signal.signal(signal.SIGTERM, previous_sigterm)
 
 
+# How long an action server whose goals or results are large (a capture set, about 28 MB) keeps
+# a finished goal for its caller: rclpy keeps it 15 minutes, goal request and result alike.
+FINISHED_GOAL_KEPT_S = 60
+
+
 def finish_goal(goal_handle, succeeded: bool) -> None:
     """Report an action goal's end: canceled if a cancel was asked for, else succeeded or aborted."""
     if goal_handle.is_cancel_requested:
