@@ -26,6 +26,13 @@ def test_kit_once_runs_a_whole_cycle_and_reports_the_simulators_verdict(client_n
     assert shipped_checkpoint("block-insertion", 10).is_file(), "the shipped checkpoint is missing"
     group = start_graph(demo_nodes("block-insertion", "in-distribution", SEED, fit_seconds=0.0))
     try:
+        # a task the policy node has no model for: refused before the arm moves, naming what it serves
+        refused = subprocess.run(
+            [str(resolve_executable("mira_executor", "kit_once")), "--task", "juggling"],
+            capture_output=True, text=True, timeout=120, env=os.environ.copy(),
+        )  # fmt: skip
+        assert refused.returncode == 1 and "bad_request" in refused.stdout, refused.stdout + refused.stderr
+        assert "task 'juggling' has no model on the policy node (it serves ['block-insertion'])" in refused.stdout
         run = subprocess.run(
             [str(resolve_executable("mira_executor", "kit_once")), "--json"],
             capture_output=True,
