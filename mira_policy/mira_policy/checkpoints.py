@@ -9,15 +9,15 @@ without knowing how it was trained. Default places under the repository's ignore
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import io
 import json
-import os
 from pathlib import Path
 
 import torch
 
 from mira_common.atomic_file import atomic_write
+from mira_common.data_dir import repository_root as repository_root
+from mira_common.served_models import checkpoint_digest as checkpoint_digest
 from mira_policy.agent import AgentConfig, MiraAgent
 from mira_policy.inputs import InputConfig
 from mira_policy.models.fcn import FCNConfig
@@ -37,11 +37,6 @@ def default_demos_dir(task: str, distribution: str = "in-distribution") -> Path:
     return data_root() / "demos" / f"{task}-{distribution}"
 
 
-def repository_root() -> Path:
-    """``$MIRA_ROOT`` (env.sh sets it), else the working directory."""
-    return Path(os.environ.get("MIRA_ROOT", "."))
-
-
 def shipped_checkpoint(task: str, demos: int) -> Path:
     """The checkpoint kept in the repository (``checkpoints/``), trained by the project's own command."""
     return repository_root() / "checkpoints" / f"{task}-{demos}demos" / CHECKPOINT_NAME
@@ -56,11 +51,6 @@ def resolve_checkpoint(path: str) -> str:
 
 def default_checkpoint(task: str, demos: int) -> Path:
     return data_root() / "checkpoints" / f"{task}-{demos}demos" / CHECKPOINT_NAME
-
-
-def checkpoint_digest(data: bytes) -> str:
-    """The 16-hex SHA-256 prefix that names a checkpoint's weights in run.json and evaluation records."""
-    return hashlib.sha256(data).hexdigest()[:16]
 
 
 def agent_config_to_dict(config: AgentConfig) -> dict:

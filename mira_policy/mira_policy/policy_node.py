@@ -39,10 +39,7 @@ from mira_common.service_call import ServiceError, ServiceUnavailable, call_serv
 from mira_common.torch_device import torch_device
 from mira_common.views import MAX_GRID_K, View, coarsened, view_grid
 from mira_interfaces.srv import QueryPick, QueryPlace, RenderViews, SetTaskModel
-from mira_policy.checkpoints import (
-    repository_root,
-    resolve_checkpoint,
-)
+from mira_policy.checkpoints import repository_root, resolve_checkpoint
 from mira_policy.inference import PolicyAnswer, PreparedViews, heat_map
 from mira_policy.task_models import ModelLoader, TaskModel, checkpoint_file_problem, parse_task_checkpoints
 
@@ -107,7 +104,6 @@ class PolicyNode(Node):
         # before they are taken; then what changed is loaded.
         self.add_on_set_parameters_callback(self.check_model_parameters)
         self.add_post_set_parameters_callback(self.reload_models)
-        # (task, its model's sha256, scene id, k): a grid prepared for one model is never another's
         self.cache: OrderedDict[tuple[str, str, str, int], PreparedViews] = OrderedDict()
         self.cache_lock = threading.Lock()
         self.render_client = create_client(
@@ -126,13 +122,14 @@ class PolicyNode(Node):
     def served_checkpoints(self, checkpoint: str, extra: dict[str, str]) -> dict[str, str]:
         """task -> checkpoint: the default task's ``checkpoint`` and the other tasks' entries."""
         if self.default_task in extra:
-            self.get_logger().error(
-                f"task_checkpoints names the default task {self.default_task!r}: its model is 'checkpoint'"
-            )
+            self.get_logger().error(self.default_task_entry_problem())
         return {
             **{task: path for task, path in extra.items() if task != self.default_task},
             self.default_task: checkpoint,
         }
+
+    def default_task_entry_problem(self) -> str:
+        return f"task_checkpoints names the default task {self.default_task!r}: its model is 'checkpoint'"
 
     def task_checkpoint_entries(self) -> list[str]:
         return list(self.get_parameter_or("task_checkpoints").value or [])  # unset: none
@@ -143,9 +140,7 @@ class PolicyNode(Node):
             if parameter.name == "task_checkpoints":
                 entries, problems = parse_task_checkpoints(list(parameter.value or []))
                 if self.default_task in entries:
-                    problems.append(
-                        f"task_checkpoints names the default task {self.default_task!r}: its model is 'checkpoint'"
-                    )
+                    problems.append(self.default_task_entry_problem())
                 problems += [p for path in entries.values() if (p := checkpoint_file_problem(path, "task_checkpoints"))]
             elif parameter.name == "checkpoint" and parameter.value:
                 problems += [p for p in [checkpoint_file_problem(str(parameter.value), "checkpoint")] if p]
@@ -220,13 +215,18 @@ class PolicyNode(Node):
         else:
             rgb, depth, nerf_s = self.render_views(scene_id, views)
             prepared = policy.prepare(rgb, depth, views)
-        key = (model.task, model.sha256, scene_id, k)
+        key = self.cache_key(model, scene_id, k)
         with self.cache_lock:
             self.cache[key] = prepared
             self.cache.move_to_end(key)
             while len(self.cache) > self.cache_size:
                 self.cache.popitem(last=False)
         return prepared, nerf_s
+
+    @staticmethod
+    def cache_key(model: TaskModel, scene_id: str, k: int) -> tuple[str, str, str, int]:
+        """A grid prepared for one model is never another's: the key names the model's file."""
+        return (model.task, model.sha256, scene_id, k)
 
     def check_request(self, task: str, scene_id: str, k_requested: int) -> tuple[TaskModel, int]:
         """The model of the query's task (empty: the default task) and the grid size, or QueryRefused."""
@@ -365,7 +365,7 @@ class PolicyNode(Node):
             model, k = self.check_request(request.task, request.scene_id, request.view_grid_size)
             self.check_pick(request, model, k)
             with self.cache_lock:
-                prepared = self.cache.get((model.task, model.sha256, request.scene_id, k))
+                prepared = self.cache.get(self.cache_key(model, request.scene_id, k))
             rendered = prepared is None
             if prepared is None:
                 prepared, _ = self.render_grid(model, request.scene_id, k)

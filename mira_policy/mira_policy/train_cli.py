@@ -198,7 +198,7 @@ def train_network(
         info["init_from"] = previous["init_from"]
     earlier = list((previous or {}).get("earlier_runs", []))
     if previous is not None and previous.get("command") and previous["command"] != info["command"]:
-        # A resumed run continued with other settings: keep how the earlier steps were trained.
+        # A resumed run continued for more steps: keep how the earlier ones were run.
         earlier.append({k: previous.get(k) for k in ("command", "recipe", "steps_done", "last_loss")})
     if previous is not None:
         info["earlier_runs"] = earlier

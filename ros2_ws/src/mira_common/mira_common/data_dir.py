@@ -19,6 +19,11 @@ class PathRefused(ValueError):
     """A request's path resolves outside the cell's data directory."""
 
 
+def repository_root() -> Path:
+    """``$MIRA_ROOT`` (env.sh sets it), else the working directory."""
+    return Path(os.environ.get("MIRA_ROOT", "."))
+
+
 def cell_data_dir(parameter: str = "") -> Path:
     """``parameter`` (a node's ``data_dir``) when set, else ``$MIRA_DATA_DIR``, else
     ``$MIRA_ROOT/data`` (env.sh sets MIRA_ROOT), else ``./data``."""
@@ -26,7 +31,7 @@ def cell_data_dir(parameter: str = "") -> Path:
         return Path(parameter).expanduser()
     if os.environ.get(DATA_DIR_ENV):
         return Path(os.environ[DATA_DIR_ENV]).expanduser()
-    return Path(os.environ.get("MIRA_ROOT", ".")) / "data"
+    return repository_root() / "data"
 
 
 def confined_path(requested: str, data_dir: Path, field: str) -> Path:

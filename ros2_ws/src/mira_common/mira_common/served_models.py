@@ -7,6 +7,7 @@ operator console shows the models; neither needs to know where the checkpoints l
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 import threading
@@ -19,6 +20,11 @@ from mira_common.driver_state import LATCHED
 POLICY_MODELS_TOPIC = "/mira/policy_models"
 # A task's name: what the sim cell's registry and the checkpoint directories use.
 TASK_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+
+
+def checkpoint_digest(data: bytes) -> str:
+    """The 16-hex SHA-256 prefix that names a checkpoint's weights in run.json and evaluation records."""
+    return hashlib.sha256(data).hexdigest()[:16]
 
 
 def task_name_problem(task: str) -> str | None:

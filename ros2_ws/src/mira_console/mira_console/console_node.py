@@ -10,11 +10,9 @@ fits nothing.
 from __future__ import annotations
 
 import math
-import os
 import threading
 import time
 from contextlib import ExitStack
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -27,7 +25,7 @@ from std_srvs.srv import Trigger
 
 from mira_common.action_call import ActionServerGone, ActionServerUnavailable, run_action
 from mira_common.cell_stop import STOP_SERVICE
-from mira_common.data_dir import cell_data_dir
+from mira_common.data_dir import cell_data_dir, repository_root
 from mira_common.driver_state import ProgramState, SafetyState, SpeedScaling
 from mira_common.node_runner import run_node
 from mira_common.on_demand_subscription import OnDemandSubscription
@@ -105,8 +103,7 @@ class ConsoleNode(Node):
         data_dir = cell_data_dir(p("data_dir", "").value)
         self.history = CycleHistory(data_dir / "console" / "cycles.jsonl")
         # The checkpoints it offers to serve: the cell's own and the shipped ones.
-        shipped = Path(os.environ.get("MIRA_ROOT", ".")) / "checkpoints"
-        self.model_files = ModelFiles([data_dir / "checkpoints", shipped])
+        self.model_files = ModelFiles([data_dir / "checkpoints", repository_root() / "checkpoints"])
         self.model_list: list[ModelFile] = []
         self.model_scan_at = -math.inf
         self.group = ReentrantCallbackGroup()

@@ -7,11 +7,12 @@ names a checkpoint by the same SHA-256 prefix the evaluation records and the pol
 
 from __future__ import annotations
 
-import hashlib
 import json
 import re
 from dataclasses import asdict, dataclass
 from pathlib import Path
+
+from mira_common.served_models import checkpoint_digest
 
 CHECKPOINT_NAME = "last.pt"
 CARD_NAME = "MODEL_CARD.md"
@@ -43,7 +44,7 @@ class ModelFiles:
         stat = path.stat()
         key = (str(path), stat.st_size, stat.st_mtime_ns)
         if key not in self._digests:
-            self._digests[key] = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+            self._digests[key] = checkpoint_digest(path.read_bytes())
         return self._digests[key]
 
     def scan(self) -> list[ModelFile]:
