@@ -24,6 +24,8 @@ setup(
             "assemble = mira_policy.assemble:main",
             "rerender_demos = mira_policy.rerender:main",
             "policy_node = mira_policy.policy_node:main",
+            "teach_node = mira_policy.teach_node:main",
+            "teach = mira_policy.teach:main",
         ],
     },
 )

@@ -1,11 +1,15 @@
 """The operator console in a real browser (headless Chromium) against the sim cell, every node its
 own process: live joint states, a kit cycle started from the button with its stages and result,
-Stop mid-cycle stopping the arm (seen on ``/joint_states``), and errors shown on the page.
+Stop mid-cycle stopping the arm (seen on ``/joint_states``), a demonstration taught by clicking on
+rendered views (the oracle's poses, projected into the views, stand in for the person's eye), and
+errors shown on the page.
 Screenshots go to ``data/test-artifacts/console/``.
 """
 
 from __future__ import annotations
 
+import math
+import os
 import re
 import socket
 import subprocess
@@ -17,20 +21,36 @@ import numpy as np
 import pytest
 import torch
 from browser import browser, screenshot
+from geometry_msgs.msg import Pose
 from graph_client import TopicRecorder, call, start_graph
 from playwright.sync_api import expect
 from sensor_msgs.msg import JointState
 
 from mira_bringup.executables import config_file, resolve_executable
 from mira_bringup.processes import NodeSpec
-from mira_interfaces.srv import InjectFault, ResetTask
-from mira_policy.agent import AgentConfig, MiraAgent
+from mira_common.ros_conversions import pose_to_msg, transform_from_msg
+from mira_common.views import orthographic_view
+from mira_interfaces.srv import (
+    AbandonScene,
+    DeleteDemonstration,
+    GetOraclePoses,
+    InjectFault,
+    MoveTool,
+    PinScene,
+    PixelToPose,
+    RecordDemonstration,
+    ResetTask,
+)
+from mira_policy.agent import AgentConfig, MiraAgent, pose_to_pixel
 from mira_policy.checkpoints import checkpoint_digest, shipped_checkpoint, write_run_info
+from mira_policy.episodes import EpisodeDirectory, complete_episode_dirs, load_episode
+from mira_policy.labels import demonstration_labels
 from mira_policy.models import FCNConfig, PickConfig
+from mira_policy.recording import demonstration_views
 from mira_policy.training import save_checkpoint
 
 pytestmark = pytest.mark.graph
-NODES = ["sim_bridge", "capture_node", "nerf_node", "policy_node", "executor_node"]
+NODES = ["sim_bridge", "capture_node", "nerf_node", "policy_node", "executor_node", "teach_node"]
 
 
 def free_port() -> int:
@@ -63,6 +83,9 @@ def console(client_node, data_dir):
             "executor_node",
             parameter_files=params,
             parameters={"fit_max_iterations": 100},
+        ),
+        NodeSpec(
+            "mira_policy", "teach_node", "teach_node", parameter_files=params, parameters={"data_dir": str(data_dir)}
         ),
         NodeSpec(
             "mira_console",
@@ -267,3 +290,211 @@ def test_a_public_address_needs_a_token(tmp_path):
     finally:
         process.terminate()
         process.wait(15)
+
+
+GRID_STEP_DEG = 9.0  # the 11 x 11 grid's spacing over +-45 deg, the scene browser's slider steps
+
+
+def nearest_grid_view(view) -> tuple[float, float]:
+    """(roll, pitch) in degrees of the grid view nearest ``view`` (what a person would pick)."""
+    return tuple(
+        float(np.clip(GRID_STEP_DEG * round(math.degrees(a) / GRID_STEP_DEG), -45, 45))
+        for a in (view.roll_rad, view.pitch_rad)
+    )
+
+
+def render_on_page(page, roll_deg: float, pitch_deg: float) -> None:
+    page.locator("#roll").fill(f"{roll_deg:g}")
+    page.locator("#pitch").fill(f"{pitch_deg:g}")
+    page.click("#render")
+    expect(page.locator("#render-info")).to_contain_text(
+        f"roll {roll_deg:g} deg, pitch {pitch_deg:g} deg", timeout=60_000
+    )
+    page.wait_for_function("document.getElementById('render-rgb').naturalWidth === 320")
+
+
+def click_on_view(page, roll_deg: float, pitch_deg: float, T_base_tip: np.ndarray) -> None:
+    """Click the rendered view where the tip projects (the image is shown at its own size: one CSS
+    pixel per view pixel, pixel centres at integer coordinates)."""
+    u, v, _ = orthographic_view(math.radians(roll_deg), math.radians(pitch_deg)).point_to_pixel(T_base_tip[:3, 3])
+    page.locator("#render-rgb").click(position={"x": u + 0.5, "y": v + 0.5})
+
+
+def axis_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    return math.degrees(math.acos(float(np.clip(np.dot(a, b), -1.0, 1.0))))
+
+
+def test_a_demonstration_is_taught_by_clicking_on_rendered_views(console, client_node, data_dir):
+    reset = ResetTask.Request(task="block-insertion", seed=17, distribution="in-distribution")
+    assert call(client_node, ResetTask, "/mira_sim/reset_task", reset, 30.0).success
+    oracle = call(client_node, GetOraclePoses, "/mira_sim/oracle", GetOraclePoses.Request(), 10.0)
+    # The oracle says where a person would click; the pick is the round cup's (no in-plane turn).
+    labels = demonstration_labels(transform_from_msg(oracle.pick_pose), transform_from_msg(oracle.place_pose))
+    dataset = data_dir / "demos" / "block-insertion-taught"
+    with browser() as b:
+        page = b.new_page()
+        page.on("dialog", lambda dialog: dialog.accept())
+        page.goto(console)
+        expect(page.locator("#link")).to_have_text("connected", timeout=10_000)
+        page.click("#teach-scene")
+        expect(page.locator("#teach-status")).to_contain_text("scene", timeout=10_000)
+        expect(page.locator("#teach-scene-id")).to_contain_text("teaching on scene-", timeout=900_000)
+        expect(page.locator("#teach-status")).to_have_text("scene done")
+        pick_view = nearest_grid_view(labels.pick_view)
+        render_on_page(page, *pick_view)
+        click_on_view(page, *pick_view, labels.T_base_tip_pick)
+        expect(page.locator('[data-pose="pick"]')).to_be_visible(timeout=60_000)
+        expect(page.locator("#teach-kind-place")).to_be_checked()
+        place_view = nearest_grid_view(labels.place_view)
+        view = orthographic_view(*(math.radians(a) for a in place_view))
+        angle_deg = math.degrees(pose_to_pixel(view, labels.T_base_tip_place)[3])
+        page.locator("#teach-angle").fill(f"{angle_deg:.1f}")
+        render_on_page(page, *place_view)
+        click_on_view(page, *place_view, labels.T_base_tip_place)
+        expect(page.locator('[data-pose="place"]')).to_be_visible(timeout=60_000)
+        screenshot(page, "teach-poses")
+        # a click the policy node cannot turn into a pose: an error on the page, the poses kept
+        page.evaluate("send('teach_click', { kind: 'pick', u: -40, v: 10 })")
+        expect(page.locator("#error")).to_contain_text("outside the view", timeout=10_000)
+        expect(page.locator('[data-pose="pick"]')).to_be_visible()
+        page.click("#teach-save")
+        expect(page.locator("#teach-status")).to_have_text("save done", timeout=600_000)
+        expect(page.locator("#teach-scene-id")).to_have_text("no scene being taught")
+        row = page.locator("#teach-episodes tr[data-episode]")
+        expect(row).to_have_count(1, timeout=15_000)
+        expect(row).to_contain_text("operator")
+        screenshot(page, "teach-saved")
+        (path,) = complete_episode_dirs(dataset)
+        episode = load_episode(path, with_capture=True)
+        assert episode.taught["by"] == "operator" and episode.taught["method"] == "clicked"
+        assert episode.seed is None and episode.oracle is None and len(episode.capture.images) == 30
+        assert episode.info["fit_iterations"] == 800  # the cycle's fit
+        T_pick, T_place = (np.array(episode.taught[k]) for k in ("T_base_tip_pick", "T_base_tip_place"))
+        pick_error_mm = 1e3 * np.linalg.norm(T_pick[:3, 3] - labels.T_base_tip_pick[:3, 3])
+        place_error_mm = 1e3 * np.linalg.norm(T_place[:3, 3] - labels.T_base_tip_place[:3, 3])
+        print(f"taught against the oracle: pick {pick_error_mm:.1f} mm, place {place_error_mm:.1f} mm")
+        assert pick_error_mm < 3.0 and place_error_mm < 3.0
+        for T, T_oracle in ((T_pick, labels.T_base_tip_pick), (T_place, labels.T_base_tip_place)):
+            assert axis_angle_deg(T[:3, 2], T_oracle[:3, 2]) <= GRID_STEP_DEG / 2 * math.sqrt(2) + 1e-6
+        # the views collect_demos renders for those poses: the aligned pair, then grid negatives
+        expected = demonstration_views(T_pick, T_place, np.random.default_rng(episode.info["negatives_seed"]), 120)
+        assert episode.roles == expected.roles
+        for stored, wanted in zip(episode.views, expected.views):
+            assert np.allclose(stored.T_base_view, wanted.T_base_view)
+        assert EpisodeDirectory(dataset, n_rotations=36)[0].pick.view_index == 0  # train takes it
+        row.locator("button").click()  # delete
+        expect(page.locator("#teach-episodes tr[data-episode]")).to_have_count(0, timeout=15_000)
+        assert complete_episode_dirs(dataset) == []
+
+
+def test_teaching_requests_that_cannot_be_met_are_refused_with_the_reason(console, client_node):
+    pose = Pose()
+    pose.orientation.w = 1.0
+    unknown = RecordDemonstration.Request(
+        scene_id="scene-9999", dataset="d", task="block-insertion", pick_pose=pose, place_pose=pose,
+        taught_by="x", method="clicked",
+    )  # fmt: skip
+    answer = call(client_node, RecordDemonstration, "/mira/record_demonstration", unknown, 30.0)
+    assert not answer.success and "not a scene being taught" in answer.message
+    bad = [
+        ("dataset", "../escape", "not a dataset name"),
+        ("method", "guessed", "method must be one of"),
+        ("taught_by", " ", "taught_by must name the operator"),
+    ]
+    for field, value, reason in bad:
+        request = RecordDemonstration.Request(
+            **{**{f: getattr(unknown, f) for f in unknown.get_fields_and_field_types()}, field: value}
+        )
+        answer = call(client_node, RecordDemonstration, "/mira/record_demonstration", request, 30.0)
+        assert not answer.success and reason in answer.message, (field, answer.message)
+    delete = DeleteDemonstration.Request(dataset="d", episode="../../etc")
+    answer = call(client_node, DeleteDemonstration, "/mira/delete_demonstration", delete, 30.0)
+    assert not answer.success and "not an episode name" in answer.message
+    request = PixelToPose.Request(scene_id="scene-9999", kind="pick", u=10.0, v=10.0)
+    answer = call(client_node, PixelToPose, "/mira/pixel_to_pose", request, 30.0)
+    assert not answer.success and "unknown scene id" in answer.message
+    request = PixelToPose.Request(scene_id="scene-0001", kind="grab", u=10.0, v=10.0)
+    answer = call(client_node, PixelToPose, "/mira/pixel_to_pose", request, 30.0)
+    assert not answer.success and "kind must be" in answer.message
+    answer = call(client_node, AbandonScene, "/mira/abandon_scene", AbandonScene.Request(scene_id="scene-9999"), 30.0)
+    assert not answer.success and "not a scene being taught" in answer.message
+    answer = call(client_node, PinScene, "/mira/pin_scene", PinScene.Request(scene_id="scene-9999", pinned=True), 30.0)
+    assert not answer.success and "unknown scene id" in answer.message
+
+
+def move_hand(client_node, T_base_tip: np.ndarray) -> None:
+    """The sim's stand-in for a person's hand moving the arm in freedrive."""
+    answer = call(
+        client_node, MoveTool, "/mira_sim/move_tool", MoveTool.Request(tip_pose=pose_to_msg(T_base_tip)), 60.0
+    )
+    assert answer.success, answer.message
+
+
+def above(T_base_tip: np.ndarray, distance_m: float = 0.08) -> np.ndarray:
+    T = T_base_tip.copy()
+    T[:3, 3] -= distance_m * T[:3, 2]  # back along the tool axis
+    return T
+
+
+def test_a_demonstration_is_taught_by_moving_the_arm_by_hand(console, client_node, data_dir):
+    reset = ResetTask.Request(task="block-insertion", seed=19, distribution="in-distribution")
+    assert call(client_node, ResetTask, "/mira_sim/reset_task", reset, 30.0).success
+    oracle = call(client_node, GetOraclePoses, "/mira_sim/oracle", GetOraclePoses.Request(), 10.0)
+    T_pick, T_place = transform_from_msg(oracle.pick_pose), transform_from_msg(oracle.place_pose)
+    dataset = data_dir / "demos" / "block-insertion-freedrive"
+    with browser() as b:
+        page = b.new_page()
+        page.goto(console)
+        expect(page.locator("#link")).to_have_text("connected", timeout=10_000)
+        page.fill("#teach-dataset", "block-insertion-freedrive")
+        page.dispatch_event("#teach-dataset", "change")
+        page.click("#teach-arm-pick")  # nothing to teach on yet
+        expect(page.locator("#error")).to_contain_text("no scene to teach on", timeout=10_000)
+        # a short fit: this test is about the poses, which come from the arm, not from the views
+        for attempt in ("abandoned", "taught"):
+            page.evaluate("send('teach_scene', { fit_iterations: 100 })")
+            expect(page.locator("#teach-scene-id")).to_contain_text("teaching on scene-", timeout=600_000)
+            if attempt == "abandoned":
+                page.click("#teach-abandon")
+                expect(page.locator("#teach-scene-id")).to_have_text("no scene being taught", timeout=10_000)
+        move_hand(client_node, above(T_pick))
+        move_hand(client_node, T_pick)
+        page.click("#teach-arm-pick")
+        expect(page.locator('[data-pose="pick"]')).to_contain_text("the arm (freedrive)", timeout=10_000)
+        for T in (above(T_pick), above(T_place), T_place):
+            move_hand(client_node, T)
+        page.click("#teach-arm-place")
+        expect(page.locator('[data-pose="place"]')).to_contain_text("the arm (freedrive)", timeout=10_000)
+        move_hand(client_node, above(T_place))
+        screenshot(page, "teach-freedrive")
+        page.click("#teach-save")
+        expect(page.locator("#teach-status")).to_have_text("save done", timeout=600_000)
+        expect(page.locator("#teach-episodes tr[data-episode]")).to_have_count(1, timeout=15_000)
+    (path,) = complete_episode_dirs(dataset)
+    episode = load_episode(path)
+    assert episode.taught["method"] == "freedrive" and episode.info["fit_iterations"] == 100
+    for key, T_oracle in (("T_base_tip_pick", T_pick), ("T_base_tip_place", T_place)):
+        T = np.array(episode.taught[key])
+        assert 1e3 * np.linalg.norm(T[:3, 3] - T_oracle[:3, 3]) < 3.0, key
+        assert axis_angle_deg(T[:3, 2], T_oracle[:3, 2]) < 1.0, key
+
+
+def test_the_teach_command_line_uses_the_same_services(console, data_dir):
+    teach = str(resolve_executable("mira_policy", "teach"))
+    env = {**os.environ, "MIRA_DATA_DIR": str(data_dir)}
+    refused = subprocess.run(
+        [teach, "record", "--scene", "scene-9999", "--dataset", "cli", "--task", "block-insertion", "--by", "me",
+         "--pick", "0,0,100,80", "--place", "9,0,120,80,30"],
+        capture_output=True, text=True, timeout=120, env=env,
+    )  # fmt: skip
+    assert refused.returncode == 1 and "pick: unknown scene id 'scene-9999'" in refused.stdout, refused.stdout
+    bad = subprocess.run([teach, "pose", "--scene", "s", "--kind", "pick", "--view", "0", "--pixel", "1,2"],
+                         capture_output=True, text=True, timeout=60, env=env)  # fmt: skip
+    assert bad.returncode == 2 and "--view: 2 finite numbers" in bad.stderr
+    tool = subprocess.run([teach, "tool-pose"], capture_output=True, text=True, timeout=60, env=env)
+    assert tool.returncode == 0 and tool.stdout.startswith("tip at ["), tool.stdout
+    listed = subprocess.run([teach, "list", "--dataset", "block-insertion-freedrive"], capture_output=True, text=True,
+                            timeout=60, env=env)  # fmt: skip
+    assert listed.returncode == 0 and "episodes in" in listed.stdout
+    if (data_dir / "demos" / "block-insertion-freedrive").is_dir():  # the freedrive test ran before
+        assert "taught by operator" in listed.stdout and "(freedrive)" in listed.stdout

@@ -4,6 +4,8 @@ capturing (``/mira/capture``) -> fitting (``/mira/fit_scene``) -> picking (``/mi
 -> placing (``/mira/query_place``) -> executing (the suction primitive over the UR driver's
 topics and ``/mira/suction``, after the safety checks). With ``pose_source: oracle`` (sim
 only) the poses come from ``/mira_sim/oracle`` instead of the policy, to test execution alone.
+``/mira/tool_pose`` says where the suction tip is (FK of ``/joint_states`` with the tool offset),
+which teaching by freedrive records.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from mira_common.cycle_failure import FailureReason, parse_reason
 from mira_common.fit_budget import fit_budget_problems
 from mira_common.freed_memory import release_freed_memory
 from mira_common.node_runner import finish_goal, run_node, wait_for_goal_to_end
-from mira_common.ros_conversions import pose_to_msg, transform_from_msg, transform_from_xyz_rpy
+from mira_common.ros_conversions import joint_state_to_msg, pose_to_msg, transform_from_msg, transform_from_xyz_rpy
 from mira_common.served_models import ServedModelsListener, task_name_problem
 from mira_common.service_call import ServiceError, ServiceUnavailable, call_service, create_client
 from mira_common.suction_primitive import (
@@ -42,7 +44,7 @@ from mira_executor.primitive_runner import SuctionClient, SuctionPrimitiveRunner
 from mira_executor.robot_recovery import RobotRecovery
 from mira_executor.safety import SafetyConfig, check_speeds, check_waypoints, planning_config
 from mira_interfaces.action import Capture, ExecutePickPlace, FitScene, Kit
-from mira_interfaces.srv import GetOraclePoses, LoadScene, QueryPick, QueryPlace
+from mira_interfaces.srv import GetOraclePoses, GetToolPose, LoadScene, QueryPick, QueryPlace
 
 # How long a cycle waits for a fit whose time budget is the NeRF node's own (its guard for an
 # iteration budget is ITERATION_FIT_TIME_LIMIT_S, 1800 s).
@@ -148,6 +150,7 @@ class ExecutorNode(Node):
         self.create_service(Trigger, STOP_SERVICE, self.on_stop, callback_group=self.group)
         self.recovery = RobotRecovery(self, self.arm, callback_group=self.group)
         self.create_service(Trigger, "/mira/recover_robot", self.on_recover, callback_group=self.group)
+        self.create_service(GetToolPose, "/mira/tool_pose", self.on_tool_pose, callback_group=self.group)
         self.get_logger().info(f"executor ready: poses from {self.pose_source}")
 
     def on_goal(self, _goal) -> GoalResponse:
@@ -182,6 +185,21 @@ class ExecutorNode(Node):
             return response
         response.success, response.message = self.recovery.recover()
         (self.get_logger().info if response.success else self.get_logger().warning)(f"recover: {response.message}")
+        return response
+
+    def on_tool_pose(self, _request, response: GetToolPose.Response) -> GetToolPose.Response:
+        """The tip's pose from a fresh joint state: what teaching by freedrive records."""
+        asked_at = time.monotonic()
+        with self.arm.listening():
+            sample = self.arm.wait_for_joint_state(2.0, newer_than_s=asked_at)
+        if sample is None:
+            response.success, response.message = False, "no /joint_states within 2 s: is the robot driver running?"
+            return response
+        T_base_tip = self.arm.model.fk(sample.q, self.T_flange_tip)
+        response.tip_pose = pose_to_msg(T_base_tip)
+        response.joint_state = joint_state_to_msg(sample.q, stamp_s=sample.stamp_s)
+        response.success = True
+        response.message = f"tip at {np.round(T_base_tip[:3, 3], 4).tolist()} m"
         return response
 
     def cancel_work(self) -> None:

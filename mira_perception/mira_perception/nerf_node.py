@@ -2,6 +2,7 @@
 
 ``/mira/save_scene`` writes a fitted scene to a file and ``/mira/load_scene`` reads one back (its
 renders are the fit's, bit for bit): benchmarks run new policies on the fits earlier ones saw.
+``/mira/pin_scene`` keeps a scene being taught from being dropped for newer ones.
 The method lives in ``mira_perception.nerf`` (no ROS); this node converts messages, keeps
 the most recent scenes (a bounded number), and answers bad requests with
 ``success=false`` and the reason while it keeps serving.
@@ -31,10 +32,16 @@ from mira_common.ros_conversions import capture_set_from_msg, depth_to_msg, rgb_
 from mira_common.torch_device import torch_device
 from mira_common.views import OrthographicView
 from mira_interfaces.action import FitScene
-from mira_interfaces.srv import LoadScene, RenderViews, SaveScene
+from mira_interfaces.srv import LoadScene, PinScene, RenderViews, SaveScene
 from mira_perception.nerf.scene import Scene
 from mira_perception.nerf.scene_file import SavedScene, load_scene, save_scene
 from mira_perception.nerf.trainer import FitConfig, fit_scene
+
+
+def scenes_to_drop(oldest_first: list[str], pinned: set[str], max_scenes: int) -> list[str]:
+    """The scenes to drop so that ``max_scenes`` unpinned ones are kept, the newest; pinned ones stay."""
+    unpinned = [scene for scene in oldest_first if scene not in pinned]
+    return unpinned[: max(0, len(unpinned) - max_scenes)]
 
 
 class NerfNode(Node):
@@ -44,6 +51,8 @@ class NerfNode(Node):
         self.time_budget_s = p("time_budget_s", ITERATION_FIT_TIME_LIMIT_S).value
         self.max_iterations = p("max_iterations", DEFAULT_FIT_ITERATIONS).value
         self.max_scenes = p("max_scenes", 3).value
+        # Pinned scenes are kept beside the newest max_scenes; their number is bounded too.
+        self.max_pinned_scenes = p("max_pinned_scenes", 2).value
         self.max_render_pixels = p("max_render_pixels", 20_000_000).value
         self.depth_estimator = p("depth_estimator", "median").value
         self.render_haze_opacity = p("render_haze_opacity", FitConfig().render_haze_opacity).value
@@ -54,6 +63,7 @@ class NerfNode(Node):
         self.device = str(torch_device(p("device", "auto").value))
         # Each scene with the fit's statistics (written with it by /mira/save_scene).
         self.scenes: OrderedDict[str, SavedScene] = OrderedDict()
+        self.pinned: set[str] = set()
         self.scenes_lock = threading.Lock()
         self.fit_lock = threading.Lock()
         self.ids = itertools.count(1)
@@ -72,6 +82,7 @@ class NerfNode(Node):
         files = MutuallyExclusiveCallbackGroup()  # saves and loads one at a time, beside fits and renders
         self.create_service(SaveScene, "/mira/save_scene", self.on_save, callback_group=files)
         self.create_service(LoadScene, "/mira/load_scene", self.on_load, callback_group=files)
+        self.create_service(PinScene, "/mira/pin_scene", self.on_pin, callback_group=files)
         self.get_logger().info(
             f"nerf node ready: fit budget {self.max_iterations} iterations (at most {self.time_budget_s:.0f} s), "
             f"keeps {self.max_scenes} scenes, scene files under {self.data_dir}, "
@@ -160,14 +171,40 @@ class NerfNode(Node):
             return result
 
     def keep(self, saved: SavedScene) -> str:
-        """Store a scene under a new id, dropping the oldest beyond ``max_scenes``."""
+        """Store a scene under a new id, dropping the oldest unpinned ones beyond ``max_scenes``."""
         scene_id = f"scene-{next(self.ids):04d}"
         with self.scenes_lock:
             self.scenes[scene_id] = saved
-            while len(self.scenes) > self.max_scenes:
-                dropped, _ = self.scenes.popitem(last=False)
-                self.get_logger().info(f"dropped {dropped} (keeping {self.max_scenes} scenes)")
+            self.drop_beyond_limit()
         return scene_id
+
+    def drop_beyond_limit(self) -> None:
+        """Drop the oldest unpinned scenes beyond ``max_scenes`` (lock held)."""
+        for dropped in scenes_to_drop(list(self.scenes), self.pinned, self.max_scenes):
+            del self.scenes[dropped]
+            self.get_logger().info(f"dropped {dropped} (keeping {self.max_scenes} scenes besides pinned ones)")
+
+    def on_pin(self, request: PinScene.Request, response: PinScene.Response) -> PinScene.Response:
+        with self.scenes_lock:
+            if request.scene_id not in self.scenes:
+                response.success = False
+                response.message = f"unknown scene id {request.scene_id!r}; known: {list(self.scenes)}"
+            elif request.pinned and request.scene_id not in self.pinned and len(self.pinned) >= self.max_pinned_scenes:
+                response.success = False
+                response.message = (
+                    f"{len(self.pinned)} scenes are pinned already ({sorted(self.pinned)}, max_pinned_scenes "
+                    f"{self.max_pinned_scenes}): record or abandon one first"
+                )
+            else:
+                if request.pinned:
+                    self.pinned.add(request.scene_id)
+                else:
+                    self.pinned.discard(request.scene_id)
+                    self.drop_beyond_limit()
+                response.success = True
+                response.message = f"{request.scene_id} {'pinned' if request.pinned else 'unpinned'}"
+        (self.get_logger().info if response.success else self.get_logger().warning)(f"pin: {response.message}")
+        return response
 
     def kept(self, scene_id: str) -> SavedScene:
         """The scene stored under ``scene_id``; ValueError naming the known ones if there is none."""

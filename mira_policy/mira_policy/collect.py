@@ -29,20 +29,17 @@ from mira_common.node_runner import node_in_background
 from mira_common.ros_conversions import capture_set_from_msg, transform_from_msg
 from mira_common.ros_views import render_arrays, render_request
 from mira_common.service_call import ServiceError, call_service, create_client
-from mira_common.views import view_grid
 from mira_interfaces.action import Capture, FitScene
 from mira_interfaces.srv import GetOraclePoses, RenderViews, ResetTask
 from mira_policy.episodes import (
     StoredEpisode,
-    ViewLabel,
     complete_seeds,
     record_skipped,
     remove_stale_temporaries,
     seeds_to_collect,
-    surface_offset_m,
     write_episode,
 )
-from mira_policy.labels import demonstration_labels
+from mira_policy.recording import LabelsOutsideViews, demonstration_episode, demonstration_views
 from mira_policy.sim_bridge_parameters import sim_bridge_parameters_client, slot_clearance_mm
 
 
@@ -93,56 +90,40 @@ class DemoCollector(Node):
         if not oracle.success:
             raise EpisodeError(f"oracle refused: {oracle.message}")
         T_pick, T_place = transform_from_msg(oracle.pick_pose), transform_from_msg(oracle.place_pose)
-        labels = demonstration_labels(T_pick, T_place, projection=projection)
-        if not labels.in_view():
-            raise UnusableSeed(f"label pixels outside the aligned views: pick {labels.pick}, place {labels.place}")
-        rng = np.random.default_rng(seed)
-        grid = view_grid(k=grid_k, projection=projection)
-        negatives = [grid[int(i)] for i in rng.choice(len(grid), size=min(n_negatives, len(grid)), replace=False)]
-        views = [labels.pick_view, labels.place_view, *negatives]
-        response = call_service(self.render_client, render_request(fit.scene_id, views), 600.0)
+        try:
+            planned = demonstration_views(T_pick, T_place, np.random.default_rng(seed), n_negatives, grid_k, projection)
+        except LabelsOutsideViews as exc:
+            raise UnusableSeed(str(exc)) from None
+        response = call_service(self.render_client, render_request(fit.scene_id, planned.views), 600.0)
         if not response.success:
             raise EpisodeError(f"render refused: {response.message}")
-        rgb, depth = render_arrays(response, len(views))
+        rgb, depth = render_arrays(response, len(planned.views))
         times["render_s"] = time.monotonic() - t
-        pick = ViewLabel(0, labels.pick.u, labels.pick.v, labels.pick.depth_m, 0.0)
-        place = ViewLabel(1, labels.place.u, labels.place.v, labels.place.depth_m, labels.place.angle_rad)
         info = {
             "scene_id": fit.scene_id,
             "fit_message": fit.message,
             "fit_psnr_db": fit.final_psnr_db,
             "fit_iterations": fit.iterations,
             "capture_views": len(capture.capture_set.images),
-            "label_depth_error_mm": {
-                "pick": 1e3 * surface_offset_m(depth, pick, "pick"),
-                "place": 1e3 * surface_offset_m(depth, place, "place"),
-            },
             "times_s": {k: round(v, 2) for k, v in times.items()},
         }
         if task == "block-insertion":  # the slot is part of the scene: datasets of two slots must not mix
             info["slot_clearance_mm"] = slot_clearance_mm(self.bridge_parameters)
-        return StoredEpisode(
-            task=task,
-            distribution=distribution,
+        oracle_poses = {
+            "T_base_tip_pick": T_pick.tolist(),
+            "T_base_tip_place": T_place.tolist(),
+            "object_name": oracle.object_name,
+        }
+        return demonstration_episode(
+            task,
+            planned,
+            rgb,
+            depth,
+            info,
+            capture_set_from_msg(capture.capture_set),
             seed=seed,
-            views=views,
-            roles=["pick", "place"] + ["negative"] * len(negatives),
-            rgb=rgb,
-            depth_m=depth,
-            pick=pick,
-            place=place,
-            oracle={
-                "T_base_tip_pick": T_pick.tolist(),
-                "T_base_tip_place": T_place.tolist(),
-                "object_name": oracle.object_name,
-            },
-            labels_extra={
-                "theta_pick_rad": labels.theta_pick_rad,
-                "T_base_tip_pick": labels.T_base_tip_pick.tolist(),
-                "T_base_tip_place": labels.T_base_tip_place.tolist(),
-            },
-            info=info,
-            capture=capture_set_from_msg(capture.capture_set),
+            distribution=distribution,
+            oracle=oracle_poses,
         )
 
 

@@ -1,10 +1,13 @@
 """Demonstration episodes on disk: one directory per episode, written atomically, read as an EpisodeSource.
 
-Layout of ``<root>/seed_000042/`` (``episode_name(seed)``)::
+An episode is either collected in the sim cell from a seeded scene and the oracle's poses
+(``<root>/seed_000042/``, ``episode_name(seed)``) or taught by a person on any cell
+(``<root>/taught_20270105-101502-3f2a/``, ``taught_episode_name()``): a taught one has no seed,
+distribution or oracle, and says who taught it, when and how (``taught``). Layout::
 
-    episode.json        format_version, task, distribution, seed, the oracle tip poses, the labels,
-                        one entry per rendered view and free-form ``info`` (fit statistics, timings;
-                        block-insertion's ``slot_clearance_mm``; absent: 3 mm)
+    episode.json        format_version, task, distribution, seed, the oracle tip poses (or ``taught``),
+                        the labels, one entry per rendered view and free-form ``info`` (fit
+                        statistics, timings; block-insertion's ``slot_clearance_mm``; absent: 3 mm)
     capture/            the capture set the NeRF was fitted to (``CaptureSet.save``), so the views
                         can be rendered again with a better NeRF
     views/view_000.png  rendered RGB (8 bit), one per view
@@ -18,16 +21,22 @@ of the test-time grid);
 ``labels.pick`` / ``labels.place`` are ``{view_index, u, v, depth_m, angle_rad}`` with continuous
 pixel coordinates (column u, row v; the integer label is the nearest pixel); ``labels`` also keeps
 ``theta_pick_rad`` and the tip poses the labels were made from (``T_base_tip_pick``,
-``T_base_tip_place``, see ``mira_policy.labels``); ``oracle`` keeps the oracle's own poses.
+``T_base_tip_place``, see ``mira_policy.labels``); ``oracle`` keeps the oracle's own poses, ``taught``
+the taught ones with ``by``, ``at`` (UTC, ISO 8601) and ``method`` (clicked on rendered views,
+freedrive: the arm moved there by hand, or one of each).
+Version 1 (every episode seeded, from the oracle) still loads.
 
 An episode is assembled in a hidden temporary directory next to it and renamed into place as the
-last step, so a directory named ``seed_*`` is always complete; collection skips those (resume).
+last step, so a visible episode directory is always complete; collection skips those (resume).
 """
 
 from __future__ import annotations
 
+import datetime
 import json
 import os
+import re
+import secrets
 import shutil
 import tempfile
 from collections.abc import Iterator, Sequence
@@ -44,14 +53,27 @@ from mira_policy.dataset import Demonstration, PixelLabel
 from mira_policy.seeds import seed_split, split_seed
 from mira_policy.surface_depth import reference_depth_m
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
+TAUGHT_METHODS = ("clicked", "freedrive", "clicked and freedrive")  # how the two poses were shown
 EPISODE_FILE = "episode.json"
 SKIPPED_FILE = "skipped.jsonl"  # training seeds that gave no episode, with the reason; not tried again
 ROLES = ("pick", "place", "negative")
+EPISODE_NAME = re.compile(r"seed_\d{6,}|taught_\d{8}-\d{6}-[0-9a-f]{4}")
 
 
 def episode_name(seed: int) -> str:
     return f"seed_{seed:06d}"
+
+
+def taught_episode_name(at: datetime.datetime | None = None) -> str:
+    """A new taught episode's directory name: its UTC time and a random suffix (two in a second differ)."""
+    at = at or datetime.datetime.now(datetime.UTC)
+    return f"taught_{at.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(2)}"
+
+
+def is_episode_name(name: str) -> bool:
+    return EPISODE_NAME.fullmatch(name) is not None
 
 
 @dataclass(frozen=True)
@@ -69,20 +91,27 @@ class ViewLabel:
 @dataclass
 class StoredEpisode:
     task: str
-    distribution: str
-    seed: int
+    distribution: str | None  # None: taught (a real cell's scenes have no distribution)
+    seed: int | None  # None: taught
     views: Sequence[View]
     roles: Sequence[str]
     rgb: np.ndarray  # (V, H, W, 3) uint8
     depth_m: np.ndarray  # (V, H, W) float32
     pick: ViewLabel
     place: ViewLabel
-    oracle: dict  # T_base_tip_pick, T_base_tip_place (4x4 lists), object_name
+    oracle: dict | None  # T_base_tip_pick, T_base_tip_place (4x4 lists), object_name; None: taught
     labels_extra: dict = field(default_factory=dict)  # theta_pick_rad, T_base_tip_pick, T_base_tip_place
     info: dict = field(default_factory=dict)
     capture: CaptureSet | None = None
+    taught: dict | None = None  # by, at, method, T_base_tip_pick, T_base_tip_place
 
     def __post_init__(self) -> None:
+        if (self.oracle is None) == (self.taught is None):
+            raise ValueError("an episode comes from the oracle or is taught: exactly one of oracle and taught")
+        if self.oracle is not None and self.seed is None:
+            raise ValueError("an oracle episode has the seed of its scene")
+        if self.taught is not None and self.taught.get("method") not in TAUGHT_METHODS:
+            raise ValueError(f"taught.method must be one of {TAUGHT_METHODS}, got {self.taught.get('method')!r}")
         n = len(self.views)
         if self.rgb.shape[:1] != (n,) or self.depth_m.shape != self.rgb.shape[:3] or len(self.roles) != n:
             raise ValueError("views, roles, rgb and depth disagree in number or size")
@@ -135,10 +164,11 @@ def _label_entry(label: ViewLabel) -> dict:
 
 
 def write_episode(root: Path | str, episode: StoredEpisode) -> Path:
-    """Write ``episode`` as ``root/episode_name(seed)`` atomically; FileExistsError if it is already there."""
+    """Write ``episode`` atomically as ``root/episode_name(seed)`` (a taught one: a new
+    ``taught_episode_name()``); FileExistsError if it is already there."""
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
-    final = root / episode_name(episode.seed)
+    final = root / (episode_name(episode.seed) if episode.taught is None else taught_episode_name())
     if final.exists():
         raise FileExistsError(f"{final} exists")
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.tmp-", dir=root))
@@ -158,6 +188,7 @@ def write_episode(root: Path | str, episode: StoredEpisode) -> Path:
             "distribution": episode.distribution,
             "seed": episode.seed,
             "oracle": episode.oracle,
+            "taught": episode.taught,
             "labels": {"pick": _label_entry(episode.pick), "place": _label_entry(episode.place)} | episode.labels_extra,
             "views": entries,
             "info": episode.info,
@@ -178,9 +209,9 @@ def is_complete(root: Path | str, seed: int) -> bool:
 
 
 def remove_stale_temporaries(root: Path | str) -> list[Path]:
-    """Delete what an interrupted writer left behind (hidden ``.seed_*.tmp-*`` directories)."""
+    """Delete what an interrupted writer left behind (hidden ``.<episode>.tmp-*`` directories)."""
     root = Path(root)
-    stale = sorted(root.glob(".seed_*.tmp-*")) if root.is_dir() else []
+    stale = sorted(root.glob(".*.tmp-*")) if root.is_dir() else []
     for path in stale:
         shutil.rmtree(path, ignore_errors=True)
     return stale
@@ -189,7 +220,7 @@ def remove_stale_temporaries(root: Path | str) -> list[Path]:
 def load_episode(directory: Path | str, with_capture: bool = False) -> StoredEpisode:
     directory = Path(directory)
     meta = json.loads((directory / EPISODE_FILE).read_text())
-    if meta.get("format_version") != FORMAT_VERSION:
+    if meta.get("format_version") not in READABLE_VERSIONS:
         raise ValueError(f"{directory}: unsupported episode format {meta.get('format_version')}")
     views, roles, rgb, depth = [], [], [], []
     for entry in meta["views"]:
@@ -222,15 +253,16 @@ def load_episode(directory: Path | str, with_capture: bool = False) -> StoredEpi
     capture_dir = directory / "capture"
     return StoredEpisode(
         task=meta["task"],
-        distribution=meta["distribution"],
-        seed=int(meta["seed"]),
+        distribution=meta.get("distribution"),
+        seed=None if meta.get("seed") is None else int(meta["seed"]),
         views=views,
         roles=roles,
         rgb=np.stack(rgb),
         depth_m=np.stack(depth),
         pick=pick,
         place=place,
-        oracle=meta["oracle"],
+        oracle=meta.get("oracle"),
+        taught=meta.get("taught"),
         labels_extra=labels,
         info=meta.get("info", {}),
         capture=CaptureSet.load(capture_dir) if with_capture and capture_dir.is_dir() else None,
@@ -238,8 +270,9 @@ def load_episode(directory: Path | str, with_capture: bool = False) -> StoredEpi
 
 
 def complete_episode_dirs(root: Path | str) -> list[Path]:
-    """The directories of the complete episodes under ``root``, in seed order (names are zero-padded)."""
-    return sorted(p.parent for p in Path(root).glob(f"seed_*/{EPISODE_FILE}"))
+    """The directories of the complete episodes under ``root``: the seeded ones in seed order (names
+    are zero-padded), then the taught ones in the order they were taught."""
+    return sorted(p.parent for p in Path(root).glob(f"*/{EPISODE_FILE}") if is_episode_name(p.parent.name))
 
 
 class EpisodeDirectory:
@@ -261,7 +294,7 @@ class EpisodeDirectory:
             for p in paths:
                 meta = json.loads((p / EPISODE_FILE).read_text())
                 if (task is None or meta["task"] == task) and (
-                    distribution is None or meta["distribution"] == distribution
+                    distribution is None or meta.get("distribution") == distribution
                 ):
                     keep.append(p)
             paths = keep
@@ -274,7 +307,11 @@ class EpisodeDirectory:
         return load_episode(self.paths[index]).demonstration(self.n_rotations)
 
     def seeds(self) -> list[int]:
-        return [int(p.name.split("_")[1]) for p in self.paths]
+        """Seeds of the seeded episodes (taught ones have none)."""
+        return [int(p.name.split("_")[1]) for p in self.paths if p.name.startswith("seed_")]
+
+    def names(self) -> list[str]:
+        return [p.name for p in self.paths]
 
 
 def record_skipped(root: Path | str, seed: int, reason: str) -> None:
@@ -290,7 +327,8 @@ def skipped_seeds(root: Path | str) -> set[int]:
 
 
 def complete_seeds(root: Path | str) -> list[int]:
-    return sorted(int(p.name.split("_")[1]) for p in complete_episode_dirs(root))
+    """Seeds of the complete seeded episodes under ``root``."""
+    return sorted(int(p.name.split("_")[1]) for p in complete_episode_dirs(root) if p.name.startswith("seed_"))
 
 
 def seeds_of_other_splits(root: Path | str, split: str) -> list[int]:
@@ -312,7 +350,7 @@ def seeds_to_collect(root: Path | str, wanted: int, split: str = "train") -> Ite
 
     def seeds() -> Iterator[int]:
         index = 0
-        while len(complete_seeds(root)) < wanted:
+        while len(complete_episode_dirs(root)) < wanted:  # taught episodes count too
             seed = split_seed(split, index)
             index += 1
             if is_complete(root, seed) or seed in skipped_seeds(root):

@@ -39,6 +39,33 @@ from mira_policy.surface_depth import reference_depth_m
 RenderFn = Callable[[list[int]], tuple[np.ndarray, np.ndarray]]
 
 
+def tip_pose_at_pixel(
+    view: View,
+    depth_m: np.ndarray,
+    u: float,
+    v: float,
+    kind: str,
+    offset_m: float,
+    angle_rad: float = 0.0,
+    surface_pixel: tuple[int, int] | None = None,
+) -> tuple[np.ndarray, float]:
+    """The tip pose a pixel of a rendered view stands for, and the surface depth it was placed from.
+
+    The one conversion of a (view, pixel) into a pose: the policy's answers and a person's clicks
+    alike. The surface is read near the pixel (``mira_policy.surface_depth``, at ``surface_pixel``,
+    by default the nearest pixel), the tip is ``offset_m`` in front of it along the view's ray (the
+    model's learned surface offset), turned ``angle_rad`` about the ray. ValueError when the
+    pixel is outside the view or no surface is rendered there."""
+    h, w = depth_m.shape
+    su, sv = surface_pixel if surface_pixel is not None else (round(float(u)), round(float(v)))
+    if not (0 <= su < w and 0 <= sv < h):
+        raise ValueError(f"pixel ({u:.1f}, {v:.1f}) outside the {w}x{h} view")
+    surface_m = reference_depth_m(depth_m, su, sv, kind)
+    if not math.isfinite(surface_m):
+        raise ValueError(f"no surface rendered at pixel ({su}, {sv}) of the view")
+    return pixel_to_pose(view, u, v, surface_m - offset_m, angle_rad), surface_m
+
+
 @dataclass
 class PreparedViews:
     """The view grid as the networks read it. Views may come from coarse renders upsampled to the
@@ -244,8 +271,7 @@ class Policy:
         _, h, w = logits.shape
         view, rest = divmod(index, h * w)
         v, u = divmod(rest, w)
-        depth = reference_depth_m(prepared.depth_m[view], u, v, "pick")
-        T = pixel_to_pose(prepared.views[view], u, v, depth - self.pick_offset_m)
+        T, _ = tip_pose_at_pixel(prepared.views[view], prepared.depth_m[view], u, v, "pick", self.pick_offset_m)
         value_map = np.where(prepared.valid[view], logits[view].numpy(), np.nan).astype(np.float32)
         return PolicyAnswer(view, u, v, T, score, value, value_map, timings_s={"pick_s": time.perf_counter() - t0})
 
@@ -272,13 +298,13 @@ class Policy:
         v, u = divmod(rest, w)
         angle = self.agent.transport.angle(rot)
         view = prepared.views[choice.view_index]
-        depth = reference_depth_m(prepared.depth_m[choice.view_index], u, v, "place")
+        depth_view = prepared.depth_m[choice.view_index]
         if self.refine_place:
             rot_f, v_f, u_f = refined_place_peak(torch.where(valid, logits, logits.min()), rot, v, u)
             angle = rot_f * 2.0 * math.pi / logits.shape[0]
-            T = pixel_to_pose(view, u_f, v_f, depth - self.place_offset_m, angle)
+            T, _ = tip_pose_at_pixel(view, depth_view, u_f, v_f, "place", self.place_offset_m, angle, (u, v))
         else:
-            T = pixel_to_pose(view, u, v, depth - self.place_offset_m, angle)
+            T, _ = tip_pose_at_pixel(view, depth_view, u, v, "place", self.place_offset_m, angle)
         value_map = np.where(valid.numpy(), logits.amax(0).numpy(), np.nan).astype(np.float32)
         timings = {**timings, "place_search_s": t1 - t0, "place_view_map_s": time.perf_counter() - t1}
         return PolicyAnswer(choice.view_index, u, v, T, score, value, value_map, rot, angle, timings)

@@ -25,15 +25,15 @@ from pathlib import Path
 
 from mira_common.data_dir import cell_data_dir
 from mira_policy import collect, train_cli
-from mira_policy.episodes import complete_seeds
+from mira_policy.episodes import complete_episode_dirs
 from mira_policy.model_card import write_model_card
 from mira_policy.recipe import RECIPES
+from mira_policy.recording import DEMO_NEGATIVE_VIEWS
 from mira_policy.training import CHECKPOINT_NAME
 
 # The cell's own fit (cell.yaml, nerf_node max_iterations): demonstrations rendered like the test
 # views the policy will see.
 CELL_FIT_ITERATIONS = 800
-DEMO_NEGATIVE_VIEWS = 120  # of the 121-view grid: every other view may be a negative
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         recipe, _ = train_cli.recipe_from_args(train_parser.parse_args(train))
     except ValueError as exc:
         train_parser.error(str(exc))
-    have = len(complete_seeds(data)) if data.is_dir() else 0
+    have = len(complete_episode_dirs(data)) if data.is_dir() else 0
     if have < args.demos:
         if not args.collect:
             print(f"make_model: {data} holds {have} of {args.demos} demonstrations (--no-collect)", file=sys.stderr)

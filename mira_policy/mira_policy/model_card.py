@@ -35,6 +35,16 @@ def _fit_setting(summary: dict) -> str:
     return "the cell's default fits"
 
 
+def _sources(info: dict) -> str:
+    """Where the demonstrations came from: the seeds of the collected ones, the count of taught ones."""
+    seeds = info.get("episode_seeds", [])
+    taught = sum(1 for name in info.get("episode_names", []) if name.startswith("taught_"))
+    parts = [f"seeds {_seeds(seeds)} (sim oracle)"] if seeds else []
+    if taught:
+        parts.append(f"{taught} taught by an operator")
+    return " and ".join(parts) or "none named"
+
+
 def _seeds(seeds: list[int]) -> str:
     if len(seeds) > 4 and seeds == list(range(seeds[0], seeds[-1] + 1, 2)):
         return f"odd {seeds[0]}-{seeds[-1]}" if seeds[0] % 2 else f"even {seeds[0]}-{seeds[-1]}"
@@ -62,8 +72,8 @@ def model_card(checkpoint_dir: Path | str) -> str:
         "",
         "## Data",
         "",
-        f"{info.get('episodes', '?')} demonstrations of {task} in `{info.get('data', '?')}`, seeds "
-        f"{_seeds(info.get('episode_seeds', []))}"
+        f"{info.get('episodes', '?')} demonstrations of {task} in `{info.get('data', '?')}`: "
+        + _sources(info)
         + (
             f", NeRF fits of {fits['iterations_median']} iterations (median PSNR {fits['psnr_db_median']:.1f} dB)."
             if fits

@@ -37,10 +37,10 @@ from mira_common.ros_views import render_arrays, render_request
 from mira_common.served_models import POLICY_MODELS_TOPIC, ServedModels, task_label, task_name_problem
 from mira_common.service_call import ServiceError, ServiceUnavailable, call_service, create_client
 from mira_common.torch_device import torch_device
-from mira_common.views import MAX_GRID_K, View, coarsened, view_grid
-from mira_interfaces.srv import QueryPick, QueryPlace, RenderViews, SetTaskModel
+from mira_common.views import MAX_GRID_K, View, coarsened, orthographic_view, view_grid
+from mira_interfaces.srv import PixelToPose, QueryPick, QueryPlace, RenderViews, SetTaskModel
 from mira_policy.checkpoints import repository_root, resolve_checkpoint
-from mira_policy.inference import PolicyAnswer, PreparedViews, heat_map
+from mira_policy.inference import PolicyAnswer, PreparedViews, heat_map, tip_pose_at_pixel
 from mira_policy.task_models import ModelLoader, TaskModel, checkpoint_file_problem, parse_task_checkpoints
 
 
@@ -113,6 +113,7 @@ class PolicyNode(Node):
         self.create_service(QueryPick, "/mira/query_pick", self.on_query_pick, callback_group=queries)
         self.create_service(QueryPlace, "/mira/query_place", self.on_query_place, callback_group=queries)
         self.create_service(SetTaskModel, "/mira/set_task_model", self.on_set_task_model, callback_group=queries)
+        self.create_service(PixelToPose, "/mira/pixel_to_pose", self.on_pixel_to_pose, callback_group=queries)
         models = "; ".join(model.describe() for model in self.models.values())
         refined = ", place refined between rotation bins and pixels" if self.refine_place else ""
         self.get_logger().info(
@@ -398,6 +399,57 @@ class PolicyNode(Node):
             f"{'render' if rendered else 'cached views'} {t1 - t0:.1f} s, policy {time.perf_counter() - t1:.1f} s"
         )
         self.get_logger().info(f"query_place {request.scene_id}: {response.message}")
+        return response
+
+    def on_pixel_to_pose(self, request: PixelToPose.Request, response: PixelToPose.Response) -> PixelToPose.Response:
+        try:
+            if request.task and (problem := task_name_problem(request.task)):
+                raise QueryRefused(problem)
+            if request.kind not in ("pick", "place"):
+                raise QueryRefused(f"kind must be 'pick' or 'place', got {request.kind!r}")
+            if not request.scene_id:
+                raise QueryRefused("empty scene id")
+            numbers = ("view_roll_rad", "view_pitch_rad", "u", "v", "angle_rad")
+            if not all(math.isfinite(getattr(request, name)) for name in numbers):
+                raise QueryRefused(f"{', '.join(numbers)} must be finite numbers")
+            if max(abs(request.view_roll_rad), abs(request.view_pitch_rad)) > self.max_tilt_rad + 1e-9:
+                raise QueryRefused(f"view roll and pitch must be within +-{math.degrees(self.max_tilt_rad):.0f} deg")
+            if not (-0.5 <= request.u < self.view_width - 0.5 and -0.5 <= request.v < self.view_height - 0.5):
+                raise QueryRefused(
+                    f"pixel ({request.u:.1f}, {request.v:.1f}) outside the {self.view_width}x{self.view_height} view"
+                )
+            # A task without a model yet (one being taught) has no learned offset: the surface itself.
+            model = self.models.get(request.task or self.default_task)
+            policy = None if model is None else model.policy
+            offset_m = (
+                0.0 if policy is None else (policy.pick_offset_m if request.kind == "pick" else policy.place_offset_m)
+            )
+            view = orthographic_view(
+                request.view_roll_rad,
+                request.view_pitch_rad,
+                width=self.view_width,
+                height=self.view_height,
+                pixel_size_m=self.pixel_size_m,
+            )
+            _rgb, depth, _ = self.render_views(request.scene_id, [view])
+            T, surface_m = tip_pose_at_pixel(
+                view, depth[0], request.u, request.v, request.kind, offset_m, request.angle_rad
+            )
+        except (QueryRefused, ValueError) as exc:
+            response.success, response.message = False, str(exc)
+            self.get_logger().warning(f"pixel_to_pose refused: {exc}")
+            return response
+        except Exception as exc:  # answer instead of leaving the caller waiting
+            response.success, response.message = False, unexpected_failure(self.get_logger(), "pixel_to_pose", exc)
+            return response
+        response.tip_pose = pose_to_msg(T)
+        response.surface_depth_m, response.offset_m = surface_m, offset_m
+        response.success = True
+        x, y, z = T[:3, 3]
+        response.message = (
+            f"{request.kind} tip at ({x:.3f}, {y:.3f}, {z:.3f}) m, {1e3 * offset_m:.1f} mm in front of the "
+            f"surface at {surface_m:.3f} m along the view's ray"
+        )
         return response
 
 

@@ -67,6 +67,14 @@ class RunOptions:
     device: str = "auto"
 
 
+def trained_on_other_episodes(previous: dict, source: EpisodeDirectory) -> bool:
+    """Whether the run recorded in ``previous`` trained on other episodes than ``source`` holds
+    (runs recorded before taught episodes existed name their episodes by seed only)."""
+    if "episode_names" in previous:
+        return previous["episode_names"] != source.names()
+    return previous.get("episode_seeds") != source.seeds()
+
+
 def clamped_offset_m(kind: str, values: list[float]) -> float:
     finite = [v for v in values if np.isfinite(v)]
     if not finite:
@@ -164,8 +172,10 @@ def train_network(
                 f"{out} was trained with another recipe ({', '.join(differing)} differ; only steps may change "
                 "on resuming); choose another --out"
             )
-    if previous is not None and previous.get("episode_seeds") != source.seeds():
-        raise TrainingRefused(f"{out} was trained on other episodes {previous.get('episode_seeds')}")
+    if previous is not None and trained_on_other_episodes(previous, source):
+        raise TrainingRefused(
+            f"{out} was trained on other episodes {previous.get('episode_names', previous.get('episode_seeds'))}"
+        )
     if (
         previous is not None
         and "agent_config" in previous
@@ -290,6 +300,7 @@ def data_record(recipe: Recipe, options: RunOptions, source: EpisodeDirectory) -
         "demonstration_fits": fits,
         "episodes": len(source),
         "episode_seeds": source.seeds(),
+        "episode_names": source.names(),  # taught episodes have no seed
         "projection": projection,  # the policy node renders its grid the same way
         # Median rendered surface beyond the demonstrated tip at the label pixels: the policy moves its
         # poses back by these along the rays (render depth bias at picks; goal surface below the
@@ -316,7 +327,7 @@ def run(recipe_name: str, recipe: Recipe, overrides: dict, options: RunOptions, 
     previous_ensemble = ((previous or {}).get("recipe") or {}).get("pick_ensemble", 1)
     if previous is not None and previous_ensemble != recipe.pick_ensemble:
         raise TrainingRefused(f"{options.out} holds a run of {previous_ensemble} network(s); choose another --out")
-    print(f"train: recipe {recipe_name} {overrides or ''}: {len(source)} episodes (seeds {source.seeds()}) "
+    print(f"train: recipe {recipe_name} {overrides or ''}: {len(source)} episodes ({', '.join(source.names())}) "
           f"on {torch_device(options.device)}", flush=True)  # fmt: skip
     print(f"train: surface offsets at the labels {record['surface_offsets_m']} m", flush=True)
     if recipe.pick_ensemble == 1:

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import re
+
 import numpy as np
 import pytest
 
@@ -163,3 +166,54 @@ def test_collect_demos_refuses_a_directory_of_another_split_before_starting_its_
     write_episode(tmp_path, tiny_episode(1001, with_capture=False))
     assert main(["collect_demos", "--episodes", "2", "--out", str(tmp_path)]) == 2
     assert "1001" in capsys.readouterr().err and complete_seeds(tmp_path) == [1001]
+
+
+def taught(episode: StoredEpisode) -> StoredEpisode:
+    """``episode`` as a person taught it: no seed, distribution or oracle."""
+    episode.seed, episode.distribution, episode.oracle = None, None, None
+    episode.taught = {"by": "ana", "at": "2027-01-05T10:15:02+00:00", "method": "clicked"}
+    return episode
+
+
+def test_a_taught_episode_has_no_seed_and_trains_beside_collected_ones(tmp_path):
+    write_episode(tmp_path, tiny_episode(2))
+    path = write_episode(tmp_path, taught(tiny_episode(5)))
+    assert re.fullmatch(r"taught_\d{8}-\d{6}-[0-9a-f]{4}", path.name)
+    loaded = load_episode(path, with_capture=True)
+    assert loaded.seed is None and loaded.distribution is None and loaded.oracle is None
+    assert loaded.taught == {"by": "ana", "at": "2027-01-05T10:15:02+00:00", "method": "clicked"}
+    assert loaded.capture is not None and (loaded.pick, loaded.place) == (tiny_episode(5).pick, tiny_episode(5).place)
+    source = EpisodeDirectory(tmp_path, n_rotations=36)
+    assert source.names() == ["seed_000002", path.name] and source.seeds() == [2]
+    assert len(source) == 2 and source[1].pick.u == 10
+    # taught episodes count towards the episodes wanted, and are never a split of seeds
+    assert complete_seeds(tmp_path) == [2] and seeds_of_other_splits(tmp_path, "train") == []
+    assert list(seeds_to_collect(tmp_path, 2)) == []
+    assert len(EpisodeDirectory(tmp_path, 36, distribution="in-distribution")) == 1
+
+
+def test_two_episodes_taught_in_one_second_get_two_directories(tmp_path):
+    names = {write_episode(tmp_path, taught(tiny_episode(5, with_capture=False))).name for _ in range(3)}
+    assert len(names) == 3
+
+
+def test_an_episode_is_either_the_oracles_or_taught(tmp_path):
+    with pytest.raises(ValueError, match="exactly one of oracle and taught"):
+        StoredEpisode(**{**tiny_episode(3).__dict__, "taught": {"by": "x", "at": "", "method": "clicked"}})
+    bad = taught(tiny_episode(3))
+    with pytest.raises(ValueError, match=r"taught\.method"):
+        StoredEpisode(**{**bad.__dict__, "taught": {"by": "x", "method": "guessed"}})
+
+
+def test_episodes_of_the_first_format_still_load(tmp_path):
+    path = write_episode(tmp_path, tiny_episode(4))
+    meta = json.loads((path / "episode.json").read_text())
+    meta["format_version"] = 1
+    del meta["taught"]
+    (path / "episode.json").write_text(json.dumps(meta))
+    loaded = load_episode(path)
+    assert loaded.seed == 4 and loaded.taught is None and loaded.oracle["object_name"] == "block"
+    meta["format_version"] = 7
+    (path / "episode.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="unsupported episode format 7"):
+        load_episode(path)

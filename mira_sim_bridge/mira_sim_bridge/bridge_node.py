@@ -38,11 +38,13 @@ from mira_common.ros_conversions import (
     rgb_to_msg,
     time_from_msg,
     time_to_msg,
+    transform_from_msg,
     transform_from_xyz_rpy,
 )
 from mira_common.ur5 import UR5_JOINT_NAMES, UR5Model
 from mira_common.ur_kinematics import load_ur_calibration
-from mira_interfaces.srv import EvaluateTask, GetCameraPose, GetOraclePoses, InjectFault, ResetTask
+from mira_common.arm_client import quintic_trajectory
+from mira_interfaces.srv import EvaluateTask, GetCameraPose, GetOraclePoses, InjectFault, MoveTool, ResetTask
 from mira_sim_bridge.cell import SimCell, SimCellConfig
 from mira_sim_bridge.layouts import reset_solvable_task
 from mira_sim_bridge.scripted_execution import verify_oracle
@@ -143,6 +145,10 @@ class SimBridge(Node):
         self.create_service(EvaluateTask, "/mira_sim/evaluate", self.on_evaluate, callback_group=services)
         self.create_service(GetOraclePoses, "/mira_sim/oracle", self.on_oracle, callback_group=services)
         self.create_service(GetCameraPose, "/mira_sim/camera_pose", self.on_camera_pose, callback_group=services)
+        # The hand that moves the arm in freedrive while teaching: its own group, as it waits for the arm.
+        self.create_service(
+            MoveTool, "/mira_sim/move_tool", self.on_move_tool, callback_group=MutuallyExclusiveCallbackGroup()
+        )
         self.faults: dict[str, float] = {}  # injected fault -> monotonic time it ends
         # The UR driver's program state: latched, sent on change (mira_common.driver_state).
         self.program_pub = self.create_publisher(Bool, PROGRAM_RUNNING_TOPIC, LATCHED)
@@ -311,17 +317,21 @@ class SimBridge(Node):
 
     # -- the UR driver's interface ----------------------------------------------------------
     def on_trajectory(self, msg: JointTrajectory) -> None:
+        self.follow_trajectory(msg)
+
+    def follow_trajectory(self, msg: JointTrajectory) -> str | None:
+        """Play ``msg`` on the scaled trajectory controller; why it was not taken, or None."""
         with self.lock:
             if not self.program_running:  # as the real controller: nothing runs without its program
                 self.event("trajectory ignored: the robot program is not running", error=True)
-                return
+                return "the robot program is not running"
             now = self.sim_now()
             controller_now = self.trajectory_time_s
             q_now = self.cell.joint_positions()
             if len(msg.points) == 0:  # the UR controller's way to stop
                 self.plan = hold_plan(q_now, now)
                 self.event("trajectory: empty trajectory, stopping")
-                return
+                return None
             start = time_from_msg(msg.header.stamp)  # a start in the future waits in sim time
             start = controller_now + (0.0 if start == 0.0 else max(start - now, 0.0))
             try:
@@ -338,10 +348,11 @@ class SimBridge(Node):
             except TrajectoryRejected as exc:
                 self.plan = hold_plan(q_now, now)
                 self.event(f"trajectory rejected: {exc}; holding position", error=True)
-                return
+                return f"trajectory rejected: {exc}"
             duration_s = self.plan.end_time_s - controller_now
             scaled = f" at {100 * self.speed_scaling:.0f} % speed" if self.speed_scaling < 1.0 else ""
             self.event(f"trajectory accepted: {len(msg.points)} points, {duration_s:.2f} s{scaled}")
+            return None
 
     def on_suction(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         if self.faulty("suction_silent"):
@@ -433,6 +444,39 @@ class SimBridge(Node):
         response.camera_pose.header.frame_id = BASE_FRAME
         response.camera_pose.pose = pose_to_msg(T)
         response.joint_state = joint_state_to_msg(q, stamp_s=stamp)
+        return response
+
+    def on_move_tool(self, request: MoveTool.Request, response: MoveTool.Response) -> MoveTool.Response:
+        duration_s = request.duration_s or 3.0
+        try:
+            T_base_tip = transform_from_msg(request.tip_pose)
+            if not 0.2 <= duration_s <= 60.0:
+                raise ValueError(f"duration_s must be within 0.2..60 s, got {duration_s}")
+        except ValueError as exc:
+            response.success, response.message = False, f"move_tool refused: {exc}"
+            return response
+        with self.lock:
+            q_now = self.cell.joint_positions()
+        ik = self.model.solve_ik(T_base_tip, q_now, self.cell.config.T_flange_tip)
+        if not ik.success:
+            response.success, response.message = False, f"move_tool refused: no arm configuration reaches it ({ik.message})"
+            return response
+        refused = self.follow_trajectory(quintic_trajectory(q_now, ik.q, duration_s, max(10, round(20 * duration_s))))
+        if refused:
+            response.success, response.message = False, f"move_tool: {refused}"
+            return response
+        with self.lock:
+            end_s = self.plan.end_time_s + 0.3  # and settled
+        deadline = time.monotonic() + duration_s / (self.speed * max(self.speed_scaling, 0.05)) + 10.0
+        while self.trajectory_time_s < end_s and time.monotonic() < deadline:
+            time.sleep(0.02)
+        with self.lock:
+            error_m = float(np.linalg.norm(self.cell.true_tip_pose()[:3, 3] - T_base_tip[:3, 3]))
+        response.success = self.trajectory_time_s >= end_s
+        response.position_error_m = error_m
+        response.message = (
+            f"tip {1e3 * error_m:.1f} mm from the pose" if response.success else "the arm did not get there in time"
+        )
         return response
 
     def close(self) -> None:

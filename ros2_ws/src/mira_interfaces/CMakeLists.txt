@@ -21,11 +21,19 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/QueryPlace.srv"
   "srv/InjectFault.srv"
   "srv/SetTaskModel.srv"
+  "srv/PinScene.srv"
+  "srv/PixelToPose.srv"
+  "srv/RecordDemonstration.srv"
+  "srv/DeleteDemonstration.srv"
+  "srv/AbandonScene.srv"
+  "srv/GetToolPose.srv"
+  "srv/MoveTool.srv"
   "action/Capture.action"
   "action/CalibrateCamera.action"
   "action/FitScene.action"
   "action/Kit.action"
   "action/ExecutePickPlace.action"
+  "action/TeachScene.action"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs sensor_msgs
 )
 

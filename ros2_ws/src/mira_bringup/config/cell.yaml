@@ -69,6 +69,7 @@ nerf_node:
     max_iterations: 800
     time_budget_s: 1800.0
     max_scenes: 3                # most recent fitted scenes kept for /mira/render_views
+    max_pinned_scenes: 2         # scenes being taught, kept besides those (/mira/pin_scene)
     max_render_pixels: 20000000  # refuse bigger render requests (121 views of 160x320 are 6.2 M)
     depth_estimator: median      # median (weight crosses 0.5) | expected (termination)
     # Renders skip occupancy cells no step of which is more opaque than this (faint haze the fit
@@ -136,4 +137,11 @@ console_node:
     state_rate_hz: 5.0           # state updates sent to each page
     camera_rate_hz: 2.0          # wrist-camera frames shown per second at most
     data_dir: ""                 # the cycle history is kept here ("": as capture_node)
-    watched_nodes: [sim_bridge, capture_node, nerf_node, policy_node, executor_node]
+    watched_nodes: [sim_bridge, capture_node, nerf_node, policy_node, executor_node, teach_node]
+teach_node:
+  ros__parameters:
+    data_dir: ""                 # datasets are written to <data_dir>/demos/<dataset> ("": as capture_node)
+    grid_k: 11                   # the grid the negative views are drawn from (the policy's)
+    negatives: 120               # random grid views rendered per episode, as make_model collects
+    projection: orthographic     # views rendered (perspective: the paper's ablation)
+    max_scenes: 2                # scenes being taught at once (each pinned in the NeRF node)

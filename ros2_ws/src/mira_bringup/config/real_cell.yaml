@@ -20,4 +20,4 @@ ur_io_adapter:
     set_io_timeout_s: 2.0
 console_node:
   ros__parameters:
-    watched_nodes: [capture_node, nerf_node, policy_node, executor_node, ur_io_adapter]
+    watched_nodes: [capture_node, nerf_node, policy_node, executor_node, ur_io_adapter, teach_node]

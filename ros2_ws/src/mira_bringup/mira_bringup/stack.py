@@ -3,7 +3,7 @@
     ros2 run mira_bringup stack sim            # the simulated cell: pybullet UR5 bridge
     ros2 run mira_bringup stack sim-capture    # + the capture node
     ros2 run mira_bringup stack sim-perception # + the NeRF node
-    ros2 run mira_bringup stack sim-full       # + the policy and executor nodes and the console: the whole cell
+    ros2 run mira_bringup stack sim-full       # + the policy, executor and teach nodes and the console: the whole cell
     ros2 run mira_bringup stack real           # the MIRA nodes for the real UR5 (start its driver first)
 
 The same node lists feed ``launch/sim_cell.launch.py`` on a real ROS 2 install, so the two
@@ -60,12 +60,13 @@ def stack_nodes(stack: str, params_file: Path | None = None) -> list[NodeSpec]:
     executor = NodeSpec("mira_executor", "executor_node", "executor_node", parameter_files=params)
     ur_io = NodeSpec("mira_executor", "ur_io_adapter", "ur_io_adapter", parameter_files=params)
     console = NodeSpec("mira_console", "console_node", "console_node", parameter_files=params)
+    teach = NodeSpec("mira_policy", "teach_node", "teach_node", parameter_files=params)
     stacks = {
         "sim": [bridge],
         "sim-capture": [bridge, capture],
         "sim-perception": [bridge, capture, nerf],
-        "sim-full": [bridge, capture, nerf, policy, executor, console],
-        "real": [capture, nerf, policy, executor, ur_io, console],
+        "sim-full": [bridge, capture, nerf, policy, executor, teach, console],
+        "real": [capture, nerf, policy, executor, ur_io, teach, console],
     }
     if stack not in stacks:
         raise ValueError(f"unknown stack {stack!r}; choose from {sorted(stacks)}")

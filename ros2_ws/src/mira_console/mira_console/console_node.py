@@ -1,6 +1,6 @@
 """The operator console: a web page served by this node, every button a call on the graph's
-public names (``/mira/kit``, ``/mira/stop``, ``/mira_sim/reset_task``); the console holds no robot
-logic of its own. What the page shows comes from the graph: node liveness, ``/joint_states``, the
+public names (``/mira/kit``, ``/mira/stop``, ``/mira_sim/reset_task``, the teach services of
+``mira_console.teach_panel``); the console holds no robot logic of its own. What the page shows comes from the graph: node liveness, ``/joint_states``, the
 grasp signal, the wrist camera (throttled) and each cycle's action feedback and result.
 
 The state topics are taken only while a page is open, so a console nobody looks at costs the
@@ -36,6 +36,7 @@ from mira_common.service_call import ServiceError, call_service, create_client
 from mira_common.views import orthographic_view
 from mira_console.cycle_history import PICTURES, CycleHistory, new_cycle_id
 from mira_console.model_files import ModelFile, ModelFiles
+from mira_console.teach_panel import TeachPanel, draw_marks
 from mira_console.web_server import ConsoleServer, ServerConfig
 from mira_interfaces.action import Kit
 from mira_interfaces.srv import RenderViews, ResetTask, SetTaskModel
@@ -98,7 +99,10 @@ class ConsoleNode(Node):
         )
         self.camera_period_s = 1.0 / max(0.1, p("camera_rate_hz", 2.0).value)
         self.watched = list(
-            p("watched_nodes", ["sim_bridge", "capture_node", "nerf_node", "policy_node", "executor_node"]).value
+            p(
+                "watched_nodes",
+                ["sim_bridge", "capture_node", "nerf_node", "policy_node", "executor_node", "teach_node"],
+            ).value
         )
         data_dir = cell_data_dir(p("data_dir", "").value)
         self.history = CycleHistory(data_dir / "console" / "cycles.jsonl")
@@ -139,6 +143,9 @@ class ConsoleNode(Node):
         self.render_client = create_client(self, RenderViews, "/mira/render_views", callback_group=self.group)
         self.render: dict = {}  # the latest view rendered for the scene browser
         self.render_pngs: dict[str, bytes] = {}
+        self.render_rgb: np.ndarray | None = None  # and its RGB and view, to draw the taught poses on
+        self.render_view = None
+        self.teach = TeachPanel(self, data_dir, self.group)
         self.create_timer(1.0, self.poll_graph, callback_group=self.group)
         self.server = ConsoleServer(
             config, self.state, self.resource, self.command, log=lambda m: self.get_logger().error(m)
@@ -180,6 +187,7 @@ class ConsoleNode(Node):
             models = self.model_files.scan()
             with self.lock:
                 self.model_list, self.model_scan_at = models, time.monotonic()
+            self.teach.scan()
         names = {name for name, _ns in self.get_node_names_and_namespaces()}
         pages = self.server.pages
         with self.lock:
@@ -222,6 +230,7 @@ class ConsoleNode(Node):
         out["models"] = None if served is None else {"default_task": served.default_task, "models": served.models}
         out["history"] = self.history.recent(10)
         out["sim"] = self.reset_client.service_is_ready()
+        out["teach"] = self.teach.state()
         return out
 
     def resource(self, path: str) -> tuple[bytes, str] | None:
@@ -273,11 +282,20 @@ class ConsoleNode(Node):
             "reset_task": self.cmd_reset_task,
             "mark": self.cmd_mark,
             "render": self.cmd_render,
+            "teach_dataset": self.teach.cmd_dataset,
+            "teach_scene": self.teach.cmd_scene,
+            "teach_click": self.cmd_teach_click,
+            "teach_arm": self.teach.cmd_arm,
+            "teach_try": self.teach.cmd_try,
+            "teach_save": self.teach.cmd_save,
+            "teach_abandon": self.teach.cmd_abandon,
+            "teach_delete": self.teach.cmd_delete,
         }.get(name)
         if handler is None:
             return {
                 "success": False,
-                "message": f"unknown command {name!r} (stop, recover, kit, serve_model, reset_task, mark, render)",
+                "message": f"unknown command {name!r} (stop, recover, kit, serve_model, reset_task, mark, render, "
+                "teach_dataset, teach_scene, teach_click, teach_arm, teach_try, teach_save, teach_abandon, teach_delete)",
             }
         return handler(message)
 
@@ -384,10 +402,12 @@ class ConsoleNode(Node):
             if abs(value) > MAX_TILT_DEG:
                 return {"success": False, "message": f"{field} must be within +-{MAX_TILT_DEG:g} deg, got {value}"}
             angles[field] = float(value)
+        # The scene being taught, else the last cycle's.
+        scene_id = self.teach.state()["scene_id"]
         with self.lock:
-            scene_id = self.cycle.get("scene_id") or ""
+            scene_id = scene_id or self.cycle.get("scene_id") or ""
         if not scene_id:
-            return {"success": False, "message": "no fitted scene yet: run a kit cycle first"}
+            return {"success": False, "message": "no fitted scene yet: run a kit cycle or prepare a scene to teach"}
         view = orthographic_view(math.radians(angles["roll_deg"]), math.radians(angles["pitch_deg"]))
         try:
             answer = call_service(self.render_client, render_request(scene_id, [view]), RENDER_TIMEOUT_S, 5.0)
@@ -396,14 +416,30 @@ class ConsoleNode(Node):
         if not answer.success:
             return {"success": False, "message": f"render: {answer.message}"}
         rgb, depth = render_arrays(answer, 1)
-        pngs = {"rgb": encode_png(rgb[0]), "depth": encode_png(depth_picture(depth[0]))}
+        pngs = {
+            "rgb": encode_png(draw_marks(rgb[0], view, self.teach.chosen())),
+            "depth": encode_png(depth_picture(depth[0])),
+        }
         with self.lock:
             self.render_pngs = pngs
+            self.render_rgb, self.render_view = rgb[0], view
             self.render = {"seq": self.render.get("seq", 0) + 1, "scene_id": scene_id, **angles}
         return {
             "success": True,
             "message": f"rendered {scene_id} at roll {angles['roll_deg']:g}, pitch {angles['pitch_deg']:g} deg",
         }
+
+    def cmd_teach_click(self, message: dict) -> dict:
+        """A click on the rendered view sets the pick or the place; the view is redrawn with it."""
+        with self.lock:
+            render, view = dict(self.render), self.render_view
+        answer = self.teach.cmd_click(message, render, view)
+        if answer["success"]:
+            with self.lock:
+                if self.render.get("seq") == render.get("seq") and self.render_rgb is not None:
+                    self.render_pngs["rgb"] = encode_png(draw_marks(self.render_rgb, view, self.teach.chosen()))
+                    self.render["seq"] += 1
+        return answer
 
     def cmd_mark(self, message: dict) -> dict:
         cycle_id, seated = message.get("id"), message.get("seated")

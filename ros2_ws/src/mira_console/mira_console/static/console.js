@@ -28,7 +28,10 @@ function send(cmd, fields = {}) {
 function connect() {
   const scheme = location.protocol === "https:" ? "wss" : "ws";
   socket = new WebSocket(withToken(`${scheme}://${location.host}/ws`));
-  socket.onopen = () => { $("link").textContent = "connected"; $("link").className = "badge ok"; showError(""); };
+  socket.onopen = () => {
+    $("link").textContent = "connected"; $("link").className = "badge ok"; showError("");
+    send("teach_dataset", { dataset: $("teach-dataset").value });
+  };
   socket.onclose = () => {
     $("link").textContent = "disconnected"; $("link").className = "badge bad";
     showError("Connection to the console lost; reconnecting...");
@@ -91,6 +94,7 @@ function render(state) {
     }
     $("render-info").textContent = `scene ${r.scene_id}, roll ${r.roll_deg} deg, pitch ${r.pitch_deg} deg`;
   }
+  showTeach(state.teach);
   const historyKey = JSON.stringify(state.history.map((h) => [h.id, h.operator_seated]));
   if (historyKey === shownHistory) return;
   shownHistory = historyKey;
@@ -175,6 +179,64 @@ for (const axis of ["roll", "pitch"]) {
 $("render").onclick = () => send("render", {
   roll_deg: parseFloat($("roll").value), pitch_deg: parseFloat($("pitch").value),
 });
+// -- Teach -------------------------------------------------------------------------------------
+let teachScene = "";
+let teachEpisodes = "";
+
+function showTeach(t) {
+  if (!t) return;
+  teachScene = t.scene_id;
+  $("teach-scene-id").textContent = t.scene_id ? `teaching on ${t.scene_id}` : "no scene being taught";
+  $("render-rgb").classList.toggle("clickable", !!t.scene_id);
+  const st = t.status;
+  $("teach-status").textContent = st.running ? `${st.activity}${st.stage ? `: ${st.stage}` : ""}`
+    : (st.activity ? `${st.activity} ${st.success ? "done" : "failed"}` : "idle");
+  $("teach-detail").textContent = st.running ? (st.detail || "") : (st.message || "");
+  $("teach-progress").value = st.running ? (st.progress || 0) : (st.activity ? 1 : 0);
+  for (const id of ["teach-scene", "teach-try", "teach-save"]) $(id).disabled = !!st.running;
+  const kinds = Object.keys(t.poses);
+  $("teach-poses").innerHTML = kinds.length === 0 ? "<tr><td>no pick or place chosen yet</td></tr>" :
+    "<tr><th></th><th>tip (mm, base_link)</th><th>tool z</th><th>from</th><th>pixel</th><th>rotation</th></tr>"
+    + ["pick", "place"].filter((k) => t.poses[k]).map((k) => {
+      const p = t.poses[k];
+      const from = p.view ? `view roll ${p.view[0]}, pitch ${p.view[1]}&deg;` : "the arm (freedrive)";
+      return `<tr data-pose="${k}"><td>${k}</td><td class="xyz">${p.xyz_mm.map((x) => x.toFixed(1)).join(", ")}</td>`
+        + `<td>${p.tool_z.join(", ")}</td><td>${from}</td>`
+        + `<td>${p.pixel ? p.pixel.join(", ") : "-"}</td><td>${p.view ? `${p.angle_deg}&deg;` : "-"}</td></tr>`;
+    }).join("");
+  const rows = JSON.stringify(t.episodes);
+  if (rows === teachEpisodes) return;
+  teachEpisodes = rows;
+  $("teach-episodes").innerHTML = t.episodes.length === 0 ? "<tr><td>none yet</td></tr>" :
+    "<tr><th>episode</th><th>task</th><th>taught by</th><th>at</th><th>how</th><th></th></tr>" + t.episodes.map((e) =>
+      `<tr data-episode="${escapeHtml(e.name)}"><td>${escapeHtml(e.name)}</td><td>${escapeHtml(e.task)}</td>`
+      + `<td>${escapeHtml(e.by)}</td><td>${escapeHtml(e.at)}</td><td>${escapeHtml(e.method)}</td>`
+      + `<td><button data-delete="${escapeHtml(e.name)}">Delete</button></td></tr>`).join("");
+}
+
+const teachFields = () => ({ task: $("teach-task").value, dataset: $("teach-dataset").value, taught_by: $("teach-by").value });
+$("teach-dataset").onchange = () => send("teach_dataset", { dataset: $("teach-dataset").value });
+$("teach-scene").onclick = () => send("teach_scene");
+$("teach-try").onclick = () => send("teach_try");
+$("teach-arm-pick").onclick = () => send("teach_arm", { kind: "pick" });
+$("teach-arm-place").onclick = () => send("teach_arm", { kind: "place" });
+$("teach-save").onclick = () => send("teach_save", teachFields());
+$("teach-abandon").onclick = () => send("teach_abandon");
+$("teach-episodes").onclick = (event) => {
+  const name = event.target.dataset.delete;
+  if (name && confirm(`Delete ${name}?`)) send("teach_delete", { dataset: $("teach-dataset").value, episode: name });
+};
+$("render-rgb").onclick = (event) => {
+  const img = event.currentTarget;
+  if (!teachScene) { showError("teach: prepare a scene to teach on before clicking on a view"); return; }
+  // The click's continuous pixel coordinates in the rendered view (pixel centres at integers).
+  const u = event.offsetX * img.naturalWidth / img.clientWidth - 0.5;
+  const v = event.offsetY * img.naturalHeight / img.clientHeight - 0.5;
+  const kind = $("teach-kind-place").checked ? "place" : "pick";
+  send("teach_click", { kind, u, v, angle_deg: parseFloat($("teach-angle").value) || 0, task: $("teach-task").value });
+  if (kind === "pick") $("teach-kind-place").checked = true;  // the place comes next
+};
+
 $("history").onclick = (event) => {
   const id = event.target.dataset.mark;
   if (id) send("mark", { id, seated: event.target.dataset.seated === "true" });
