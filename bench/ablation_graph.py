@@ -235,9 +235,11 @@ def main() -> int:
     }
 
     # The bridge, capture and NeRF nodes once; a policy node per arm, each with its checkpoint.
-    base = stack_with("sim-full", {}, without=("executor_node", "policy_node", "console_node"))
+    base = stack_with("sim-full", {}, without=("executor_node", "policy_node", "teach_node", "console_node"))
     (policy,) = stack_with(
-        "sim-full", {}, without=("sim_bridge", "capture_node", "nerf_node", "executor_node", "console_node")
+        "sim-full",
+        {},
+        without=("sim_bridge", "capture_node", "nerf_node", "executor_node", "teach_node", "console_node"),
     )
     specs = base + [
         node_instance(

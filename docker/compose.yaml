@@ -13,6 +13,9 @@ x-mira: &mira
   environment:
     ROS_AUTOMATIC_DISCOVERY_RANGE: LOCALHOST
     ROS_DOMAIN_ID: "${ROS_DOMAIN_ID:-42}"
+    MIRA_DATA_DIR: /mira-data  # one cell data directory for every node: taught datasets, models, history
+  volumes:
+    - mira-data:/mira-data
 
 services:
   sim_bridge:
@@ -31,6 +34,9 @@ services:
   executor_node:
     <<: *mira
     command: ["ros2", "run", "mira_executor", "executor_node", "--ros-args", "--params-file", "/mira/ros2_ws/install/mira_bringup/share/mira_bringup/config/cell.yaml"]
+  teach_node:  # teaching demonstrations (the console's Teach panel)
+    <<: *mira
+    command: ["ros2", "run", "mira_policy", "teach_node", "--ros-args", "--params-file", "/mira/ros2_ws/install/mira_bringup/share/mira_bringup/config/cell.yaml"]
   console_node:  # the operator console on http://127.0.0.1:8080/ of the host
     <<: *mira
     command: ["ros2", "run", "mira_console", "console_node", "--ros-args", "--params-file", "/mira/ros2_ws/install/mira_bringup/share/mira_bringup/config/cell.yaml"]
@@ -39,3 +45,6 @@ services:
     profiles: [cycle]
     restart: "no"
     command: ["ros2", "run", "mira_executor", "kit_once"]
+
+volumes:
+  mira-data:

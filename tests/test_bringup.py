@@ -57,6 +57,7 @@ def test_parameter_file_covers_every_node_of_every_stack(tmp_path, monkeypatch):
         "policy_node",
         "executor_node",
         "ur_io_adapter",
+        "teach_node",
         "console_node",
     ]  # no simulator on the real cell
     assert stack_nodes("real")[0].parameter_files[-1].name == "real_cell.yaml"
@@ -240,7 +241,7 @@ def test_launch_file_uses_the_same_node_lists():
 
 def test_stack_with_sets_parameters_on_named_nodes_only():
     specs = stack_with("sim-full", {"policy_node": {"checkpoint": "x.pt"}}, without=("executor_node", "console_node"))
-    assert [s.name for s in specs] == ["sim_bridge", "capture_node", "nerf_node", "policy_node"]
+    assert [s.name for s in specs] == ["sim_bridge", "capture_node", "nerf_node", "policy_node", "teach_node"]
     by_name = {s.name: s for s in specs}
     assert by_name["policy_node"].parameters == {"checkpoint": "x.pt"}
     assert by_name["nerf_node"].parameters == stack_nodes("sim-full")[2].parameters

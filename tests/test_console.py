@@ -487,7 +487,11 @@ def test_the_teach_command_line_uses_the_same_services(console, data_dir):
          "--pick", "0,0,100,80", "--place", "9,0,120,80,30"],
         capture_output=True, text=True, timeout=120, env=env,
     )  # fmt: skip
-    assert refused.returncode == 1 and "pick: unknown scene id 'scene-9999'" in refused.stdout, refused.stdout
+    assert (
+        refused.returncode == 1
+        and refused.stdout.startswith("pick: ")
+        and "unknown scene id 'scene-9999'" in refused.stdout
+    ), refused.stdout
     bad = subprocess.run([teach, "pose", "--scene", "s", "--kind", "pick", "--view", "0", "--pixel", "1,2"],
                          capture_output=True, text=True, timeout=60, env=env)  # fmt: skip
     assert bad.returncode == 2 and "--view: 2 finite numbers" in bad.stderr
