@@ -164,6 +164,7 @@ def test_a_kit_cycle_from_the_button_shows_its_stages_the_policys_answer_and_the
         expect(page.locator("#link")).to_have_text("connected", timeout=10_000)
         page.click("#kit")
         seen: list[str] = []
+        live_curve = False  # the fit's PSNR curve drawn while it runs
         deadline = time.monotonic() + 400.0
         while time.monotonic() < deadline:
             stage = page.locator("#stage").inner_text()
@@ -171,10 +172,13 @@ def test_a_kit_cycle_from_the_button_shows_its_stages_the_policys_answer_and_the
                 seen.append(stage)
                 if stage == "fitting":
                     screenshot(page, "cycle-fitting")
+            if stage == "fitting" and not live_curve:
+                live_curve = page.locator("#psnr-info").inner_text().startswith("fitting (kit cycle): iteration")
             if stage.startswith("done"):
                 break
             time.sleep(0.1)
         assert {"capturing", "fitting", "picking", "placing"} <= set(seen), seen
+        assert live_curve, "no PSNR curve while fitting"
         assert seen[-1].startswith("done"), seen
         result = page.locator("#result")
         expect(result).to_contain_text("fit")
@@ -188,6 +192,17 @@ def test_a_kit_cycle_from_the_button_shows_its_stages_the_policys_answer_and_the
             assert loaded == 320, f"{name}: {loaded}"  # the policy's view width
         expect(page.locator("#history img.thumb")).to_have_count(1)
         screenshot(page, "cycle-result")
+        # the scene panel: the 30 captured images and the whole fit's curve, from /mira/scene_info
+        expect(page.locator("#thumbnails img")).to_have_count(30, timeout=15_000)
+        page.wait_for_function(
+            "Array.from(document.querySelectorAll('#thumbnails img')).every(i => i.naturalWidth === 96)"
+        )
+        points = page.locator("#psnr-curve polyline").get_attribute("points").split()
+        assert len(points) >= 5, points
+        expect(page.locator("#psnr-info")).to_contain_text(
+            re.compile(r"^scene-\d+: iteration 100, training PSNR \d+\.\d dB$")
+        )
+        screenshot(page, "scene-captures")
         # The history survives a reload of the page.
         page.reload()
         expect(page.locator("#history img.thumb")).to_have_count(1, timeout=10_000)

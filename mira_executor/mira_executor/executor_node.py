@@ -284,8 +284,13 @@ class ExecutorNode(Node):
             finish_goal(goal_handle, result.success)
             return result
 
-    def feedback(self, goal_handle, stage: str, progress: float, detail: str = "") -> None:
-        goal_handle.publish_feedback(Kit.Feedback(stage=stage, progress=float(progress), detail=detail))
+    def feedback(
+        self, goal_handle, stage: str, progress: float, detail: str = "", fit: FitScene.Feedback | None = None
+    ) -> None:
+        feedback = Kit.Feedback(stage=stage, progress=float(progress), detail=detail)
+        if fit is not None:  # the fit's numbers as numbers: the console draws its PSNR curve
+            feedback.fit_iteration, feedback.fit_psnr_db = fit.iteration, fit.psnr_db
+        goal_handle.publish_feedback(feedback)
 
     def check_cancel(self, stage: str) -> None:
         if self.cancelled.is_set():
@@ -307,7 +312,7 @@ class ExecutorNode(Node):
 
         def forward(fb, _handle) -> None:
             fraction, detail = progress_of(fb)
-            self.feedback(goal_handle, stage, fraction, detail)
+            self.feedback(goal_handle, stage, fraction, detail, fb if isinstance(fb, FitScene.Feedback) else None)
 
         def accepted(handle) -> None:
             self.sub_goal = handle

@@ -2,7 +2,9 @@
 
 ``/mira/save_scene`` writes a fitted scene to a file and ``/mira/load_scene`` reads one back (its
 renders are the fit's, bit for bit): benchmarks run new policies on the fits earlier ones saw.
-``/mira/pin_scene`` keeps a scene being taught from being dropped for newer ones.
+``/mira/pin_scene`` keeps a scene being taught from being dropped for newer ones, and
+``/mira/scene_info`` says what a scene was made from (thumbnails of its captured images and their
+poses) and how its fit went (the training PSNR curve), for the operator console.
 The method lives in ``mira_perception.nerf`` (no ROS); this node converts messages, keeps
 the most recent scenes (a bounded number), and answers bad requests with
 ``success=false`` and the reason while it keeps serving.
@@ -15,11 +17,14 @@ import json
 import threading
 import time
 from collections import OrderedDict
+from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 from rclpy.action import ActionServer, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
+from sensor_msgs.msg import CompressedImage
 
 from mira_common.camera import CameraIntrinsics
 from mira_common.capture_set import CaptureSet
@@ -28,11 +33,17 @@ from mira_common.fit_budget import DEFAULT_FIT_ITERATIONS, ITERATION_FIT_TIME_LI
 from mira_common.freed_memory import release_freed_memory
 from mira_common.node_runner import FINISHED_GOAL_KEPT_S, run_node
 from mira_common.request_errors import unexpected_failure
-from mira_common.ros_conversions import capture_set_from_msg, depth_to_msg, rgb_to_msg, transforms_from_msgs
+from mira_common.ros_conversions import (
+    capture_set_from_msg,
+    depth_to_msg,
+    pose_to_msg,
+    rgb_to_msg,
+    transforms_from_msgs,
+)
 from mira_common.torch_device import torch_device
 from mira_common.views import OrthographicView
 from mira_interfaces.action import FitScene
-from mira_interfaces.srv import LoadScene, PinScene, RenderViews, SaveScene
+from mira_interfaces.srv import GetSceneInfo, LoadScene, PinScene, RenderViews, SaveScene
 from mira_perception.nerf.scene import Scene
 from mira_perception.nerf.scene_file import SavedScene, load_scene, save_scene
 from mira_perception.nerf.trainer import FitConfig, fit_scene
@@ -42,6 +53,30 @@ def scenes_to_drop(oldest_first: list[str], pinned: set[str], max_scenes: int) -
     """The scenes to drop so that ``max_scenes`` unpinned ones are kept, the newest; pinned ones stay."""
     unpinned = [scene for scene in oldest_first if scene not in pinned]
     return unpinned[: max(0, len(unpinned) - max_scenes)]
+
+
+THUMBNAIL_WIDTH_PX = 96
+
+
+@dataclass
+class SceneRecord:
+    """What the operator sees of a fitted scene besides its renders."""
+
+    thumbnails_jpeg: list[bytes] = field(default_factory=list)
+    T_base_camera: list[np.ndarray] = field(default_factory=list)
+    curve: list[tuple[int, float]] = field(default_factory=list)  # (iteration, training PSNR dB)
+
+
+def capture_thumbnails(capture: CaptureSet, width_px: int = THUMBNAIL_WIDTH_PX) -> list[bytes]:
+    """Each captured image as a small JPEG (a few kB each)."""
+    out = []
+    for rgb in capture.images:
+        height_px = max(1, round(rgb.shape[0] * width_px / rgb.shape[1]))
+        small = cv2.resize(np.ascontiguousarray(rgb[..., ::-1]), (width_px, height_px), interpolation=cv2.INTER_AREA)
+        ok, jpeg = cv2.imencode(".jpg", small, [cv2.IMWRITE_JPEG_QUALITY, 80])
+        if ok:
+            out.append(jpeg.tobytes())
+    return out
 
 
 class NerfNode(Node):
@@ -64,6 +99,7 @@ class NerfNode(Node):
         # Each scene with the fit's statistics (written with it by /mira/save_scene).
         self.scenes: OrderedDict[str, SavedScene] = OrderedDict()
         self.pinned: set[str] = set()
+        self.records: dict[str, SceneRecord] = {}  # thumbnails and fit curve, of fitted scenes only
         self.scenes_lock = threading.Lock()
         self.fit_lock = threading.Lock()
         self.ids = itertools.count(1)
@@ -83,6 +119,7 @@ class NerfNode(Node):
         self.create_service(SaveScene, "/mira/save_scene", self.on_save, callback_group=files)
         self.create_service(LoadScene, "/mira/load_scene", self.on_load, callback_group=files)
         self.create_service(PinScene, "/mira/pin_scene", self.on_pin, callback_group=files)
+        self.create_service(GetSceneInfo, "/mira/scene_info", self.on_scene_info, callback_group=files)
         self.get_logger().info(
             f"nerf node ready: fit budget {self.max_iterations} iterations (at most {self.time_budget_s:.0f} s), "
             f"keeps {self.max_scenes} scenes, scene files under {self.data_dir}, "
@@ -127,7 +164,10 @@ class NerfNode(Node):
                 render_workers=int(self.render_workers),
             )
 
+            curve: list[tuple[int, float]] = []
+
             def progress(iteration: int, loss: float, psnr_db: float, elapsed_s: float) -> None:
+                curve.append((iteration, round(psnr_db, 3)))
                 done = min(1.0, max(elapsed_s / config.time_budget_s, iteration / config.max_iterations))
                 goal_handle.publish_feedback(
                     FitScene.Feedback(
@@ -153,7 +193,8 @@ class NerfNode(Node):
                 "occupancy_fraction": round(stats.occupancy_fraction, 4),
                 "views": len(capture),
             }
-            scene_id = self.keep(SavedScene(scene, info))
+            record = SceneRecord(capture_thumbnails(capture), list(capture.T_base_camera), curve)
+            scene_id = self.keep(SavedScene(scene, info), record)
             result.success = True
             result.scene_id = scene_id
             result.iterations = stats.iterations
@@ -170,11 +211,12 @@ class NerfNode(Node):
             release_freed_memory()  # else each fit leaves the process at its peak size
             return result
 
-    def keep(self, saved: SavedScene) -> str:
+    def keep(self, saved: SavedScene, record: SceneRecord | None = None) -> str:
         """Store a scene under a new id, dropping the oldest unpinned ones beyond ``max_scenes``."""
         scene_id = f"scene-{next(self.ids):04d}"
         with self.scenes_lock:
             self.scenes[scene_id] = saved
+            self.records[scene_id] = record or SceneRecord()
             self.drop_beyond_limit()
         return scene_id
 
@@ -182,6 +224,7 @@ class NerfNode(Node):
         """Drop the oldest unpinned scenes beyond ``max_scenes`` (lock held)."""
         for dropped in scenes_to_drop(list(self.scenes), self.pinned, self.max_scenes):
             del self.scenes[dropped]
+            self.records.pop(dropped, None)
             self.get_logger().info(f"dropped {dropped} (keeping {self.max_scenes} scenes besides pinned ones)")
 
     def on_pin(self, request: PinScene.Request, response: PinScene.Response) -> PinScene.Response:
@@ -214,6 +257,25 @@ class NerfNode(Node):
         if saved is None:
             raise ValueError(f"unknown scene id {scene_id!r}; known: {known}")
         return saved
+
+    def on_scene_info(self, request: GetSceneInfo.Request, response: GetSceneInfo.Response) -> GetSceneInfo.Response:
+        with self.scenes_lock:
+            saved, record = self.scenes.get(request.scene_id), self.records.get(request.scene_id)
+            known = list(self.scenes)
+        if saved is None or record is None:
+            response.success, response.message = False, f"unknown scene id {request.scene_id!r}; known: {known}"
+            return response
+        for jpeg in record.thumbnails_jpeg:
+            response.thumbnails.append(CompressedImage(format="jpeg", data=jpeg))
+        response.camera_poses = [pose_to_msg(T) for T in record.T_base_camera]
+        response.curve_iterations = [int(i) for i, _ in record.curve]
+        response.curve_psnr_db = [float(p) for _, p in record.curve]
+        response.info_json = json.dumps(saved.info)
+        response.success = True
+        response.message = (
+            f"{request.scene_id}: {len(record.thumbnails_jpeg)} captured images, {len(record.curve)} fit reports"
+        )
+        return response
 
     # -- scene files -------------------------------------------------------------------------
     def on_save(self, request: SaveScene.Request, response: SaveScene.Response) -> SaveScene.Response:

@@ -125,8 +125,12 @@ class TeachNode(Node):
                 f"{len(held)} scenes are being taught ({', '.join(held)}): record or abandon one first"
             )
 
-        def feedback(stage: str, progress: float, detail: str = "") -> None:
-            goal_handle.publish_feedback(TeachScene.Feedback(stage=stage, progress=progress, detail=detail))
+        def feedback(stage: str, progress: float, detail: str = "", iteration: int = 0, psnr_db: float = 0.0) -> None:
+            goal_handle.publish_feedback(
+                TeachScene.Feedback(
+                    stage=stage, progress=progress, detail=detail, fit_iteration=iteration, fit_psnr_db=psnr_db
+                )
+            )
 
         t0 = time.monotonic()
         feedback("capturing", 0.0)
@@ -148,7 +152,9 @@ class TeachNode(Node):
             "/mira/fit_scene",
             FitScene.Goal(capture_set=capture.capture_set, max_iterations=goal_handle.request.fit_max_iterations),
             self.fit_timeout_s,
-            lambda fb: feedback("fitting", fb.progress, f"iteration {fb.iteration}, PSNR {fb.psnr_db:.1f} dB"),
+            lambda fb: feedback(
+                "fitting", fb.progress, f"iteration {fb.iteration}, PSNR {fb.psnr_db:.1f} dB", fb.iteration, fb.psnr_db
+            ),
         )
         result.fit_s = time.monotonic() - t0
         pinned = self.call(self.pin_client, PinScene.Request(scene_id=fit.scene_id, pinned=True), 10.0, "pin_scene")

@@ -28,6 +28,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/AbandonScene.srv"
   "srv/GetToolPose.srv"
   "srv/MoveTool.srv"
+  "srv/GetSceneInfo.srv"
   "action/Capture.action"
   "action/CalibrateCamera.action"
   "action/FitScene.action"

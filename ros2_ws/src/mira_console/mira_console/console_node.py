@@ -39,7 +39,7 @@ from mira_console.model_files import ModelFile, ModelFiles
 from mira_console.teach_panel import TeachPanel, draw_marks
 from mira_console.web_server import ConsoleServer, ServerConfig
 from mira_interfaces.action import Kit
-from mira_interfaces.srv import RenderViews, ResetTask, SetTaskModel
+from mira_interfaces.srv import GetSceneInfo, RenderViews, ResetTask, SetTaskModel
 
 KIT_TIMEOUT_S = 3600.0
 MODEL_SCAN_PERIOD_S = 5.0  # checkpoints written by make_model appear in the list within this
@@ -145,7 +145,10 @@ class ConsoleNode(Node):
         self.render_pngs: dict[str, bytes] = {}
         self.render_rgb: np.ndarray | None = None  # and its RGB and view, to draw the taught poses on
         self.render_view = None
-        self.teach = TeachPanel(self, data_dir, self.group)
+        self.scene_info_client = create_client(self, GetSceneInfo, "/mira/scene_info", callback_group=self.group)
+        self.scene: dict = {}  # the shown scene's captured images (count, poses) and fit curve
+        self.scene_thumbnails: list[bytes] = []
+        self.teach = TeachPanel(self, data_dir, self.group, on_scene=self.show_scene)
         self.create_timer(1.0, self.poll_graph, callback_group=self.group)
         self.server = ConsoleServer(
             config, self.state, self.resource, self.command, log=lambda m: self.get_logger().error(m)
@@ -213,6 +216,7 @@ class ConsoleNode(Node):
                 "camera": {"seq": self.camera_seq, "age_s": now - self.camera_at if self.camera else None},
                 "cycle": dict(self.cycle),
                 "render": dict(self.render),
+                "scene": dict(self.scene),
             }
         if joints:
             joints["age_s"] = now - joints.pop("at")
@@ -240,6 +244,12 @@ class ConsoleNode(Node):
             with self.lock:
                 frame = self.camera
             return (frame, "image/jpeg") if frame is not None else None
+        parts = path.strip("/").split("/")
+        if len(parts) == 3 and parts[:2] == ["scene", "thumbnail"] and parts[2].removesuffix(".jpg").isdigit():
+            index = int(parts[2].removesuffix(".jpg"))
+            with self.lock:
+                jpeg = self.scene_thumbnails[index] if index < len(self.scene_thumbnails) else None
+            return (jpeg, "image/jpeg") if jpeg is not None else None
         if path in ("/render/rgb.png", "/render/depth.png"):
             with self.lock:
                 png = self.render_pngs.get(path.removeprefix("/render/").removesuffix(".png"))
@@ -347,6 +357,8 @@ class ConsoleNode(Node):
                 if feedback.stage not in stages:
                     stages[feedback.stage] = time.monotonic() - started
                 self.cycle.update(stage=feedback.stage, progress=float(feedback.progress), detail=feedback.detail)
+                if feedback.fit_iteration:
+                    self.cycle.setdefault("psnr_curve", []).append([feedback.fit_iteration, feedback.fit_psnr_db])
 
         cycle_id = new_cycle_id()
         record: dict = {"id": cycle_id, "dry_run": dry_run, "task": task}
@@ -367,6 +379,31 @@ class ConsoleNode(Node):
         self.history.add_cycle(record)
         with self.lock:
             self.cycle = {"running": False, "last_id": cycle_id, **record}
+        if record.get("scene_id"):
+            self.show_scene(record["scene_id"])
+
+    def show_scene(self, scene_id: str) -> None:
+        """Show the captured images and fit curve of ``scene_id`` (``/mira/scene_info`` of the NeRF node)."""
+        try:
+            answer = call_service(self.scene_info_client, GetSceneInfo.Request(scene_id=scene_id), 10.0, 2.0)
+        except ServiceError as exc:
+            self.get_logger().warning(f"scene_info of {scene_id}: {exc}")
+            return
+        if not answer.success:
+            self.get_logger().warning(f"scene_info of {scene_id}: {answer.message}")
+            return
+        positions = [
+            [round(1e3 * c, 1) for c in (p.position.x, p.position.y, p.position.z)] for p in answer.camera_poses
+        ]
+        with self.lock:
+            self.scene_thumbnails = [bytes(t.data) for t in answer.thumbnails]
+            self.scene = {
+                "seq": self.scene.get("seq", 0) + 1,
+                "scene_id": scene_id,
+                "thumbnails": len(self.scene_thumbnails),
+                "camera_mm": positions,
+                "psnr_curve": [[int(i), float(p)] for i, p in zip(answer.curve_iterations, answer.curve_psnr_db)],
+            }
 
     def cmd_reset_task(self, message: dict) -> dict:
         task = message.get("task", "block-insertion")

@@ -103,8 +103,9 @@ def draw_marks(rgb: np.ndarray, view: View, poses: list[ChosenPose]) -> np.ndarr
 
 
 class TeachPanel:
-    def __init__(self, node: Node, data_dir: Path, callback_group) -> None:
+    def __init__(self, node: Node, data_dir: Path, callback_group, on_scene=None) -> None:
         self.node = node
+        self.on_scene = on_scene  # called with a scene prepared for teaching (the console shows it)
         self.demos_dir = data_dir / "demos"
         self.lock = threading.Lock()
         self.scene_id = ""
@@ -186,6 +187,8 @@ class TeachPanel:
             def on_feedback(fb, _handle) -> None:
                 with self.lock:
                     self.status.update(stage=fb.stage, progress=float(fb.progress), detail=fb.detail)
+                    if fb.fit_iteration:
+                        self.status.setdefault("psnr_curve", []).append([fb.fit_iteration, fb.fit_psnr_db])
 
             goal = TeachScene.Goal(fit_max_iterations=iterations)
             outcome = run_action(self.node, TeachScene, "/mira/teach_scene", goal, TEACH_SCENE_TIMEOUT_S, on_feedback)
@@ -194,6 +197,8 @@ class TeachPanel:
             if outcome.result.success:
                 with self.lock:
                     self.scene_id, self.poses = outcome.result.scene_id, {}
+                if self.on_scene is not None:
+                    self.on_scene(outcome.result.scene_id)
             return outcome.result.success, outcome.result.message
 
         return self.start("scene", work)

@@ -95,6 +95,8 @@ function render(state) {
     $("render-info").textContent = `scene ${r.scene_id}, roll ${r.roll_deg} deg, pitch ${r.pitch_deg} deg`;
   }
   showTeach(state.teach);
+  showFit(state);
+  showThumbnails(state.scene);
   const historyKey = JSON.stringify(state.history.map((h) => [h.id, h.operator_seated]));
   if (historyKey === shownHistory) return;
   shownHistory = historyKey;
@@ -179,6 +181,43 @@ for (const axis of ["roll", "pitch"]) {
 $("render").onclick = () => send("render", {
   roll_deg: parseFloat($("roll").value), pitch_deg: parseFloat($("pitch").value),
 });
+// -- Scene: the fit's PSNR curve and the captured images ---------------------------------------
+let curveKey = "";
+let thumbnailSeq = 0;
+
+function showFit(state) {
+  // The fit running now (a cycle's or a teaching scene's), else the shown scene's.
+  const teach = state.teach ? state.teach.status : {};
+  let curve = state.scene.psnr_curve || [], what = state.scene.scene_id ? `${state.scene.scene_id}` : "";
+  if (state.cycle.running && state.cycle.psnr_curve) { curve = state.cycle.psnr_curve; what = "fitting (kit cycle)"; }
+  else if (teach.running && teach.psnr_curve) { curve = teach.psnr_curve; what = "fitting (teaching scene)"; }
+  const key = `${what}:${curve.length}`;
+  if (key === curveKey) return;
+  curveKey = key;
+  const svg = $("psnr-curve");
+  if (curve.length === 0) { svg.innerHTML = ""; $("psnr-info").textContent = "no fit yet"; return; }
+  const [w, h, pad] = [320, 120, 24];
+  const maxIt = Math.max(...curve.map((p) => p[0]), 1);
+  const psnr = curve.map((p) => p[1]);
+  const lo = Math.floor(Math.min(...psnr)), hi = Math.ceil(Math.max(...psnr, lo + 1));
+  const x = (it) => pad + (w - pad - 4) * it / maxIt;
+  const y = (db) => h - pad + 4 - (h - pad) * (db - lo) / (hi - lo);
+  svg.innerHTML = `<polyline points="${curve.map((p) => `${x(p[0]).toFixed(1)},${y(p[1]).toFixed(1)}`).join(" ")}"/>`
+    + `<text x="2" y="${y(hi) + 8}">${hi} dB</text><text x="2" y="${y(lo)}">${lo} dB</text>`
+    + `<text x="${w - 60}" y="${h - 4}">${maxIt} it</text>`;
+  const last = curve[curve.length - 1];
+  $("psnr-info").textContent = `${what}: iteration ${last[0]}, training PSNR ${last[1].toFixed(1)} dB`;
+}
+
+function showThumbnails(scene) {
+  if (!scene || !scene.seq || scene.seq === thumbnailSeq) return;
+  thumbnailSeq = scene.seq;
+  $("thumbnails").innerHTML = Array.from({ length: scene.thumbnails }, (_, i) => {
+    const at = scene.camera_mm[i] ? `camera at ${scene.camera_mm[i].join(", ")} mm` : "";
+    return `<img data-thumbnail="${i}" src="${withToken(`/scene/thumbnail/${i}.jpg?seq=${scene.seq}`)}" title="view ${i + 1}: ${at}" alt="captured view ${i + 1}">`;
+  }).join("");
+}
+
 // -- Teach -------------------------------------------------------------------------------------
 let teachScene = "";
 let teachEpisodes = "";
