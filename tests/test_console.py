@@ -339,6 +339,7 @@ def axis_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     return math.degrees(math.acos(float(np.clip(np.dot(a, b), -1.0, 1.0))))
 
 
+@pytest.mark.timeout(1200)  # the cycle's 800-iteration fit and 122 views rendered for the episode
 def test_a_demonstration_is_taught_by_clicking_on_rendered_views(console, client_node, data_dir):
     reset = ResetTask.Request(task="block-insertion", seed=17, distribution="in-distribution")
     assert call(client_node, ResetTask, "/mira_sim/reset_task", reset, 30.0).success
@@ -451,6 +452,7 @@ def above(T_base_tip: np.ndarray, distance_m: float = 0.08) -> np.ndarray:
     return T
 
 
+@pytest.mark.timeout(900)  # two captures and fits, the arm moved, 122 views rendered
 def test_a_demonstration_is_taught_by_moving_the_arm_by_hand(console, client_node, data_dir):
     reset = ResetTask.Request(task="block-insertion", seed=19, distribution="in-distribution")
     assert call(client_node, ResetTask, "/mira_sim/reset_task", reset, 30.0).success

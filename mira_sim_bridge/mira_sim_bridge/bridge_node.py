@@ -27,6 +27,7 @@ from std_msgs.msg import Bool, Float64, String
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from mira_common.arm_client import quintic_trajectory
 from mira_common.camera import CameraIntrinsics
 from mira_common.camera_info_file import read_camera_info_file
 from mira_common.driver_state import LATCHED, PROGRAM_RUNNING_TOPIC, SAFETY_MODE_TOPIC, SPEED_SCALING_TOPIC
@@ -43,7 +44,6 @@ from mira_common.ros_conversions import (
 )
 from mira_common.ur5 import UR5_JOINT_NAMES, UR5Model
 from mira_common.ur_kinematics import load_ur_calibration
-from mira_common.arm_client import quintic_trajectory
 from mira_interfaces.srv import EvaluateTask, GetCameraPose, GetOraclePoses, InjectFault, MoveTool, ResetTask
 from mira_sim_bridge.cell import SimCell, SimCellConfig
 from mira_sim_bridge.layouts import reset_solvable_task
@@ -459,7 +459,10 @@ class SimBridge(Node):
             q_now = self.cell.joint_positions()
         ik = self.model.solve_ik(T_base_tip, q_now, self.cell.config.T_flange_tip)
         if not ik.success:
-            response.success, response.message = False, f"move_tool refused: no arm configuration reaches it ({ik.message})"
+            response.success, response.message = (
+                False,
+                f"move_tool refused: no arm configuration reaches it ({ik.message})",
+            )
             return response
         refused = self.follow_trajectory(quintic_trajectory(q_now, ik.q, duration_s, max(10, round(20 * duration_s))))
         if refused:

@@ -15,12 +15,11 @@ import time
 from collections.abc import Iterator
 
 import pytest
-from python_process import start_python_script, wait_for_line
 from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
-from spun_node import spun_node
 
 from mira_common import action_call
 from mira_common.action_call import LockedActionClient, run_action
+from mira_common.testing import spun_node, start_python_script, wait_for_line
 from mira_interfaces.action import Capture
 
 ACTION = "/mira_test/instant_capture"

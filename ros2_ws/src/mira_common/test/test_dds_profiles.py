@@ -11,10 +11,10 @@ import sys
 import textwrap
 import xml.etree.ElementTree as ET
 
-from graph_client import call
 from std_srvs.srv import Trigger
 
 from mira_common.dds_profiles import PROFILES_ENV, PROFILES_FILE, use_cell_dds_profiles
+from mira_common.service_call import call_service, service_client
 
 NS = {"dds": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
 
@@ -79,7 +79,8 @@ def test_a_node_process_loads_the_profile_and_fast_dds_parses_it(client_node, tm
         text=True,
     )
     try:
-        answer = call(client_node, Trigger, "/mira_test/profile_check", timeout_s=20.0)
+        client = service_client(client_node, Trigger, "/mira_test/profile_check")
+        answer = call_service(client, Trigger.Request(), timeout_s=20.0, wait_for_service_s=15.0)
         assert answer.success and answer.message == str(PROFILES_FILE)
     finally:
         process.send_signal(signal.SIGINT)  # as ProcessGroup stops nodes

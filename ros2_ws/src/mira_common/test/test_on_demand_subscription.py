@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import time
 
-from spun_node import spun_node
 from std_msgs.msg import Bool
 
 from mira_common.on_demand_subscription import OnDemandSubscription
+from mira_common.testing import spun_node
 from mira_executor.primitive_runner import SuctionClient
 
 TOPIC = "/mira_test/on_demand_grasped"

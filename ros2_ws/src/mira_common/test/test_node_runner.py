@@ -12,9 +12,9 @@ import textwrap
 import time
 
 import pytest
-from python_process import start_python_script, wait_for_line
-from spun_node import spun_node
 from std_msgs.msg import String
+
+from mira_common.testing import spun_node, start_python_script, wait_for_line
 
 
 def test_spin_survives_subscriptions_destroyed_while_it_waits():

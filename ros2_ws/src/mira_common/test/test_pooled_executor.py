@@ -12,7 +12,6 @@ from contextlib import contextmanager
 
 import pytest
 import rclpy
-from python_process import start_python_script, wait_for_line
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.context import Context
 from rclpy.executors import Executor, MultiThreadedExecutor
@@ -22,6 +21,7 @@ from std_srvs.srv import Trigger
 
 from mira_common.arm_client import ArmClient
 from mira_common.pooled_executor import PooledExecutor
+from mira_common.testing import start_python_script, wait_for_line
 
 STATE_PUBLISHER = """
     import time, rclpy

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import time
 
-from spun_node import spun_node
 from std_srvs.srv import Trigger
 
 from mira_common import service_call
 from mira_common.service_call import call_service, create_client, forget_service_clients, service_client
+from mira_common.testing import spun_node
 
 
 def test_forgotten_clients_are_made_afresh_and_still_answer(client_node):

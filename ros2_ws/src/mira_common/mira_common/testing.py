@@ -1,0 +1,58 @@
+"""Helpers the test suites of every package share: a node spun in a context of its own, and a
+Python script run as a node process that can be signalled. Only tests import this module.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+
+from mira_common.node_runner import BackgroundSpinner
+
+
+@contextmanager
+def spun_node(name: str, num_threads: int = 2) -> Iterator[tuple[Node, threading.Thread]]:
+    """(node, spin thread); on leaving, the executor shuts down, the thread is joined and the context closed.
+
+    Its own context, so a test can tear it down without touching the session's client node.
+    """
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node(name, context=context)
+    spinner = BackgroundSpinner.for_node(node, num_threads, context)
+    try:
+        yield node, spinner.thread
+    finally:
+        spinner.stop()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def start_python_script(script: str) -> subprocess.Popen:
+    """``script`` (dedented) under this interpreter and environment; output merged, as text."""
+    return subprocess.Popen(
+        [sys.executable, "-c", textwrap.dedent(script)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=os.environ.copy(),
+    )
+
+
+def wait_for_line(process: subprocess.Popen, marker: str) -> None:
+    """Read the process's output until a line says ``marker`` (other lines, warnings, may come first)."""
+    seen = []
+    for line in process.stdout:
+        if line.strip() == marker:
+            return
+        seen.append(line)
+    raise AssertionError(f"the process ended without saying {marker!r}: {''.join(seen)[-1500:]}")
