@@ -6,28 +6,15 @@
 
 from __future__ import annotations
 
-import shutil
-import subprocess
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
 
+from mira_common.testing import chromium_binary
+
 ARTIFACTS = Path(__file__).resolve().parents[1] / "data" / "test-artifacts" / "console"
-
-
-def chromium_binary() -> str:
-    """The real binary behind Debian's ``/usr/bin/chromium`` wrapper (Playwright needs it)."""
-    for candidate in ("/usr/lib/chromium/chromium",):
-        if Path(candidate).is_file():
-            return candidate
-    if shutil.which("dpkg"):
-        listed = subprocess.run(["dpkg", "-L", "chromium"], capture_output=True, text=True).stdout.split()
-        for path in listed:
-            if path.endswith("lib/chromium/chromium") and Path(path).is_file():
-                return path
-    pytest.fail("Debian's chromium is not installed: scripts/test.sh installs it (apt-get install chromium)")
 
 
 @contextmanager
@@ -35,7 +22,11 @@ def browser() -> Iterator[object]:
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as playwright:
-        instance = playwright.chromium.launch(executable_path=chromium_binary(), headless=True)
+        try:
+            executable = chromium_binary()
+        except FileNotFoundError as exc:
+            pytest.fail(str(exc))
+        instance = playwright.chromium.launch(executable_path=executable, headless=True)
         try:
             yield instance
         finally:

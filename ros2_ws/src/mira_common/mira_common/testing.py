@@ -1,16 +1,19 @@
-"""Helpers the test suites of every package share: a node spun in a context of its own, and a
-Python script run as a node process that can be signalled. Only tests import this module.
+"""Helpers the test suites of every package and the benchmarks share: a node spun in a context of
+its own, a Python script run as a node process that can be signalled, and Debian's Chromium for
+the browser tests. Nothing of the cell imports this module.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 
 import rclpy
 from rclpy.context import Context
@@ -56,3 +59,19 @@ def wait_for_line(process: subprocess.Popen, marker: str) -> None:
             return
         seen.append(line)
     raise AssertionError(f"the process ended without saying {marker!r}: {''.join(seen)[-1500:]}")
+
+
+def chromium_binary() -> str:
+    """The real binary behind Debian's ``/usr/bin/chromium`` wrapper (Playwright needs it);
+    FileNotFoundError saying how to install it when it is missing."""
+    for candidate in ("/usr/lib/chromium/chromium",):
+        if Path(candidate).is_file():
+            return candidate
+    if shutil.which("dpkg"):
+        listed = subprocess.run(["dpkg", "-L", "chromium"], capture_output=True, text=True).stdout.split()
+        for path in listed:
+            if path.endswith("lib/chromium/chromium") and Path(path).is_file():
+                return path
+    raise FileNotFoundError(
+        "Debian's chromium is not installed: scripts/test.sh installs it (apt-get install chromium)"
+    )

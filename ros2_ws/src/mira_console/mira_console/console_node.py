@@ -29,7 +29,7 @@ from mira_common.data_dir import cell_data_dir, repository_root
 from mira_common.driver_state import ProgramState, SafetyState, SpeedScaling
 from mira_common.node_runner import run_node
 from mira_common.on_demand_subscription import OnDemandSubscription
-from mira_common.ros_conversions import image_from_msg
+from mira_common.ros_conversions import image_from_msg, time_from_msg
 from mira_common.ros_views import render_arrays, render_request
 from mira_common.served_models import ServedModelsListener, task_name_problem
 from mira_common.service_call import ServiceError, call_service, create_client
@@ -117,6 +117,7 @@ class ConsoleNode(Node):
         self.camera: bytes | None = None
         self.camera_at = 0.0
         self.camera_seq = 0
+        self.camera_times: dict[str, float] = {}
         self.alive: dict[str, bool] = {}
         self.cycle: dict = {"running": False}
         self.kit_handle = None
@@ -184,6 +185,8 @@ class ConsoleNode(Node):
             with self.lock:
                 self.camera, self.camera_at = jpeg.tobytes(), now
                 self.camera_seq += 1
+                # wall-clock times of the frame (its stamp) and of its arrival: bench/console.py's latency
+                self.camera_times = {"stamp_s": time_from_msg(msg.header.stamp), "received_at_s": time.time()}
 
     def poll_graph(self) -> None:
         if time.monotonic() - self.model_scan_at > MODEL_SCAN_PERIOD_S:
@@ -213,7 +216,11 @@ class ConsoleNode(Node):
             out = {
                 "model_files": [m.summary() for m in self.model_list],
                 "nodes": dict(self.alive),
-                "camera": {"seq": self.camera_seq, "age_s": now - self.camera_at if self.camera else None},
+                "camera": {
+                    "seq": self.camera_seq,
+                    "age_s": now - self.camera_at if self.camera else None,
+                    **self.camera_times,
+                },
                 "cycle": dict(self.cycle),
                 "render": dict(self.render),
                 "scene": dict(self.scene),
@@ -460,7 +467,12 @@ class ConsoleNode(Node):
         with self.lock:
             self.render_pngs = pngs
             self.render_rgb, self.render_view = rgb[0], view
-            self.render = {"seq": self.render.get("seq", 0) + 1, "scene_id": scene_id, **angles}
+            self.render = {
+                "seq": self.render.get("seq", 0) + 1,  # the picture's version (marks redrawn: a new one)
+                "id": self.render.get("id", 0) + 1,  # the render's: clicks name it
+                "scene_id": scene_id,
+                **angles,
+            }
         return {
             "success": True,
             "message": f"rendered {scene_id} at roll {angles['roll_deg']:g}, pitch {angles['pitch_deg']:g} deg",

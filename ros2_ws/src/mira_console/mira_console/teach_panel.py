@@ -220,6 +220,8 @@ class TeachPanel:
             return {"success": False, "message": "no scene to teach on: capture and fit one first"}
         if view is None or render.get("scene_id") != scene_id:
             return {"success": False, "message": "render a view of the scene being taught first, then click on it"}
+        if message.get("render_id", render.get("id")) != render.get("id"):
+            return {"success": False, "message": "the view changed under the click: click again on the view shown"}
         if not (-0.5 <= values["u"] < view.width - 0.5 and -0.5 <= values["v"] < view.height - 0.5):
             return {"success": False, "message": f"click at ({values['u']:.1f}, {values['v']:.1f}) is outside the view"}
         task = message.get("task", "")

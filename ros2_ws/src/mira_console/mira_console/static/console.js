@@ -10,6 +10,7 @@ let cameraSeq = -1;
 let shownResult = null;  // re-rendered only when it changes: its pictures load once
 let shownHistory = null;
 let renderSeq = 0;
+let renderId = 0;  // the render shown: a click names it
 
 function showError(text) {
   const box = $("error");
@@ -87,6 +88,7 @@ function render(state) {
   const r = state.render;
   if (r && r.seq && r.seq !== renderSeq) {
     renderSeq = r.seq;
+    renderId = r.id;
     for (const kind of ["rgb", "depth"]) {
       const img = $(`render-${kind}`);
       img.src = withToken(`/render/${kind}.png?seq=${r.seq}`);
@@ -265,14 +267,18 @@ $("teach-episodes").onclick = (event) => {
   const name = event.target.dataset.delete;
   if (name && confirm(`Delete ${name}?`)) send("teach_delete", { dataset: $("teach-dataset").value, episode: name });
 };
-$("render-rgb").onclick = (event) => {
+// pointerup, not click: its offsetX/Y are fractional CSS pixels inside the border (a click's are whole).
+$("render-rgb").onpointerup = (event) => {
   const img = event.currentTarget;
   if (!teachScene) { showError("teach: prepare a scene to teach on before clicking on a view"); return; }
-  // The click's continuous pixel coordinates in the rendered view (pixel centres at integers).
+  // The click's continuous pixel coordinates in the rendered view (pixel centres at integers),
+  // sent with the id of the render it was made on.
   const u = event.offsetX * img.naturalWidth / img.clientWidth - 0.5;
   const v = event.offsetY * img.naturalHeight / img.clientHeight - 0.5;
   const kind = $("teach-kind-place").checked ? "place" : "pick";
-  send("teach_click", { kind, u, v, angle_deg: parseFloat($("teach-angle").value) || 0, task: $("teach-task").value });
+  send("teach_click", {
+    kind, u, v, render_id: renderId, angle_deg: parseFloat($("teach-angle").value) || 0, task: $("teach-task").value,
+  });
   if (kind === "pick") $("teach-kind-place").checked = true;  // the place comes next
 };
 
