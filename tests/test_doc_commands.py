@@ -24,7 +24,16 @@ from mira_bringup.executables import resolve_executable
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 # Executables that start a node: never run here; their parameter files must exist.
-NODES = {"sim_bridge", "capture_node", "nerf_node", "policy_node", "executor_node", "console_node", "ur_io_adapter"}
+NODES = {
+    "sim_bridge",
+    "capture_node",
+    "nerf_node",
+    "policy_node",
+    "executor_node",
+    "teach_node",
+    "console_node",
+    "ur_io_adapter",
+}
 # What a test cannot run on this machine, and why (checked for the files it names).
 NOT_HERE = {
     "ros2 launch": "needs a real ROS 2 install (launch is not on PyPI)",
@@ -115,7 +124,9 @@ def check(command: Command) -> None:
                 if flag == "--params-file":
                     assert (ROOT / value).is_file(), f"no parameter file {value}"
             return
-        listed = help_text((str(path),))
+        # a leading word is a subcommand or a positional argument: the help then is its own
+        leading = args[:1] if args and not args[0].startswith("-") else []
+        listed = help_text((str(path), *leading))
     elif words[:1] == ["python"] and words[1].startswith("bench/"):
         script, args = ROOT / words[1], words[2:]
         assert script.is_file(), f"no benchmark {words[1]}"
@@ -136,6 +147,9 @@ def test_the_pages_have_commands_and_the_check_catches_a_wrong_one():
     assert any(c.text.startswith("ros2 run mira_executor kit_once") for c in COMMANDS)
     with pytest.raises(AssertionError, match="--no-such-flag"):
         check(Command("x", 1, "ros2 run mira_executor kit_once --no-such-flag"))
+    check(Command("x", 1, "ros2 run mira_policy teach record --scene s --dataset d --task t --by b --pick 1,2,3,4"))
+    with pytest.raises(AssertionError, match="--fit-iterations"):  # an option of another subcommand
+        check(Command("x", 1, "ros2 run mira_policy teach record --fit-iterations 100"))
     with pytest.raises(AssertionError, match="no benchmark"):
         check(Command("x", 1, "python bench/no_such_bench.py --episodes 1"))
     with pytest.raises(pytest.fail.Exception):
