@@ -183,6 +183,9 @@ def measure(
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for path in source.paths:
         ep = load_episode(path)
+        if ep.seed is None:  # a taught episode: its scene exists on no simulator to replay or score it in
+            print(f"| {path.name} | skipped: taught, no simulated scene |")
+            continue
         grid = [i for i, role in enumerate(ep.roles) if role == "negative"]
         views = [ep.views[i] for i in grid]
         # inputs computed once: the demonstrated pick view first, then the grid the agent searches

@@ -36,7 +36,7 @@ from mira_common.ros_conversions import pose_to_msg, transform_from_msg
 from mira_common.service_call import call_service, create_client
 from mira_common.views import orthographic_view
 from mira_interfaces.action import TeachScene
-from mira_interfaces.srv import GetOraclePoses, PixelToPose, RecordDemonstration, ResetTask
+from mira_interfaces.srv import AbandonScene, GetOraclePoses, PixelToPose, RecordDemonstration, ResetTask
 from mira_policy.agent import pose_to_pixel
 from mira_policy.labels import demonstration_labels
 from mira_policy.seeds import split_seed
@@ -90,6 +90,17 @@ def teach_one(node, task: str, seed: int, dataset: str) -> dict:
     record.update(
         scene_id=scene_id, fit_iterations=outcome.result.fit_iterations, fit_psnr_db=outcome.result.fit_psnr_db
     )
+    try:
+        record = teach_on_scene(node, record, labels, task, scene_id, dataset)
+    finally:
+        if not record["success"]:  # the scene is let go, or the teach node would soon refuse new ones
+            call_service(node.abandon_scene, AbandonScene.Request(scene_id=scene_id), 30.0)
+    record["teach_s"] = round(time.monotonic() - t0, 1)
+    return record
+
+
+def teach_on_scene(node, record: dict, labels, task: str, scene_id: str, dataset: str) -> dict:
+    """Click the pick and the place on a prepared scene, and save the demonstration."""
     taught = {}
     for kind, T_oracle, view in (
         ("pick", labels.T_base_tip_pick, labels.pick_view),
@@ -115,7 +126,6 @@ def teach_one(node, task: str, seed: int, dataset: str) -> dict:
     )
     saved = call_service(node.record_demonstration, request, 900.0)
     record.update(success=saved.success, message=saved.message, episode=saved.episode)
-    record["teach_s"] = round(time.monotonic() - t0, 1)
     record["within_bounds"] = all(
         record[f"{k}_error_mm"] < POSITION_BOUND_MM and record[f"{k}_axis_error_deg"] <= AXIS_BOUND_DEG
         for k in ("pick", "place")
@@ -145,6 +155,7 @@ def main() -> int:
     with evaluator_node(processes) as node:
         node.pixel_to_pose = create_client(node, PixelToPose, "/mira/pixel_to_pose")
         node.record_demonstration = create_client(node, RecordDemonstration, "/mira/record_demonstration")
+        node.abandon_scene = create_client(node, AbandonScene, "/mira/abandon_scene")
         index = 0
         while sum(r["success"] for r in done) < args.episodes and index < 3 * args.episodes + 10:
             seed = split_seed("train", index)

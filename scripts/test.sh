@@ -13,7 +13,7 @@ if [ ! -x /usr/lib/chromium/chromium ] && [ "$(id -u)" = 0 ] && command -v apt-g
 fi
 # shellcheck disable=SC1091
 . ./env.sh
-# Every test run gets its own DDS domain (tests/conftest.py picks one per run) and stays on localhost.
+# Every test run gets its own DDS domain (the root conftest.py picks one per run) and stays on localhost.
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 unset ROS_DOMAIN_ID
 echo "[test] ruff"

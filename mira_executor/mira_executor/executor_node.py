@@ -97,8 +97,12 @@ class ExecutorNode(Node):
         if self.pose_source not in ("policy", "oracle"):
             raise ValueError(f"pose_source must be 'policy' or 'oracle', got {self.pose_source!r}")
         # The arm's own kinematics (ur_calibration's file; "": the nominal UR5) for the primitive's IK.
-        model = UR5Model.from_kinematics_file(p("kinematics_file", "").value)
+        kinematics_file = p("kinematics_file", "").value
+        model = UR5Model.from_kinematics_file(kinematics_file)
         self.arm = ArmClient(self, model, on_demand=True)
+        # /mira/tool_pose's own model: Pinocchio's data is not shared with the planner's IK in another thread.
+        self.tool_model = UR5Model.from_kinematics_file(kinematics_file)
+        self.tool_lock = threading.Lock()
         self.served_models = ServedModelsListener(self)
         self.suction = SuctionClient(self, on_demand=True)
         speeds = {
@@ -195,7 +199,8 @@ class ExecutorNode(Node):
         if sample is None:
             response.success, response.message = False, "no /joint_states within 2 s: is the robot driver running?"
             return response
-        T_base_tip = self.arm.model.fk(sample.q, self.T_flange_tip)
+        with self.tool_lock:
+            T_base_tip = self.tool_model.fk(sample.q, self.T_flange_tip)
         response.tip_pose = pose_to_msg(T_base_tip)
         response.joint_state = joint_state_to_msg(sample.q, stamp_s=sample.stamp_s)
         response.success = True

@@ -74,8 +74,7 @@ def capture_thumbnails(capture: CaptureSet, width_px: int = THUMBNAIL_WIDTH_PX) 
         height_px = max(1, round(rgb.shape[0] * width_px / rgb.shape[1]))
         small = cv2.resize(np.ascontiguousarray(rgb[..., ::-1]), (width_px, height_px), interpolation=cv2.INTER_AREA)
         ok, jpeg = cv2.imencode(".jpg", small, [cv2.IMWRITE_JPEG_QUALITY, 80])
-        if ok:
-            out.append(jpeg.tobytes())
+        out.append(jpeg.tobytes() if ok else b"")  # one per image: the poses stay aligned
     return out
 
 
@@ -229,7 +228,12 @@ class NerfNode(Node):
 
     def on_pin(self, request: PinScene.Request, response: PinScene.Response) -> PinScene.Response:
         with self.scenes_lock:
-            if request.scene_id not in self.scenes:
+            if not request.scene_id and not request.pinned:
+                released = sorted(self.pinned)
+                self.pinned.clear()
+                self.drop_beyond_limit()
+                response.success, response.message = True, f"unpinned every scene ({released or 'none was'})"
+            elif request.scene_id not in self.scenes:
                 response.success = False
                 response.message = f"unknown scene id {request.scene_id!r}; known: {list(self.scenes)}"
             elif request.pinned and request.scene_id not in self.pinned and len(self.pinned) >= self.max_pinned_scenes:

@@ -33,6 +33,7 @@ from mira_interfaces.action import Capture, FitScene
 from mira_interfaces.srv import GetOraclePoses, RenderViews, ResetTask
 from mira_policy.episodes import (
     StoredEpisode,
+    complete_episode_dirs,
     complete_seeds,
     record_skipped,
     remove_stale_temporaries,
@@ -196,14 +197,14 @@ def main(argv: list[str] | None = None) -> int:
                 write_episode(out, episode)
                 err = episode.info["label_depth_error_mm"]
                 print(
-                    f"[{len(complete_seeds(out))}/{args.episodes}] seed {seed}: written in {time.monotonic() - t0:.0f} s "
+                    f"[{len(complete_episode_dirs(out))}/{args.episodes}] seed {seed}: written in {time.monotonic() - t0:.0f} s "
                     f"({episode.info['times_s']}); NeRF depth at labels - tip depth: pick {err['pick']:.1f} mm, "
                     f"place {err['place']:.1f} mm; total {time.monotonic() - t_start:.0f} s",
                     flush=True,
                 )
     except (KeyboardInterrupt, ExternalShutdownException):
         return 130
-    done = len(complete_seeds(out))
+    done = len(complete_episode_dirs(out))  # taught episodes count too
     print(f"collect_demos: {done}/{args.episodes} episodes in {out}", flush=True)
     return 0 if done >= args.episodes else 1
 

@@ -163,12 +163,16 @@ def _label_entry(label: ViewLabel) -> dict:
     return {k: float(getattr(label, k)) for k in ("u", "v", "depth_m", "angle_rad")} | {"view_index": label.view_index}
 
 
-def write_episode(root: Path | str, episode: StoredEpisode) -> Path:
-    """Write ``episode`` atomically as ``root/episode_name(seed)`` (a taught one: a new
-    ``taught_episode_name()``); FileExistsError if it is already there."""
+def write_episode(root: Path | str, episode: StoredEpisode, name: str | None = None) -> Path:
+    """Write ``episode`` atomically as ``root/name``, by default ``episode_name(seed)`` (a taught
+    one: a new ``taught_episode_name()``); FileExistsError if it is already there."""
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
-    final = root / (episode_name(episode.seed) if episode.taught is None else taught_episode_name())
+    if name is None:
+        name = episode_name(episode.seed) if episode.taught is None else taught_episode_name()
+    if not is_episode_name(name):
+        raise ValueError(f"{name!r} is not an episode name")
+    final = root / name
     if final.exists():
         raise FileExistsError(f"{final} exists")
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.tmp-", dir=root))
@@ -209,9 +213,10 @@ def is_complete(root: Path | str, seed: int) -> bool:
 
 
 def remove_stale_temporaries(root: Path | str) -> list[Path]:
-    """Delete what an interrupted writer left behind (hidden ``.<episode>.tmp-*`` directories)."""
+    """Delete what an interrupted collector left behind (hidden ``.seed_*.tmp-*`` directories; a
+    taught episode's may be one the teach node is writing now)."""
     root = Path(root)
-    stale = sorted(root.glob(".*.tmp-*")) if root.is_dir() else []
+    stale = sorted(root.glob(".seed_*.tmp-*")) if root.is_dir() else []
     for path in stale:
         shutil.rmtree(path, ignore_errors=True)
     return stale

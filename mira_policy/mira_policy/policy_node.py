@@ -450,6 +450,11 @@ class PolicyNode(Node):
             f"{request.kind} tip at ({x:.3f}, {y:.3f}, {z:.3f}) m, {1e3 * offset_m:.1f} mm in front of the "
             f"surface at {surface_m:.3f} m along the view's ray"
         )
+        if policy is None:  # a task being taught before it has a model: say so, the operator checks it
+            response.message += (
+                f"; task {task_label(request.task or self.default_task)} has no model here, so no learned "
+                "surface offset: the tip is on the rendered surface"
+            )
         return response
 
 

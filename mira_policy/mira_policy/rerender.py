@@ -26,7 +26,6 @@ from mira_perception.nerf import FitConfig, Scene, SceneRender, fit_scene
 from mira_policy.episodes import (
     StoredEpisode,
     complete_episode_dirs,
-    complete_seeds,
     load_episode,
     remove_stale_temporaries,
     surface_offset_m,
@@ -110,8 +109,8 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     for stale in remove_stale_temporaries(args.out):
         print(f"removed half-written {stale.name}", flush=True)
-    done = set(complete_seeds(args.out))
-    todo = [p for p in sources if int(p.name.split("_")[1]) not in done]
+    done = {p.name for p in complete_episode_dirs(args.out)}
+    todo = [p for p in sources if p.name not in done]  # an episode keeps its name: seeded or taught
     if done:
         print(f"{len(done)} episodes already in {args.out}; resuming", flush=True)
     t_start, failed = time.monotonic(), 0
@@ -123,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
             failed += 1
             print(f"{path.name}: not rendered - {exc}", flush=True)
             continue
-        write_episode(args.out, episode)
+        write_episode(args.out, episode, name=path.name)
         err, before = episode.info["label_depth_error_mm"], episode.info["rendered_before"]
         print(
             f"[{i}/{len(todo)}] {path.name}: {episode.info['fit_iterations']} iterations "
@@ -132,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
             f"place {err['place']:.1f} mm; {episode.info['times_s']}, total {time.monotonic() - t_start:.0f} s",
             flush=True,
         )
-    total = len(complete_seeds(args.out))
+    total = len(complete_episode_dirs(args.out))
     print(f"rerender_demos: {total}/{len(sources)} episodes in {args.out}", flush=True)
     return 0 if not failed else 1
 

@@ -75,7 +75,7 @@ class TeachNode(Node):
         self.render_timeout_s = float(p("render_timeout_s", 600.0).value)
         self.scenes: dict[str, SceneToTeach] = {}
         self.lock = threading.Lock()
-        self.preparing = threading.Lock()  # one capture and fit at a time
+        self.preparing = False  # one capture and fit at a time (reserved when a goal is accepted)
         clients = ReentrantCallbackGroup()
         self.pin_client = create_client(self, PinScene, "/mira/pin_scene", callback_group=clients)
         self.render_client = create_client(self, RenderViews, "/mira/render_views", callback_group=clients)
@@ -99,20 +99,24 @@ class TeachNode(Node):
 
     # -- preparing a scene ---------------------------------------------------------------------
     def on_teach_goal(self, _goal: TeachScene.Goal) -> GoalResponse:
-        if self.preparing.locked():
-            self.get_logger().warning("teach_scene refused: a scene is being prepared already")
-            return GoalResponse.REJECT
+        with self.lock:
+            if self.preparing:
+                self.get_logger().warning("teach_scene refused: a scene is being prepared already")
+                return GoalResponse.REJECT
+            self.preparing = True
         return GoalResponse.ACCEPT
 
     def execute_teach_scene(self, goal_handle) -> TeachScene.Result:
         result = TeachScene.Result()
-        with self.preparing:
-            try:
-                self.prepare(goal_handle, result)
-            except TeachingRefused as exc:
-                result.success, result.message = False, str(exc)
-            except Exception as exc:  # answer instead of leaving the caller waiting
-                result.success, result.message = False, unexpected_failure(self.get_logger(), "teach_scene", exc)
+        try:
+            self.prepare(goal_handle, result)
+        except TeachingRefused as exc:
+            result.success, result.message = False, str(exc)
+        except Exception as exc:  # answer instead of leaving the caller waiting
+            result.success, result.message = False, unexpected_failure(self.get_logger(), "teach_scene", exc)
+        finally:
+            with self.lock:
+                self.preparing = False
         (self.get_logger().info if result.success else self.get_logger().warning)(f"teach_scene: {result.message}")
         finish_goal(goal_handle, result.success)
         return result
@@ -124,6 +128,10 @@ class TeachNode(Node):
             raise TeachingRefused(
                 f"{len(held)} scenes are being taught ({', '.join(held)}): record or abandon one first"
             )
+        if not held:  # pins the NeRF node holds now are orphans of a teach node that stopped
+            released = self.call(self.pin_client, PinScene.Request(scene_id="", pinned=False), 10.0, "pin_scene")
+            if not released.success:
+                raise TeachingRefused(f"the NeRF node did not release old pins: {released.message}")
 
         def feedback(stage: str, progress: float, detail: str = "", iteration: int = 0, psnr_db: float = 0.0) -> None:
             goal_handle.publish_feedback(

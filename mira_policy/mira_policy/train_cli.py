@@ -72,7 +72,7 @@ def trained_on_other_episodes(previous: dict, source: EpisodeDirectory) -> bool:
     (runs recorded before taught episodes existed name their episodes by seed only)."""
     if "episode_names" in previous:
         return previous["episode_names"] != source.names()
-    return previous.get("episode_seeds") != source.seeds()
+    return previous.get("episode_seeds") != source.seeds() or len(source.seeds()) != len(source)
 
 
 def clamped_offset_m(kind: str, values: list[float]) -> float:

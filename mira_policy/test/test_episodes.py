@@ -217,3 +217,11 @@ def test_episodes_of_the_first_format_still_load(tmp_path):
     (path / "episode.json").write_text(json.dumps(meta))
     with pytest.raises(ValueError, match="unsupported episode format 7"):
         load_episode(path)
+
+
+def test_an_episode_written_again_keeps_its_name(tmp_path):
+    source = write_episode(tmp_path / "a", taught(tiny_episode(5, with_capture=False)))
+    again = write_episode(tmp_path / "b", load_episode(source), name=source.name)  # as rerender_demos does
+    assert again.name == source.name
+    with pytest.raises(ValueError, match="not an episode name"):
+        write_episode(tmp_path / "b", tiny_episode(2), name="../elsewhere")

@@ -344,3 +344,18 @@ def test_a_run_may_measure_the_inputs_from_the_table_starting_from_weights_train
     assert main([*base, "--out", str(tmp_path / "table")]) == 1
     err = capsys.readouterr().err
     assert "another recipe (" in err and "table_relative_depth" in err
+
+
+def test_a_run_recorded_by_seed_only_is_not_resumed_on_a_dataset_that_gained_taught_episodes(tmp_path):
+    from test_episodes import taught, tiny_episode
+
+    from mira_policy.episodes import EpisodeDirectory, write_episode
+    from mira_policy.train_cli import trained_on_other_episodes
+
+    write_episode(tmp_path, tiny_episode(2, with_capture=False))
+    before = {"episode_seeds": [2]}  # a run.json from before taught episodes
+    assert not trained_on_other_episodes(before, EpisodeDirectory(tmp_path, 36))
+    write_episode(tmp_path, taught(tiny_episode(5, with_capture=False)))
+    source = EpisodeDirectory(tmp_path, 36)
+    assert trained_on_other_episodes(before, source)
+    assert not trained_on_other_episodes({"episode_names": source.names()}, source)

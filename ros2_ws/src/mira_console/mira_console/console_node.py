@@ -149,7 +149,7 @@ class ConsoleNode(Node):
         self.scene_info_client = create_client(self, GetSceneInfo, "/mira/scene_info", callback_group=self.group)
         self.scene: dict = {}  # the shown scene's captured images (count, poses) and fit curve
         self.scene_thumbnails: list[bytes] = []
-        self.teach = TeachPanel(self, data_dir, self.group, on_scene=self.show_scene)
+        self.teach = TeachPanel(self, data_dir, self.group, on_scene=self.show_scene, on_poses=self.redraw_marks)
         self.create_timer(1.0, self.poll_graph, callback_group=self.group)
         self.server = ConsoleServer(
             config, self.state, self.resource, self.command, log=lambda m: self.get_logger().error(m)
@@ -301,7 +301,7 @@ class ConsoleNode(Node):
             "render": self.cmd_render,
             "teach_dataset": self.teach.cmd_dataset,
             "teach_scene": self.teach.cmd_scene,
-            "teach_click": self.cmd_teach_click,
+            "teach_click": self.teach.cmd_click_on,
             "teach_arm": self.teach.cmd_arm,
             "teach_try": self.teach.cmd_try,
             "teach_save": self.teach.cmd_save,
@@ -478,17 +478,18 @@ class ConsoleNode(Node):
             "message": f"rendered {scene_id} at roll {angles['roll_deg']:g}, pitch {angles['pitch_deg']:g} deg",
         }
 
-    def cmd_teach_click(self, message: dict) -> dict:
-        """A click on the rendered view sets the pick or the place; the view is redrawn with it."""
+    def redraw_marks(self) -> None:
+        """The shown render again with the chosen poses drawn on it (a new picture version)."""
+        chosen = self.teach.chosen()
         with self.lock:
-            render, view = dict(self.render), self.render_view
-        answer = self.teach.cmd_click(message, render, view)
-        if answer["success"]:
-            with self.lock:
-                if self.render.get("seq") == render.get("seq") and self.render_rgb is not None:
-                    self.render_pngs["rgb"] = encode_png(draw_marks(self.render_rgb, view, self.teach.chosen()))
-                    self.render["seq"] += 1
-        return answer
+            if self.render_rgb is not None and self.render_view is not None:
+                self.render_pngs["rgb"] = encode_png(draw_marks(self.render_rgb, self.render_view, chosen))
+                self.render["seq"] += 1
+
+    def shown_render(self) -> tuple[dict, object]:
+        """The render on the page and its view, for a click on it."""
+        with self.lock:
+            return dict(self.render), self.render_view
 
     def cmd_mark(self, message: dict) -> dict:
         cycle_id, seated = message.get("id"), message.get("seated")

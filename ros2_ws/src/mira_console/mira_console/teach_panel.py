@@ -103,9 +103,10 @@ def draw_marks(rgb: np.ndarray, view: View, poses: list[ChosenPose]) -> np.ndarr
 
 
 class TeachPanel:
-    def __init__(self, node: Node, data_dir: Path, callback_group, on_scene=None) -> None:
+    def __init__(self, node: Node, data_dir: Path, callback_group, on_scene=None, on_poses=None) -> None:
         self.node = node
         self.on_scene = on_scene  # called with a scene prepared for teaching (the console shows it)
+        self.on_poses = on_poses  # called when the chosen poses change (the console redraws them)
         self.demos_dir = data_dir / "demos"
         self.lock = threading.Lock()
         self.scene_id = ""
@@ -147,6 +148,10 @@ class TeachPanel:
         with self.lock:
             return list(self.poses.values())
 
+    def poses_changed(self) -> None:
+        if self.on_poses is not None:
+            self.on_poses()
+
     def start(self, activity: str, work) -> dict:
         """Run ``work()`` (returns (success, message)) in a thread; refused while another runs."""
         with self.lock:
@@ -159,6 +164,9 @@ class TeachPanel:
                 ok, message = work()
             except (ServiceError, ActionServerGone, ActionServerUnavailable, TimeoutError) as exc:
                 ok, message = False, str(exc)
+            except Exception as exc:  # the panel must not stay "running" for ever
+                self.node.get_logger().error(f"teach {activity} failed: {exc!r}")
+                ok, message = False, f"{activity} failed: {exc}"
             with self.lock:
                 self.status = {"running": False, "activity": activity, "success": ok, "message": message}
 
@@ -179,6 +187,10 @@ class TeachPanel:
         return {"success": True, "message": f"dataset {dataset}"}
 
     def cmd_scene(self, message: dict) -> dict:
+        with self.lock:
+            held = self.scene_id
+        if held:
+            return {"success": False, "message": f"{held} is being taught: save or abandon it first"}
         iterations = message.get("fit_iterations", 0)
         if isinstance(iterations, bool) or not isinstance(iterations, int) or not 0 <= iterations <= 100_000:
             return {"success": False, "message": f"fit_iterations must be 0..100000, got {iterations!r}"}
@@ -197,14 +209,19 @@ class TeachPanel:
             if outcome.result.success:
                 with self.lock:
                     self.scene_id, self.poses = outcome.result.scene_id, {}
+                self.poses_changed()
                 if self.on_scene is not None:
                     self.on_scene(outcome.result.scene_id)
             return outcome.result.success, outcome.result.message
 
         return self.start("scene", work)
 
+    def cmd_click_on(self, message: dict) -> dict:
+        """A click on the console's shown render: the pick or the place."""
+        return self.cmd_click(message, *self.node.shown_render())
+
     def cmd_click(self, message: dict, render: dict, view: View | None) -> dict:
-        """A click on the rendered view ``render`` ({scene_id, roll_deg, pitch_deg}) of ``view``."""
+        """A click on the rendered view ``render`` ({id, scene_id, roll_deg, pitch_deg}) of ``view``."""
         kind = message.get("kind")
         if kind not in ("pick", "place"):
             return {"success": False, "message": f"kind must be 'pick' or 'place', got {kind!r}"}
@@ -253,6 +270,7 @@ class TeachPanel:
         )
         with self.lock:
             self.poses[kind] = pose
+        self.poses_changed()
         return {"success": True, "message": answer.message}
 
     def cmd_arm(self, message: dict) -> dict:
@@ -273,6 +291,7 @@ class TeachPanel:
         pose = ChosenPose(kind, transform_from_msg(answer.tip_pose), answer.message, source="freedrive")
         with self.lock:
             self.poses[kind] = pose
+        self.poses_changed()
         return {"success": True, "message": f"{kind} = the arm's pose: {answer.message}"}
 
     def both_poses(self) -> tuple[str, ChosenPose, ChosenPose] | str:
@@ -330,6 +349,7 @@ class TeachPanel:
             if answer.success:
                 with self.lock:
                     self.scene_id, self.poses, self.dataset = "", {}, dataset
+                self.poses_changed()
             self.scan()
             return answer.success, answer.message
 
@@ -347,6 +367,7 @@ class TeachPanel:
         if answer.success:
             with self.lock:
                 self.scene_id, self.poses = "", {}
+            self.poses_changed()
         return {"success": answer.success, "message": answer.message}
 
     def cmd_delete(self, message: dict) -> dict:

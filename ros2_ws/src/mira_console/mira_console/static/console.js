@@ -235,6 +235,7 @@ function showTeach(t) {
   $("teach-detail").textContent = st.running ? (st.detail || "") : (st.message || "");
   $("teach-progress").value = st.running ? (st.progress || 0) : (st.activity ? 1 : 0);
   for (const id of ["teach-scene", "teach-try", "teach-save"]) $(id).disabled = !!st.running;
+  if (t.scene_id) $("teach-scene").disabled = true;  // one scene at a time: save or abandon it first
   const kinds = Object.keys(t.poses);
   $("teach-poses").innerHTML = kinds.length === 0 ? "<tr><td>no pick or place chosen yet</td></tr>" :
     "<tr><th></th><th>tip (mm, base_link)</th><th>tool z</th><th>from</th><th>pixel</th><th>rotation</th></tr>"
