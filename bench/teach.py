@@ -48,7 +48,7 @@ AXIS_BOUND_DEG = GRID_STEP_DEG / 2 * math.sqrt(2)  # a click carries its grid vi
 
 def nearest_grid_view_deg(view) -> tuple[float, float]:
     return tuple(
-        float(np.clip(GRID_STEP_DEG * round(math.degrees(a) / GRID_STEP_DEG), -45.0, 45.0))
+        float(np.clip(GRID_STEP_DEG * round(math.degrees(a) / GRID_STEP_DEG), -45.0, 45.0)) + 0.0  # no -0
         for a in (view.roll_rad, view.pitch_rad)
     )
 
@@ -113,7 +113,11 @@ def teach_on_scene(node, record: dict, labels, task: str, scene_id: str, dataset
         T = transform_from_msg(answer.tip_pose)
         taught[kind] = T
         record[f"{kind}_view_deg"] = list(view_deg)
-        record[f"{kind}_error_mm"] = round(1e3 * float(np.linalg.norm(T[:3, 3] - T_oracle[:3, 3])), 2)
+        error = T[:3, 3] - T_oracle[:3, 3]
+        along = float(error @ T_oracle[:3, 2])
+        record[f"{kind}_error_mm"] = round(1e3 * float(np.linalg.norm(error)), 2)
+        record[f"{kind}_error_along_tool_mm"] = round(1e3 * along, 2)  # the NeRF's depth less the offset
+        record[f"{kind}_error_across_tool_mm"] = round(1e3 * float(np.linalg.norm(error - along * T_oracle[:3, 2])), 2)
         record[f"{kind}_axis_error_deg"] = round(axis_error_deg(T, T_oracle), 2)
     request = RecordDemonstration.Request(
         scene_id=scene_id,

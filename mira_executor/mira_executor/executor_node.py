@@ -29,6 +29,7 @@ from mira_common.cycle_failure import FailureReason, parse_reason
 from mira_common.fit_budget import fit_budget_problems
 from mira_common.freed_memory import release_freed_memory
 from mira_common.node_runner import finish_goal, run_node, wait_for_goal_to_end
+from mira_common.request_errors import unexpected_failure
 from mira_common.ros_conversions import joint_state_to_msg, pose_to_msg, transform_from_msg, transform_from_xyz_rpy
 from mira_common.served_models import ServedModelsListener, task_name_problem
 from mira_common.service_call import ServiceError, ServiceUnavailable, call_service, create_client
@@ -188,11 +189,21 @@ class ExecutorNode(Node):
             response.success, response.message = False, "a cycle is running: stop it first (/mira/stop)"
             return response
         response.success, response.message = self.recovery.recover()
-        (self.get_logger().info if response.success else self.get_logger().warning)(f"recover: {response.message}")
+        if response.success:  # one call site per severity: rclpy refuses a site whose severity changes
+            self.get_logger().info(f"recover: {response.message}")
+        else:
+            self.get_logger().warning(f"recover: {response.message}")
         return response
 
     def on_tool_pose(self, _request, response: GetToolPose.Response) -> GetToolPose.Response:
         """The tip's pose from a fresh joint state: what teaching by freedrive records."""
+        try:
+            return self.tool_pose(response)
+        except Exception as exc:  # answer instead of leaving the caller waiting
+            response.success, response.message = False, unexpected_failure(self.get_logger(), "tool_pose", exc)
+            return response
+
+    def tool_pose(self, response: GetToolPose.Response) -> GetToolPose.Response:
         asked_at = time.monotonic()
         with self.arm.listening():
             sample = self.arm.wait_for_joint_state(2.0, newer_than_s=asked_at)
@@ -200,9 +211,9 @@ class ExecutorNode(Node):
             response.success, response.message = False, "no /joint_states within 2 s: is the robot driver running?"
             return response
         with self.tool_lock:
-            T_base_tip = self.tool_model.fk(sample.q, self.T_flange_tip)
+            T_base_tip = self.tool_model.fk(sample.positions, self.T_flange_tip)
         response.tip_pose = pose_to_msg(T_base_tip)
-        response.joint_state = joint_state_to_msg(sample.q, stamp_s=sample.stamp_s)
+        response.joint_state = joint_state_to_msg(sample.positions, stamp_s=sample.stamp_s)
         response.success = True
         response.message = f"tip at {np.round(T_base_tip[:3, 3], 4).tolist()} m"
         return response

@@ -108,7 +108,10 @@ class CalibrationServer:
             finally:
                 for sub in subs:
                     node.destroy_subscription(sub)
-            (node.get_logger().info if result.success else node.get_logger().error)(f"calibration: {result.message}")
+            if result.success:  # one call site per severity: rclpy refuses a site whose severity changes
+                node.get_logger().info(f"calibration: {result.message}")
+            else:
+                node.get_logger().error(f"calibration: {result.message}")
             self.feedback(goal_handle, "done", result.images_used, count, 0)
             finish_goal(goal_handle, result.success)
             return result

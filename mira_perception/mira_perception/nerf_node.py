@@ -250,7 +250,10 @@ class NerfNode(Node):
                     self.drop_beyond_limit()
                 response.success = True
                 response.message = f"{request.scene_id} {'pinned' if request.pinned else 'unpinned'}"
-        (self.get_logger().info if response.success else self.get_logger().warning)(f"pin: {response.message}")
+        if response.success:  # one call site per severity: rclpy refuses a site whose severity changes
+            self.get_logger().info(f"pin: {response.message}")
+        else:
+            self.get_logger().warning(f"pin: {response.message}")
         return response
 
     def kept(self, scene_id: str) -> SavedScene:

@@ -117,7 +117,10 @@ class TeachNode(Node):
         finally:
             with self.lock:
                 self.preparing = False
-        (self.get_logger().info if result.success else self.get_logger().warning)(f"teach_scene: {result.message}")
+        if result.success:  # one call site per severity: rclpy refuses a site whose severity changes
+            self.get_logger().info(f"teach_scene: {result.message}")
+        else:
+            self.get_logger().warning(f"teach_scene: {result.message}")
         finish_goal(goal_handle, result.success)
         return result
 

@@ -32,6 +32,7 @@ from mira_common.camera import CameraIntrinsics
 from mira_common.camera_info_file import read_camera_info_file
 from mira_common.driver_state import LATCHED, PROGRAM_RUNNING_TOPIC, SAFETY_MODE_TOPIC, SPEED_SCALING_TOPIC
 from mira_common.node_runner import run_node
+from mira_common.request_errors import unexpected_failure
 from mira_common.ros_conversions import (
     intrinsics_to_camera_info,
     joint_state_to_msg,
@@ -42,7 +43,7 @@ from mira_common.ros_conversions import (
     transform_from_msg,
     transform_from_xyz_rpy,
 )
-from mira_common.ur5 import UR5_JOINT_NAMES, UR5Model
+from mira_common.ur5 import HOME_JOINT_POSITIONS, UR5_JOINT_NAMES, UR5Model
 from mira_common.ur_kinematics import load_ur_calibration
 from mira_interfaces.srv import EvaluateTask, GetCameraPose, GetOraclePoses, InjectFault, MoveTool, ResetTask
 from mira_sim_bridge.cell import SimCell, SimCellConfig
@@ -447,6 +448,13 @@ class SimBridge(Node):
         return response
 
     def on_move_tool(self, request: MoveTool.Request, response: MoveTool.Response) -> MoveTool.Response:
+        try:
+            return self.move_tool(request, response)
+        except Exception as exc:  # answer instead of leaving the caller waiting
+            response.success, response.message = False, unexpected_failure(self.get_logger(), "move_tool", exc)
+            return response
+
+    def move_tool(self, request: MoveTool.Request, response: MoveTool.Response) -> MoveTool.Response:
         duration_s = request.duration_s or 3.0
         try:
             T_base_tip = transform_from_msg(request.tip_pose)
@@ -457,13 +465,18 @@ class SimBridge(Node):
             return response
         with self.lock:
             q_now = self.cell.joint_positions()
+        # from where the arm is, else from above the table (a hand finds its way; a seed may not)
         ik = self.model.solve_ik(T_base_tip, q_now, self.cell.config.T_flange_tip)
+        if not ik.success:
+            ik = self.model.solve_ik(T_base_tip, HOME_JOINT_POSITIONS, self.cell.config.T_flange_tip)
         if not ik.success:
             response.success, response.message = (
                 False,
                 f"move_tool refused: no arm configuration reaches it ({ik.message})",
             )
             return response
+        if not request.duration_s:  # a hand's pace: no joint faster than about 0.6 rad/s on average
+            duration_s = max(duration_s, float(np.abs(ik.q - q_now).max()) / 0.6)
         refused = self.follow_trajectory(quintic_trajectory(q_now, ik.q, duration_s, max(10, round(20 * duration_s))))
         if refused:
             response.success, response.message = False, f"move_tool: {refused}"
