@@ -1,6 +1,6 @@
 """Every public service and action of the running cell, fed malformed requests.
 
-The graph is the whole sim cell (bridge, capture, NeRF, policy, executor), each node its own
+The graph is the whole sim cell (bridge, capture, NeRF, policy, executor, teach), each node its own
 process. The names are listed from the running graph, so a name added later without cases here
 fails the test. Each case must be refused (``success=false``, or a rejected goal) within
 ``LIMIT_S`` with a message naming what is wrong; afterwards every node still runs and the arm
@@ -29,15 +29,23 @@ from mira_common.action_call import run_action
 from mira_common.frames import make_transform, rotation_x
 from mira_common.ros_conversions import pose_to_msg
 from mira_common.service_call import call_service, service_client
-from mira_interfaces.action import CalibrateCamera, Capture, ExecutePickPlace, FitScene, Kit
+from mira_interfaces.action import CalibrateCamera, Capture, ExecutePickPlace, FitScene, Kit, TeachScene
 from mira_interfaces.srv import (
+    AbandonScene,
+    DeleteDemonstration,
     EvaluateTask,
     GetCameraPose,
     GetOraclePoses,
+    GetSceneInfo,
+    GetToolPose,
     InjectFault,
     LoadScene,
+    MoveTool,
+    PinScene,
+    PixelToPose,
     QueryPick,
     QueryPlace,
+    RecordDemonstration,
     RenderViews,
     ResetTask,
     SaveScene,
@@ -202,7 +210,62 @@ def service_cases(scene_id: str, data_dir) -> list[Case]:
         add(Case("/mira_sim/reset_task", f"distribution {label}",
                  ResetTask.Request(task="block-insertion", distribution=dist), "distribution"))  # fmt: skip
 
+    # Teaching: /mira/pixel_to_pose (policy node), /mira/pin_scene and /mira/scene_info (NeRF node),
+    # /mira_sim/move_tool (bridge; a malformed or unreachable pose, nothing that would move the arm)
+    def pixel(**fields) -> PixelToPose.Request:
+        request = PixelToPose.Request(scene_id=scene_id, kind="pick", u=100.0, v=80.0)
+        for key, value in fields.items():
+            setattr(request, key, value)
+        return request
+
+    for label, sid in {"unknown": "scene-9999", "empty": "", "long": LONG}.items():
+        add(Case("/mira/pixel_to_pose", f"scene_id {label}", pixel(scene_id=sid), "scene id"))
+        add(Case("/mira/scene_info", f"scene_id {label}", GetSceneInfo.Request(scene_id=sid), "unknown scene id"))
+        add(
+            Case(
+                "/mira/pin_scene", f"scene_id {label}", PinScene.Request(scene_id=sid, pinned=True), "unknown scene id"
+            )
+        )
+    for label, kind in {"unknown": "grab", "empty": "", "long": LONG}.items():
+        add(Case("/mira/pixel_to_pose", f"kind {label}", pixel(kind=kind), "kind must be"))
+    for field in ("u", "v", "view_roll_rad", "view_pitch_rad", "angle_rad"):
+        add(Case("/mira/pixel_to_pose", f"{field} NaN", pixel(**{field: math.nan}), "finite"))
+    for field in ("view_roll_rad", "view_pitch_rad"):
+        add(Case("/mira/pixel_to_pose", f"{field} 2 rad", pixel(**{field: 2.0}), "within"))
+    for field, value in (("u", -5.0), ("u", 1e6), ("v", 160.0)):
+        add(Case("/mira/pixel_to_pose", f"{field} {value}", pixel(**{field: value}), "outside"))
+    add(Case("/mira/pixel_to_pose", "task path-like", pixel(task="../block-insertion"), "is not a task name"))
+    for label, pose in bad_poses().items():
+        add(Case("/mira_sim/move_tool", f"tip_pose {label}", MoveTool.Request(tip_pose=pose), "pose"))
+    far = pose_to_msg(make_transform(rotation_x(np.pi), (5.0, 0.0, 0.1)))
+    add(Case("/mira_sim/move_tool", "tip_pose out of reach", MoveTool.Request(tip_pose=far), "no arm configuration"))
+    for label, value in {**BAD_FLOATS, "too short": 0.05}.items():
+        add(Case("/mira_sim/move_tool", f"duration_s {label}",
+                 MoveTool.Request(tip_pose=GOOD_POSE, duration_s=value), "duration_s"))  # fmt: skip
+    # the teach node's services: scenes it is not teaching, names that are not names
+    good = {"scene_id": scene_id, "dataset": "taught", "task": "block-insertion", "pick_pose": GOOD_POSE,
+            "place_pose": GOOD_POSE, "taught_by": "tester", "method": "clicked"}  # fmt: skip
+    add(Case("/mira/record_demonstration", "scene not being taught", RecordDemonstration.Request(**good),
+             "not a scene being taught"))  # fmt: skip
+    for field, value, expect in (
+        ("dataset", "../escape", "not a dataset name"), ("dataset", LONG, "not a dataset name"),
+        ("dataset", "..", "not a dataset name"), ("task", LONG, "is not a task name"),
+        ("method", "guessed", "method must be"), ("taught_by", "", "taught_by"), ("taught_by", LONG, "taught_by"),
+    ):  # fmt: skip
+        add(Case("/mira/record_demonstration", f"{field} {value[:12]}",
+                 RecordDemonstration.Request(**{**good, field: value}), expect))  # fmt: skip
+    for label, sid in {"unknown": "scene-9999", "empty": "", "long": LONG}.items():
+        add(Case("/mira/abandon_scene", f"scene_id {label}", AbandonScene.Request(scene_id=sid),
+                 "not a scene being taught"))  # fmt: skip
+    for dataset, episode, expect in (
+        ("../escape", "seed_000002", "not a dataset name"), ("taught", "../../etc", "not an episode name"),
+        ("taught", "", "not an episode name"), ("taught", "seed_000002", "no episode"),
+    ):  # fmt: skip
+        add(Case("/mira/delete_demonstration", f"{dataset} / {episode}",
+                 DeleteDemonstration.Request(dataset=dataset, episode=episode), expect))  # fmt: skip
+
     # Names without request fields: nothing to malform; each must still answer in time.
+    add(Case("/mira/tool_pose", "plain call", GetToolPose.Request(), None, limit_s=10.0))  # a fresh /joint_states
     add(Case("/mira_sim/oracle", "plain call", GetOraclePoses.Request(), None))
     add(Case("/mira_sim/evaluate", "plain call", EvaluateTask.Request(), None))
     add(Case("/mira_sim/camera_pose", "plain call", GetCameraPose.Request(), None))
@@ -263,6 +326,10 @@ def action_cases(capture_set_msg, data_dir) -> list[Case]:
                  Capture.Goal(override_center=True, center=Point(x=value, y=0.0, z=0.0)), "center"))  # fmt: skip
     for label, path in {"parent": "../escaped", "absolute outside": "/tmp/escaped", "root": "/"}.items():
         add(Case("/mira/capture", f"save_dir {label}", Capture.Goal(save_dir=path), "save_dir"))
+    # /mira/teach_scene: a fit budget refused before the capture moves the arm
+    for value in (10**6, HUGE_U32):
+        add(Case("/mira/teach_scene", f"fit_max_iterations {value}", TeachScene.Goal(fit_max_iterations=value),
+                 "fit_max_iterations"))  # fmt: skip
     # /mira/calibrate_camera: counts
     for value in (1, 2, 101, HUGE_U32):
         add(Case("/mira/calibrate_camera", f"num_images {value}", CalibrateCamera.Goal(num_images=value), "num_images"))
@@ -298,13 +365,17 @@ def action_cases(capture_set_msg, data_dir) -> list[Case]:
 
 
 ACTIONS = {"/mira/kit": Kit, "/mira/execute_pick_place": ExecutePickPlace, "/mira/capture": Capture,
-           "/mira/fit_scene": FitScene, "/mira/calibrate_camera": CalibrateCamera}  # fmt: skip
+           "/mira/fit_scene": FitScene, "/mira/calibrate_camera": CalibrateCamera,
+           "/mira/teach_scene": TeachScene}  # fmt: skip
 SERVICES = {
     "/mira/render_views": RenderViews, "/mira/save_scene": SaveScene, "/mira/load_scene": LoadScene,
     "/mira/query_pick": QueryPick, "/mira/query_place": QueryPlace, "/mira_sim/reset_task": ResetTask,
     "/mira_sim/oracle": GetOraclePoses, "/mira_sim/evaluate": EvaluateTask, "/mira_sim/camera_pose": GetCameraPose,
     "/mira/suction": SetBool, "/mira/stop": Trigger, "/mira_sim/inject_fault": InjectFault,
-    "/mira/recover_robot": Trigger, "/mira/set_task_model": SetTaskModel,
+    "/mira/recover_robot": Trigger, "/mira/set_task_model": SetTaskModel, "/mira/pixel_to_pose": PixelToPose,
+    "/mira/scene_info": GetSceneInfo, "/mira/pin_scene": PinScene, "/mira/tool_pose": GetToolPose,
+    "/mira_sim/move_tool": MoveTool, "/mira/record_demonstration": RecordDemonstration,
+    "/mira/abandon_scene": AbandonScene, "/mira/delete_demonstration": DeleteDemonstration,
 }  # fmt: skip
 
 
@@ -337,6 +408,7 @@ def cell(client_node, data_dir):
         NodeSpec("mira_perception", "nerf_node", "nerf_node", parameter_files=params, parameters=data),
         NodeSpec("mira_policy", "policy_node", "policy_node", parameter_files=params, parameters=data),
         NodeSpec("mira_executor", "executor_node", "executor_node", parameter_files=params),
+        NodeSpec("mira_policy", "teach_node", "teach_node", parameter_files=params, parameters=data),
     ]
     group = start_graph(specs)
     yield group

@@ -30,6 +30,7 @@ from rclpy.node import Node
 from mira_common.action_call import ActionServerGone, ActionServerUnavailable, run_action
 from mira_common.capture_set import CaptureSet
 from mira_common.data_dir import PathRefused, cell_data_dir, confined_path
+from mira_common.fit_budget import fit_budget_problems
 from mira_common.node_runner import FINISHED_GOAL_KEPT_S, finish_goal, run_node
 from mira_common.request_errors import unexpected_failure
 from mira_common.ros_conversions import capture_set_from_msg, transform_from_msg
@@ -125,6 +126,9 @@ class TeachNode(Node):
         return result
 
     def prepare(self, goal_handle, result: TeachScene.Result) -> None:
+        problems = fit_budget_problems(0.0, goal_handle.request.fit_max_iterations, prefix="fit_")
+        if problems:  # before anything moves
+            raise TeachingRefused("; ".join(problems))
         with self.lock:
             held = list(self.scenes)
         if len(held) >= self.max_scenes:
