@@ -56,6 +56,7 @@ def test_a_short_soak_ends_every_cycle_with_a_reason_and_no_stall(tmp_path):
             "nerf_node",
             "policy_node",
             "executor_node",
+            "teach_node",
             "console_node",
         }
         assert all(r["rss_mb"] > 0 and r["fds"] > 0 and r["threads"] > 0 for r in c["resources"].values())
