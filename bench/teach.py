@@ -40,6 +40,7 @@ from mira_interfaces.srv import AbandonScene, GetOraclePoses, PixelToPose, Recor
 from mira_policy.agent import pose_to_pixel
 from mira_policy.labels import demonstration_labels
 from mira_policy.seeds import split_seed
+from mira_policy.teach import pixel_request
 
 GRID_STEP_DEG = 9.0  # the 11 x 11 grid over +-45 deg: the console's view sliders
 POSITION_BOUND_MM = 3.0
@@ -57,16 +58,8 @@ def click(T_base_tip: np.ndarray, kind: str, task: str, scene_id: str, view_deg:
     """The PixelToPose request of a click where ``T_base_tip`` projects into the grid view ``view_deg``."""
     view = orthographic_view(*(math.radians(a) for a in view_deg))
     u, v, _depth, angle = pose_to_pixel(view, T_base_tip)
-    return PixelToPose.Request(
-        scene_id=scene_id,
-        task=task,
-        kind=kind,
-        view_roll_rad=view.roll_rad,
-        view_pitch_rad=view.pitch_rad,
-        u=u,
-        v=v,
-        angle_rad=angle if kind == "place" else 0.0,
-    )
+    angle_deg = math.degrees(angle) if kind == "place" else 0.0
+    return pixel_request(scene_id, task, kind, [*view_deg, u, v, angle_deg])  # as `teach record` sends it
 
 
 def axis_error_deg(a: np.ndarray, b: np.ndarray) -> float:

@@ -407,7 +407,7 @@ def test_a_demonstration_is_taught_by_clicking_on_rendered_views(console, client
         print(f"taught against the oracle (mm, total / along the tool / across it): pick {pick}, place {place}")
         # Across the tool axis a pose is where the click was; along it, it is the NeRF's surface less
         # the model's learned offset: at a pick the part's top (within 3 mm), at a place the goal's
-        # rim, which the slot beside it renders less well (measured 4.0 mm there on this scene).
+        # rim, which the slot beside it renders less well.
         assert pick[0] < 3.0 and place[2] < 3.0 and abs(place[1]) < 6.0
         for T, T_oracle in ((T_pick, labels.T_base_tip_pick), (T_place, labels.T_base_tip_place)):
             assert axis_angle_deg(T[:3, 2], T_oracle[:3, 2]) <= GRID_STEP_DEG / 2 * math.sqrt(2) + 1e-6
