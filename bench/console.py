@@ -1,6 +1,6 @@
 """The operator console's cost: time to first image, camera latency to the browser, CPU, and its effect on a cycle.
 
-    python bench/console.py [--pages 3] [--window-s 20] [--seed 201] [--fit-iterations N]
+    python bench/console.py [--pages 3] [--window-s 20] [--seed 201] [--repeats 3] [--fit-iterations N]
 
 Brings up the simulated cell with the console (the ``sim-full`` stack) and measures, with
 headless Chromium pages (Debian's, through Playwright):
@@ -10,14 +10,17 @@ headless Chromium pages (Debian's, through Playwright):
   stamp (the simulated camera's clock, wall time at speed 1) to the browser having loaded it;
 - ``idle_cpu_percent`` and ``pages_cpu_percent``: the console process's CPU (percent of one core)
   over ``--window-s`` with no page open and with ``--pages`` pages open;
-- ``cycle_slowdown_ratio``: one ``/mira/kit`` cycle on the scene of test seed ``--seed`` with no page
-  open and one with ``--pages`` pages open on the same scene: the worst of the ratios (pages
-  over none) of the cycle's time, its fit's time per iteration and its search time (the fit is a
-  number of iterations, so a console taking CPU shows as slower iterations).
+- ``cycle_slowdown_ratio``: ``--repeats`` pairs of ``/mira/kit`` cycles on the scene of test seed
+  ``--seed``, one with ``--pages`` pages open and one with none (pages first in odd pairs, last in
+  even ones), after a first cycle on a 50-iteration fit that warms the graph up and is not
+  counted: the worst of the median ratios (pages over none) of the cycle's time, its fit's time
+  per iteration and its search time (the fit is a number of iterations, so a console taking CPU
+  shows as slower iterations). One pair alone moves 10-30 % with the machine's speed.
 
 The cycles run at the cell's defaults unless a fit budget is given. Ends with a table and one JSON
 line: first_image_s, frame_latency_ms, idle_cpu_percent, pages, pages_cpu_percent,
-cycle_slowdown_ratio, the cycles' figures and the machine.
+cycle_slowdown_ratio, slowdown_ratios (medians) and slowdown_ratios_per_pair, the cycles' figures
+(pairs; cycle_with_pages and cycle_without_pages are the first pair's) and the machine.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ from bench_common import machine, private_dds_domain
 from graph_evaluation import NodeProcesses, evaluator_node, exit_on_sigterm
 
 from mira_bringup.stack import stack_with
-from mira_common.fit_budget import add_fit_budget_arguments, fit_budget_from_arguments
+from mira_common.fit_budget import FitBudget, add_fit_budget_arguments, fit_budget_from_arguments
 from mira_common.testing import chromium_binary
 from mira_policy.checkpoints import data_root
 
@@ -91,16 +94,31 @@ def cycle_figures(record: dict) -> dict:
     }
 
 
+RATIO_KEYS = ("total_s", "fit_s_per_iteration", "search_s")
+
+
+def median_of(values: list) -> float | None:
+    known = [v for v in values if v is not None]
+    return float(np.median(known)) if known else None
+
+
+def pair_ratios(pair: dict) -> dict:
+    """Pages open over none, for each figure both cycles of the pair have."""
+    a, b = pair["with_pages"], pair["without_pages"]
+    return {key: round(a[key] / b[key], 3) for key in RATIO_KEYS if a.get(key) and b.get(key)}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pages", type=int, default=3)
     parser.add_argument("--window-s", type=float, default=20.0)
-    parser.add_argument("--seed", type=int, default=201, help="the test scene both cycles run on")
+    parser.add_argument("--seed", type=int, default=201, help="the test scene every cycle runs on")
+    parser.add_argument("--repeats", type=int, default=3, help="pairs of cycles, pages open and not")
     add_fit_budget_arguments(parser, "the ratios are then those of shorter fits")
     args = parser.parse_args()
     budget = fit_budget_from_arguments(parser, args)
-    if args.pages < 1:
-        parser.error("--pages must be at least 1")
+    if args.pages < 1 or args.repeats < 1:
+        parser.error("--pages and --repeats must be at least 1")
     exit_on_sigterm()
     private_dds_domain()
     from playwright.sync_api import sync_playwright
@@ -112,6 +130,7 @@ def main() -> int:
     if not processes.start():
         return 1
     figures: dict = {}
+    pairs: list[dict] = []
     with evaluator_node(processes) as node, sync_playwright() as playwright:
         console_pid = processes.group.nodes["console_node"].process.pid
         browser = playwright.chromium.launch(executable_path=chromium_binary(), headless=True)
@@ -128,32 +147,46 @@ def main() -> int:
             latencies = page.evaluate("window.frameLatencies")
             figures["frames_timed"] = len(latencies)
             figures["frame_latency_ms"] = round(1e3 * float(np.median(latencies)), 1) if latencies else None
-            with_pages = cycle_figures(
-                node.kit_episode("block-insertion", "in-distribution", args.seed, budget, 0, 3600.0)
-            )
             for p in pages:
                 p.close()
             time.sleep(3.0)  # the console lets go of the state topics
-            without = cycle_figures(
-                node.kit_episode("block-insertion", "in-distribution", args.seed, budget, 0, 3600.0)
-            )
+            # A first cycle warms the graph up (the policy node's first search is seconds slower):
+            # on a short fit and not counted, so that no measured cycle pays for it.
+            node.kit_episode("block-insertion", "in-distribution", args.seed, FitBudget(iterations=50), 0, 3600.0)
+            for repeat in range(args.repeats):
+                pair = {}
+                # Pages first, then none, then the other way round: a drift of the machine's speed
+                # counts against each order alike.
+                for with_pages in (True, False) if repeat % 2 == 0 else (False, True):
+                    pages = [open_page(browser, url) for _ in range(args.pages)] if with_pages else []
+                    record = node.kit_episode("block-insertion", "in-distribution", args.seed, budget, 0, 3600.0)
+                    pair["with_pages" if with_pages else "without_pages"] = cycle_figures(record)
+                    for p in pages:
+                        p.close()
+                    time.sleep(3.0)
+                pairs.append(pair)
+                print(f"pair {repeat + 1}/{args.repeats}: {pair_ratios(pair)}", flush=True)
         finally:
             browser.close()
-    ratios = {
-        key: round(with_pages[key] / without[key], 3)
-        for key in ("total_s", "fit_s_per_iteration", "search_s")
-        if with_pages.get(key) and without.get(key)
-    }
+    per_pair = [pair_ratios(pair) for pair in pairs]
+    ratios = {key: median_of([r.get(key) for r in per_pair]) for key in RATIO_KEYS}
+    ratios = {key: round(value, 3) for key, value in ratios.items() if value is not None}
     figures.update(
         pages=args.pages,
         cycle_slowdown_ratio=max(ratios.values()) if ratios else None,
         slowdown_ratios=ratios,
-        cycle_without_pages=without,
-        cycle_with_pages=with_pages,
+        slowdown_ratios_per_pair=per_pair,
+        repeats=args.repeats,
+        cycle_without_pages=pairs[0]["without_pages"],
+        cycle_with_pages=pairs[0]["with_pages"],
+        pairs=pairs,
         seed=args.seed,
         fit_budget={"seconds": budget.seconds, "iterations": budget.iterations},
         machine=machine(),
     )
+    without = {key: median_of([p["without_pages"].get(key) for p in pairs]) for key in RATIO_KEYS}
+    with_pages = {key: median_of([p["with_pages"].get(key) for p in pairs]) for key in RATIO_KEYS}
+    print(f"medians over {args.repeats} pairs:")
     print(f"{'':<34}{'no page':>10}{f'{args.pages} pages':>10}{'ratio':>8}")
     for key in ("total_s", "fit_s_per_iteration", "search_s"):
         a, b = without.get(key), with_pages.get(key)

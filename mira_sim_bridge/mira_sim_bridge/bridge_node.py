@@ -48,6 +48,7 @@ from mira_common.ur_kinematics import load_ur_calibration
 from mira_interfaces.srv import EvaluateTask, GetCameraPose, GetOraclePoses, InjectFault, MoveTool, ResetTask
 from mira_sim_bridge.cell import SimCell, SimCellConfig
 from mira_sim_bridge.layouts import reset_solvable_task
+from mira_sim_bridge.real_time import RealTimePacer
 from mira_sim_bridge.scripted_execution import verify_oracle
 from mira_sim_bridge.tasks.block_insertion import SLOT_CLEARANCE_M
 from mira_sim_bridge.trajectory import JointLimits, TrajectoryRejected, hold_plan, plan_trajectory
@@ -73,6 +74,8 @@ class SimBridge(Node):
         self.speed = p("speed", 1.0).value
         self.joint_state_hz = p("joint_state_rate_hz", 100.0).value
         self.camera_hz = p("camera_rate_hz", 5.0).value
+        # The most simulated time the world may trail the wall clock before it pauses (real_time.py).
+        self.max_lag_s = p("max_lag_s", 0.25).value
         self.intrinsics = CameraIntrinsics(
             width=p("camera.width", 640).value,
             height=p("camera.height", 480).value,
@@ -109,6 +112,7 @@ class SimBridge(Node):
             raise ValueError("physics_hz, speed, joint_state_rate_hz and camera_rate_hz must be positive")
         if self.image_noise_std < 0 or self.joint_noise_std_rad < 0:
             raise ValueError("camera.noise_std and joint_state_noise_rad must not be negative")
+        self.pacer = RealTimePacer(1.0 / self.physics_hz, self.speed, self.max_lag_s)  # checks max_lag_s
 
         self.model = UR5Model()
         self.limits = JointLimits(self.model.lower_limits, self.model.upper_limits, self.model.velocity_limits)
@@ -186,12 +190,23 @@ class SimBridge(Node):
 
     def physics_loop(self) -> None:
         dt = 1.0 / self.physics_hz
-        wall_start, sim_start = time.monotonic(), self.cell.time_s
+        pacer = self.pacer
+        pacer.start(self.cell.time_s, time.monotonic())
         next_joint_state = next_camera = next_clock = next_scaling = self.cell.time_s
+        reported_paused_s, next_pause_report = 0.0, time.monotonic()
         while self.running and rclpy.ok():
-            target = sim_start + (time.monotonic() - wall_start) * self.speed
-            if self.cell.time_s + dt > target:
-                time.sleep(min(0.002, (self.cell.time_s + dt - target) / self.speed))
+            wait_s, dropped_s = pacer.wait_s(self.cell.time_s, time.monotonic())
+            if dropped_s > 0.0 and self.speed == 1.0:
+                # At speed 1 stamps are wall time (clients use no /clock): they stay so across a pause.
+                self.sim_epoch_s += dropped_s
+            if pacer.paused_s - reported_paused_s > 0.0 and time.monotonic() >= next_pause_report:
+                self.event(
+                    f"the world paused {pacer.paused_s - reported_paused_s:.2f} s (simulated) as the "
+                    f"simulator fell behind real time by over {self.max_lag_s:g} s ({pacer.paused_s:.1f} s in all)"
+                )
+                reported_paused_s, next_pause_report = pacer.paused_s, time.monotonic() + 10.0
+            if wait_s > 0.0:
+                time.sleep(min(0.002, wait_s))
                 continue
             with self.lock:
                 self.trajectory_time_s += dt * self.speed_scaling
@@ -217,8 +232,8 @@ class SimBridge(Node):
                     # Rendering costs ~0.1-0.2 s of CPU: only when someone listens.
                     if self.image_pub.get_subscription_count() > 0 or self.true_pose_pub.get_subscription_count() > 0:
                         self.publish_camera()
-            # Catching up (after a render, a reset or an oracle trial) runs step after step; yield
-            # between steps so that service callbacks waiting for the lock get it (it is not fair).
+            # Catching up (at most max_lag_s) runs step after step; yield between steps so that
+            # service callbacks waiting for the lock get it (it is not fair).
             time.sleep(0)
 
     @staticmethod

@@ -31,6 +31,9 @@ Result = TypeVar("Result")
 
 # Layouts drawn per reset before giving up on finding one that the caller accepts.
 MAX_LAYOUT_ATTEMPTS = 6
+# Joints (rad) and body poses (m, quaternion) closer than this to a rendered frame's look the same
+# in it (a micrometre at the camera's distance is a thousandth of a pixel).
+STILL_SCENE_TOLERANCE = 1e-6
 
 # Table: a thin slab whose top is z = 0, under the workspace and the robot base.
 TABLE_X_M = (-0.35, 0.95)
@@ -112,6 +115,9 @@ class SimCell:
         self._held_body: int | None = None
         self.task: Task | None = None
         self.task_name: str | None = None
+        # The last wrist-camera frame and the scene state it shows: a still scene is not rendered again.
+        self._camera_frame: tuple[np.ndarray, tuple[np.ndarray, np.ndarray]] | None = None
+        self.camera_renders = 0  # frames actually rendered (the others were the still scene's last)
         self.reset_joints(self._q_target)
 
     # ---- lifetime
@@ -283,12 +289,33 @@ class SimCell:
         return self.task.object_name(self._held_body)
 
     # ---- cameras
+    def scene_state(self) -> np.ndarray:
+        """The arm's joint positions and every body's pose: all that an image of the cell depends on."""
+        parts = [self.joint_positions()]
+        for i in range(p.getNumBodies(physicsClientId=self.client_id)):
+            body = p.getBodyUniqueId(i, physicsClientId=self.client_id)
+            position, orientation = p.getBasePositionAndOrientation(body, physicsClientId=self.client_id)
+            parts += [np.asarray(position), np.asarray(orientation)]
+        return np.concatenate(parts)
+
     def render_camera(self) -> tuple[np.ndarray, np.ndarray]:
-        """(rgb uint8 HxWx3, depth_m float32 HxW) of the wrist camera at its true pose, through its lens."""
+        """(rgb uint8 HxWx3, depth_m float32 HxW) of the wrist camera at its true pose, through its lens.
+
+        A render costs 0.1-0.2 s of CPU at 640x480: while the scene is still (joints and bodies
+        within ``STILL_SCENE_TOLERANCE`` of the last frame's), the last frame is returned instead,
+        which is what the renderer would give (it is deterministic)."""
+        state = self.scene_state()
+        if self._camera_frame is not None:
+            last_state, (rgb, depth_m) = self._camera_frame
+            if last_state.shape == state.shape and np.abs(last_state - state).max() < STILL_SCENE_TOLERANCE:
+                return rgb.copy(), depth_m.copy()
         cfg = self.config
-        return rendering.render_through_lens(
+        rgb, depth_m = rendering.render_through_lens(
             self.client_id, self.true_camera_pose(), cfg.intrinsics, cfg.camera_near_m, cfg.camera_far_m, self.renderer
         )
+        self._camera_frame = (state, (rgb.copy(), depth_m.copy()))
+        self.camera_renders += 1
+        return rgb, depth_m
 
     def render_orthographic(
         self, T_base_view: np.ndarray, width: int, height: int, pixel_size_m: float, near_m: float, far_m: float
@@ -320,6 +347,7 @@ class SimCell:
         if self.task is not None:
             self.task.remove(self.client_id)
         self.task, self.task_name = None, None
+        self._camera_frame = None  # new bodies may take the removed ones' ids
         self.reset_joints(self.config.initial_joints)
         rng = np.random.default_rng(seed)
         # A rejected layout is redrawn from the same generator, so that a seed and the same judge

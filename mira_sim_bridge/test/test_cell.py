@@ -102,6 +102,30 @@ def test_camera_render_comes_from_the_true_pose(cell):
     assert np.min(top) < 0.5 and np.max(top) <= 0.5 + 1e-3  # parts above the table, table at 0.5
 
 
+def test_a_still_scene_is_rendered_once_and_any_change_renders_again(cell):
+    cell.reset_task("block-insertion", 3, "in-distribution")
+    cell.step(240)
+    first_rgb, _ = cell.render_camera()
+    renders = cell.camera_renders
+    for _ in range(5):
+        cell.step(48)  # a second of holding still, as between the cycle's moves
+        rgb, _ = cell.render_camera()
+    assert cell.camera_renders == renders
+    np.testing.assert_array_equal(rgb, first_rgb)
+    # The arm moving (the view changes) and a new scene (same body count, other poses) render anew.
+    q = cell.joint_positions()
+    cell.reset_joints(q + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.05]))
+    moved_rgb, _ = cell.render_camera()
+    assert cell.camera_renders == renders + 1 and not np.array_equal(moved_rgb, first_rgb)
+    cell.reset_joints(q)
+    cell.reset_task("block-insertion", 4, "in-distribution")
+    new_scene_rgb, _ = cell.render_camera()
+    assert cell.camera_renders == renders + 2 and not np.array_equal(new_scene_rgb, first_rgb)
+    # What the cache returns is what rendering gives.
+    cell._camera_frame = None
+    np.testing.assert_array_equal(cell.render_camera()[0], new_scene_rgb)
+
+
 def test_a_cell_leaves_no_files_behind(tmp_path, monkeypatch):
     # Every bridge start wrote a URDF into a temporary directory of its own and kept it: 391 of
     # them in /tmp after two days of tests and evaluations.

@@ -4,6 +4,7 @@ sim_bridge:
   ros__parameters:
     physics_hz: 240.0
     speed: 1.0                  # simulated seconds per wall second; != 1 needs use_sim_time on clients
+    max_lag_s: 0.25             # simulated time the world may trail the wall clock before it pauses (a render catches up)
     joint_state_rate_hz: 100.0
     camera_rate_hz: 5.0         # frames are rendered only while someone subscribes
     camera:

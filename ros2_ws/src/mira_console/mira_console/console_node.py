@@ -36,6 +36,7 @@ from mira_common.service_call import ServiceError, call_service, create_client
 from mira_common.views import orthographic_view
 from mira_console.cycle_history import PICTURES, CycleHistory, new_cycle_id
 from mira_console.model_files import ModelFile, ModelFiles
+from mira_console.stream_sampler import StreamSampler
 from mira_console.teach_panel import TeachPanel, draw_marks
 from mira_console.web_server import ConsoleServer, ServerConfig
 from mira_interfaces.action import Kit
@@ -121,18 +122,22 @@ class ConsoleNode(Node):
         self.alive: dict[str, bool] = {}
         self.cycle: dict = {"running": False}
         self.kit_handle = None
-        state_qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+        # The streams (joint states and the grasp signal at 100 Hz or more, the camera) are sampled
+        # ten times a second on a node of their own: a page shows them at state_rate_hz.
+        self.sampler = StreamSampler(f"{self.get_name()}_streams", rate_hz=10.0)
+        self.streams = self.sampler.node
+        stream_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)  # the newest only
         self.topics = [
-            OnDemandSubscription(self, JointState, "/joint_states", self.on_joints, state_qos, self.group),
-            OnDemandSubscription(self, Bool, "/mira/suction/grasped", self.on_grasped, state_qos, self.group),
+            OnDemandSubscription(self.streams, JointState, "/joint_states", self.on_joints, stream_qos),
+            OnDemandSubscription(self.streams, Bool, "/mira/suction/grasped", self.on_grasped, stream_qos),
             OnDemandSubscription(
-                self, Image, p("camera_topic", "/wrist_camera/image_raw").value, self.on_image, state_qos, self.group
+                self.streams, Image, p("camera_topic", "/wrist_camera/image_raw").value, self.on_image, stream_qos
             ),
         ]
         # The driver's states (latched but the speed slider, held with the other streams).
         self.program = ProgramState(self, self.group)
         self.safety = SafetyState(self, self.group)
-        self.speed_scaling = SpeedScaling(self, self.group, on_demand=True)
+        self.speed_scaling = SpeedScaling(self.streams, on_demand=True)
         self.served_models = ServedModelsListener(self, self.group)
         self.topics.append(self.speed_scaling)
         self.watching = ExitStack()
@@ -504,6 +509,7 @@ class ConsoleNode(Node):
     def close(self) -> None:
         self.server.stop()
         self.watching.close()
+        self.sampler.stop()
 
 
 def main(args: list[str] | None = None) -> None:

@@ -12,6 +12,19 @@ let shownHistory = null;
 let renderSeq = 0;
 let renderId = 0;  // the render shown: a click names it
 
+// A panel is rewritten only when its content changed: rebuilding the same HTML at the state
+// rate costs the browser a layout and a paint each time, for every page open.
+const shownHtml = new WeakMap();
+function setHtml(element, html) {
+  if (shownHtml.get(element) === html) return;
+  shownHtml.set(element, html);
+  element.innerHTML = html;
+}
+
+function setText(element, text) {
+  if (element.textContent !== text) element.textContent = text;
+}
+
 function showError(text) {
   const box = $("error");
   box.textContent = text;
@@ -51,33 +64,33 @@ function connect() {
 const fmt = (v, digits = 1) => (v === null || v === undefined) ? "-" : Number(v).toFixed(digits);
 
 function render(state) {
-  $("nodes").innerHTML = Object.entries(state.nodes).map(([name, alive]) =>
-    `<tr><td>${name}</td><td><span class="badge ${alive ? "ok" : "bad"}" data-node="${name}">${alive ? "alive" : "missing"}</span></td></tr>`).join("");
+  setHtml($("nodes"), Object.entries(state.nodes).map(([name, alive]) =>
+    `<tr><td>${name}</td><td><span class="badge ${alive ? "ok" : "bad"}" data-node="${name}">${alive ? "alive" : "missing"}</span></td></tr>`).join(""));
   const j = state.joints;
   if (j && j.names) {
-    $("joints").innerHTML = j.names.map((n, i) =>
-      `<tr><td>${n}</td><td class="joint" data-joint="${n}">${fmt(j.positions[i] * 180 / Math.PI, 2)}&deg;</td><td class="muted">${fmt(j.velocities[i], 3)} rad/s</td></tr>`).join("")
-      + `<tr><td class="muted" colspan="3">${fmt(j.age_s * 1000, 0)} ms ago</td></tr>`;
+    setHtml($("joints"), j.names.map((n, i) =>
+      `<tr><td>${n}</td><td class="joint" data-joint="${n}">${fmt(j.positions[i] * 180 / Math.PI, 2)}&deg;</td><td class="muted">${fmt(j.velocities[i], 3)} rad/s</td></tr>`).join(""));
+    setText($("joints-age"), `${fmt(j.age_s * 1000, 0)} ms ago`);
   }
   const g = state.grasped;
-  $("grasp").textContent = g && g.value !== undefined ? (g.value ? "holding a part" : "empty") : "unknown";
+  setText($("grasp"), g && g.value !== undefined ? (g.value ? "holding a part" : "empty") : "unknown");
   const robot = state.robot;
   const program = robot.program_running === null ? "program not reported" : (robot.program_running ? "program running" : "program stopped");
-  $("robot").textContent = `${robot.safety_mode ?? "safety not reported"}, ${program}, speed ${fmt(robot.speed_scaling_percent, 0)} %`;
+  setText($("robot"), `${robot.safety_mode ?? "safety not reported"}, ${program}, speed ${fmt(robot.speed_scaling_percent, 0)} %`);
   $("robot").className = robot.stopped ? "badge bad" : "";
   $("recover").hidden = !robot.stopped;
   if (state.camera.seq !== cameraSeq && state.camera.age_s !== null) {
     cameraSeq = state.camera.seq;
     $("camera").src = withToken(`/camera.jpg?seq=${cameraSeq}`);
   }
-  $("camera-age").textContent = state.camera.age_s === null ? "no frame yet" : `frame ${fmt(state.camera.age_s, 1)} s old`;
+  setText($("camera-age"), state.camera.age_s === null ? "no frame yet" : `frame ${fmt(state.camera.age_s, 1)} s old`);
   $("sim-tools").hidden = !state.sim;
   modelFiles = state.model_files || [];
   showModels(state.models);
   const c = state.cycle;
   $("kit").disabled = !!c.running;
-  $("stage").textContent = c.running ? c.stage : (c.last_id ? (c.success ? "done: success" : "done: failed") : "idle");
-  $("detail").textContent = c.running ? (c.detail || "") : "";
+  setText($("stage"), c.running ? c.stage : (c.last_id ? (c.success ? "done: success" : "done: failed") : "idle"));
+  setText($("detail"), c.running ? (c.detail || "") : "");
   $("progress").value = c.running ? (c.progress || 0) : (c.last_id ? 1 : 0);
   if (!c.running && c.last_id && c.last_id !== shownResult) {
     shownResult = c.last_id;
@@ -137,11 +150,11 @@ $("recover").onclick = () => send("recover");
 function showModels(served) {
   if (!served) { showModelFiles(null); return; }
   const tasks = Object.keys(served.models).sort();
-  $("models").textContent = tasks.map((t) => {
+  setText($("models"), tasks.map((t) => {
     const m = served.models[t];
     const what = m.error ? `no model (${m.error})` : `step ${m.step}, ${m.sha256}, ${m.projection}`;
     return `${t}${t === served.default_task ? " (default)" : ""}: ${what}`;
-  }).join("; ");
+  }).join("; "));
   showModelFiles(served);
   const select = $("kit-task");
   const offered = Array.from(select.options).map((o) => o.value).slice(1);
@@ -227,17 +240,17 @@ let teachEpisodes = "";
 function showTeach(t) {
   if (!t) return;
   teachScene = t.scene_id;
-  $("teach-scene-id").textContent = t.scene_id ? `teaching on ${t.scene_id}` : "no scene being taught";
+  setText($("teach-scene-id"), t.scene_id ? `teaching on ${t.scene_id}` : "no scene being taught");
   $("render-rgb").classList.toggle("clickable", !!t.scene_id);
   const st = t.status;
-  $("teach-status").textContent = st.running ? `${st.activity}${st.stage ? `: ${st.stage}` : ""}`
-    : (st.activity ? `${st.activity} ${st.success ? "done" : "failed"}` : "idle");
-  $("teach-detail").textContent = st.running ? (st.detail || "") : (st.message || "");
+  setText($("teach-status"), st.running ? `${st.activity}${st.stage ? `: ${st.stage}` : ""}`
+    : (st.activity ? `${st.activity} ${st.success ? "done" : "failed"}` : "idle"));
+  setText($("teach-detail"), st.running ? (st.detail || "") : (st.message || ""));
   $("teach-progress").value = st.running ? (st.progress || 0) : (st.activity ? 1 : 0);
   for (const id of ["teach-scene", "teach-try", "teach-save"]) $(id).disabled = !!st.running;
   if (t.scene_id) $("teach-scene").disabled = true;  // one scene at a time: save or abandon it first
   const kinds = Object.keys(t.poses);
-  $("teach-poses").innerHTML = kinds.length === 0 ? "<tr><td>no pick or place chosen yet</td></tr>" :
+  setHtml($("teach-poses"), kinds.length === 0 ? "<tr><td>no pick or place chosen yet</td></tr>" :
     "<tr><th></th><th>tip (mm, base_link)</th><th>tool z</th><th>from</th><th>pixel</th><th>rotation</th></tr>"
     + ["pick", "place"].filter((k) => t.poses[k]).map((k) => {
       const p = t.poses[k];
@@ -245,7 +258,7 @@ function showTeach(t) {
       return `<tr data-pose="${k}"><td>${k}</td><td class="xyz">${p.xyz_mm.map((x) => x.toFixed(1)).join(", ")}</td>`
         + `<td>${p.tool_z.join(", ")}</td><td>${from}</td>`
         + `<td>${p.pixel ? p.pixel.join(", ") : "-"}</td><td>${p.view ? `${p.angle_deg}&deg;` : "-"}</td></tr>`;
-    }).join("");
+    }).join(""));
   const rows = JSON.stringify(t.episodes);
   if (rows === teachEpisodes) return;
   teachEpisodes = rows;
