@@ -4,6 +4,7 @@ kill skipped, pictures only under their cycle's id."""
 from __future__ import annotations
 
 import pytest
+
 from mira_console.cycle_history import CycleHistory
 
 

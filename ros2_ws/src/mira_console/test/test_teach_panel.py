@@ -5,10 +5,10 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from mira_console.teach_panel import MARK_COLOURS, ChosenPose, dataset_episodes, draw_marks, taught_method
 
 from mira_common.frames import make_transform
 from mira_common.views import R_BASE_TOPDOWN, orthographic_view
+from mira_console.teach_panel import MARK_COLOURS, ChosenPose, dataset_episodes, draw_marks, taught_method
 
 
 def write_meta(directory, meta: dict) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+
 from mira_console.web_server import ServerConfig, is_loopback
 
 
