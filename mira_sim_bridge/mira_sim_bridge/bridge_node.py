@@ -6,7 +6,8 @@ To the rest of the graph this node is the real cell: ``/joint_states``, the
 
 Physics runs in its own thread at ``physics_hz``; simulated time advances ``speed`` times
 faster than the wall clock and stamps every message (also published on ``/clock``, so
-nodes run with ``use_sim_time`` when ``speed`` != 1).
+nodes run with ``use_sim_time`` when ``speed`` != 1). Starved of CPU it trails the wall clock
+by at most ``max_lag_s`` and pauses the world beyond that (``mira_sim_bridge.real_time``).
 """
 
 from __future__ import annotations
@@ -229,7 +230,7 @@ class SimBridge(Node):
                     self.speed_scaling_pub.publish(Float64(data=100.0 * self.speed_scaling))
                 if t >= next_camera:
                     next_camera = t + 1.0 / self.camera_hz
-                    # Rendering costs ~0.1-0.2 s of CPU: only when someone listens.
+                    # Rendering costs ~0.1-0.2 s of CPU: only when someone listens (a still scene reuses its frame).
                     if self.image_pub.get_subscription_count() > 0 or self.true_pose_pub.get_subscription_count() > 0:
                         self.publish_camera()
             # Catching up (at most max_lag_s) runs step after step; yield between steps so that
