@@ -91,14 +91,12 @@ def main() -> int:
     private_dds_domain()  # before any node or rclpy starts
     seeds = range(args.seed, args.seed + args.episodes)
     watcher = spinner = None
-    frames = [0]
+    frames: list[float] = []  # arrival times of the watcher's frames
     if not args.no_camera_watcher:
         from sensor_msgs.msg import Image
 
         watcher, spinner = spin_in_background("sim_pacing_camera_watcher")
-        watcher.create_subscription(
-            Image, "/wrist_camera/image_raw", lambda _msg: frames.__setitem__(0, frames[0] + 1), 5
-        )
+        watcher.create_subscription(Image, "/wrist_camera/image_raw", lambda _msg: frames.append(time.monotonic()), 5)
     hogs = [subprocess.Popen([sys.executable, "-c", HOG]) for _ in range(args.load_processes)]
     results = []
     t_start = time.monotonic()
@@ -135,7 +133,7 @@ def main() -> int:
         "distribution": args.distribution,
         "seeds": list(seeds),
         "camera_watcher": not args.no_camera_watcher,
-        "camera_frames_received": frames[0],
+        "camera_frames_received": len(frames),
         "load_processes": args.load_processes,
         "settings": results,
         "wall_s": round(time.monotonic() - t_start, 1),

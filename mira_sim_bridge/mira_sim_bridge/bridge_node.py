@@ -76,7 +76,7 @@ class SimBridge(Node):
         self.joint_state_hz = p("joint_state_rate_hz", 100.0).value
         self.camera_hz = p("camera_rate_hz", 5.0).value
         # The most simulated time the world may trail the wall clock before it pauses (real_time.py).
-        self.max_lag_s = p("max_lag_s", 0.25).value
+        max_lag_s = p("max_lag_s", 0.25).value
         self.intrinsics = CameraIntrinsics(
             width=p("camera.width", 640).value,
             height=p("camera.height", 480).value,
@@ -113,7 +113,7 @@ class SimBridge(Node):
             raise ValueError("physics_hz, speed, joint_state_rate_hz and camera_rate_hz must be positive")
         if self.image_noise_std < 0 or self.joint_noise_std_rad < 0:
             raise ValueError("camera.noise_std and joint_state_noise_rad must not be negative")
-        self.pacer = RealTimePacer(1.0 / self.physics_hz, self.speed, self.max_lag_s)  # checks max_lag_s
+        self.pacer = RealTimePacer(1.0 / self.physics_hz, self.speed, max_lag_s)  # checks max_lag_s
 
         self.model = UR5Model()
         self.limits = JointLimits(self.model.lower_limits, self.model.upper_limits, self.model.velocity_limits)
@@ -190,8 +190,8 @@ class SimBridge(Node):
         return self.sim_epoch_s + self.cell.time_s
 
     def physics_loop(self) -> None:
-        dt = 1.0 / self.physics_hz
         pacer = self.pacer
+        dt = pacer.step_s
         pacer.start(self.cell.time_s, time.monotonic())
         next_joint_state = next_camera = next_clock = next_scaling = self.cell.time_s
         reported_paused_s, next_pause_report = 0.0, time.monotonic()
@@ -203,7 +203,7 @@ class SimBridge(Node):
             if pacer.paused_s - reported_paused_s > 0.0 and time.monotonic() >= next_pause_report:
                 self.event(
                     f"the world paused {pacer.paused_s - reported_paused_s:.2f} s (simulated) as the "
-                    f"simulator fell behind real time by over {self.max_lag_s:g} s ({pacer.paused_s:.1f} s in all)"
+                    f"simulator fell behind real time by over {pacer.max_lag_s:g} s ({pacer.paused_s:.1f} s in all)"
                 )
                 reported_paused_s, next_pause_report = pacer.paused_s, time.monotonic() + 10.0
             if wait_s > 0.0:

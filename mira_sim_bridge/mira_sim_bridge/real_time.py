@@ -7,9 +7,8 @@ executor stopping the arm on a suction seal) still reacts at wall-clock speed: i
 time its reactions come late, by as much as the simulator fell behind, which no real cell does.
 So the lag is bounded instead: beyond ``max_lag_s`` of simulated time the world is paused
 (the lag is dropped), and a reaction can come at most that much late. The bridge's 0.25 s lets
-its own camera renders (0.1-0.2 s each) catch up: pausing for them too stretched a 30-view
-capture from about 15 to 18 s, and oracle pick-and-place under load was no better for it
-(``bench/sim_pacing.py``).
+its own camera renders (0.1-0.2 s each) catch up, so that they do not slow a capture
+(``docs/design_notes.md``, ``bench/sim_pacing.py``).
 """
 
 from __future__ import annotations

@@ -2,8 +2,8 @@
 
 The cell's streams are fast (``/joint_states`` and the grasp signal at 100 Hz in the sim cell,
 500 Hz from a real UR driver), and rclpy spends most of its time per message in the executor's
-wait-set walk, not in the callback: taking every message cost the console a quarter of a core
-with pages open, for pages that show the state five times a second. A ``StreamSampler`` node
+wait-set walk, not in the callback: a process taking every message pays that for pages that
+show the state five times a second. A ``StreamSampler`` node
 keeps only the newest message of each subscription (give them depth-1 QoS) and runs their
 callbacks ``rate_hz`` times a second from a thread of its own.
 """

@@ -8,7 +8,6 @@ let socket = null;
 let nextId = 1;
 let cameraSeq = -1;
 let shownResult = null;  // re-rendered only when it changes: its pictures load once
-let shownHistory = null;
 let renderSeq = 0;
 let renderId = 0;  // the render shown: a click names it
 
@@ -16,9 +15,10 @@ let renderId = 0;  // the render shown: a click names it
 // rate costs the browser a layout and a paint each time, for every page open.
 const shownHtml = new WeakMap();
 function setHtml(element, html) {
-  if (shownHtml.get(element) === html) return;
+  if (shownHtml.get(element) === html) return false;
   shownHtml.set(element, html);
   element.innerHTML = html;
+  return true;
 }
 
 function setText(element, text) {
@@ -112,17 +112,14 @@ function render(state) {
   showTeach(state.teach);
   showFit(state);
   showThumbnails(state.scene);
-  const historyKey = JSON.stringify(state.history.map((h) => [h.id, h.operator_seated]));
-  if (historyKey === shownHistory) return;
-  shownHistory = historyKey;
-  $("history").innerHTML = state.history.length === 0 ? "<tr><td>none yet</td></tr>" :
+  setHtml($("history"), state.history.length === 0 ? "<tr><td>none yet</td></tr>" :
     "<tr><th></th><th>ended</th><th>outcome</th><th>total</th><th>operator</th></tr>" + state.history.map((h) =>
       `<tr><td>${(h.pictures || []).includes("pick_value") ? `<img class="thumb" src="${withToken(`/cycles/${h.id}/pick_value.png`)}" alt="pick">` : ""}</td>`
       + `<td>${new Date(h.ended_at_s * 1000).toLocaleTimeString()}</td>`
       + `<td>${h.success ? "success" : (h.failure_reason || "failed")}${h.dry_run ? " (dry run)" : ""}${h.task ? ` [${escapeHtml(h.task)}]` : ""}</td>`
       + `<td>${fmt(h.total_s ?? h.wall_s)} s</td>`
       + `<td>${h.operator_seated === undefined ? "" : (h.operator_seated ? "seated" : "not seated")}`
-      + ` <button data-mark="${h.id}" data-seated="true">seated</button><button data-mark="${h.id}" data-seated="false">not</button></td></tr>`).join("");
+      + ` <button data-mark="${h.id}" data-seated="true">seated</button><button data-mark="${h.id}" data-seated="false">not</button></td></tr>`).join(""));
 }
 
 const PICTURE_LABELS = {
@@ -166,7 +163,6 @@ function showModels(served) {
 }
 
 let modelFiles = [];
-let modelRows = "";
 
 function showModelFiles(served) {
   const rows = modelFiles.map((m, i) => {
@@ -177,9 +173,7 @@ function showModelFiles(served) {
       + `<td>${escapeHtml(m.recipe || "")}</td><td>${current ? "<b>served</b>" : `<button data-serve="${i}">Serve</button>`}</td>`
       + `<td>${m.has_card ? card : ""}</td></tr>`;
   }).join("") || "<tr><td>none found</td></tr>";
-  if (rows === modelRows) return;  // unchanged: keep the buttons the operator may be pressing
-  modelRows = rows;
-  $("model-files").innerHTML = rows;
+  if (!setHtml($("model-files"), rows)) return;  // unchanged: keep the buttons the operator may be pressing
   for (const button of $("model-files").querySelectorAll("button[data-serve]")) {
     const m = modelFiles[Number(button.dataset.serve)];
     button.onclick = () => send("serve_model", { task: m.task, checkpoint: m.path });
@@ -235,7 +229,6 @@ function showThumbnails(scene) {
 
 // -- Teach -------------------------------------------------------------------------------------
 let teachScene = "";
-let teachEpisodes = "";
 
 function showTeach(t) {
   if (!t) return;
@@ -259,14 +252,11 @@ function showTeach(t) {
         + `<td>${p.tool_z.join(", ")}</td><td>${from}</td>`
         + `<td>${p.pixel ? p.pixel.join(", ") : "-"}</td><td>${p.view ? `${p.angle_deg}&deg;` : "-"}</td></tr>`;
     }).join(""));
-  const rows = JSON.stringify(t.episodes);
-  if (rows === teachEpisodes) return;
-  teachEpisodes = rows;
-  $("teach-episodes").innerHTML = t.episodes.length === 0 ? "<tr><td>none yet</td></tr>" :
+  setHtml($("teach-episodes"), t.episodes.length === 0 ? "<tr><td>none yet</td></tr>" :
     "<tr><th>episode</th><th>task</th><th>taught by</th><th>at</th><th>how</th><th></th></tr>" + t.episodes.map((e) =>
       `<tr data-episode="${escapeHtml(e.name)}"><td>${escapeHtml(e.name)}</td><td>${escapeHtml(e.task)}</td>`
       + `<td>${escapeHtml(e.by)}</td><td>${escapeHtml(e.at)}</td><td>${escapeHtml(e.method)}</td>`
-      + `<td><button data-delete="${escapeHtml(e.name)}">Delete</button></td></tr>`).join("");
+      + `<td><button data-delete="${escapeHtml(e.name)}">Delete</button></td></tr>`).join(""));
 }
 
 const teachFields = () => ({ task: $("teach-task").value, dataset: $("teach-dataset").value, taught_by: $("teach-by").value });
