@@ -1,14 +1,17 @@
 """Benchmark of mira_perception.nerf on the sim cell's task scenes: quality against fit time, and render speed.
 
-Run: ``. ./env.sh && python bench/nerf.py [--fit-seconds 10 20 60] [--scenes 0:in-distribution 1:out-of-distribution]``.
+Run: ``. ./env.sh && python bench/nerf.py [--fit-seconds 10 20 60] [--fit-iterations 800] [--scenes 1:in-distribution]``.
 Scenes are the sim bridge's block-insertion layouts (``layouts.reset_solvable_task``); the 30 training views
 are the capture node's planned circle (``nerf_cell_scene``: the arm at each IK solution, the image and
 the camera's pose as recorded), 5 held-out views lie midway between them on the circle. Ground truth
 is pybullet's orthographic RGB and depth (160x320, 3.125 mm pixels): top-down and roll 20 / pitch -30 deg.
 Depth errors are over every pixel inside the field's box that the ground truth and the fit both
-hit, and over object pixels (surface more than 5 mm above the table). Prints one row per (budget,
-scene), a table of means per budget (the quality-against-time curve), then ONE JSON line for the
-longest budget (means over scenes). ``--haze-opacity`` renders every fit again with each render-time
+hit, and over object pixels (surface more than 5 mm above the table). Budgets are of time
+(``--fit-seconds``) and of iterations (``--fit-iterations``, by default the cell's own fit, with
+the node's time limit as a guard). Prints one row per (budget, scene), a table of means per budget
+(the quality-against-time curve), then ONE JSON line: its main figures for the longest time budget
+(the largest iteration budget if no time budget is asked), ``iteration_curve`` for the others
+(means over scenes). ``--haze-opacity`` renders every fit again with each render-time
 haze threshold (``BakedField``) and times 121 views with each: what dropping faint cells costs in
 quality and gains in speed; the JSON's main figures are those of ``FitConfig``'s default.
 """
@@ -30,6 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "mira_perception" /
 import nerf_cell_scene
 from bench_common import machine
 
+from mira_common.fit_budget import DEFAULT_FIT_ITERATIONS, ITERATION_FIT_TIME_LIMIT_S
 from mira_common.views import orthographic_view, view_grid
 from mira_perception.nerf import FitConfig, fit_scene
 from mira_sim_bridge.cell import SimCell
@@ -100,7 +104,9 @@ COLUMNS = ("heldout_psnr_db", "ortho_psnr_db", "depth_median_mm", "object_depth_
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--fit-seconds", type=float, nargs="+", default=[10.0, 20.0, 60.0], help="fit budgets (s)")
+    ap.add_argument("--fit-seconds", type=float, nargs="*", default=[10.0, 20.0, 60.0], help="fit budgets (s)")
+    ap.add_argument("--fit-iterations", type=int, nargs="*", default=[DEFAULT_FIT_ITERATIONS],
+                    help="fit budgets (iterations; default the cell's)")  # fmt: skip
     ap.add_argument("--scenes", nargs="+", default=["1:in-distribution", "3:out-of-distribution"],
                     help="seed:distribution of each block-insertion scene")  # fmt: skip
     ap.add_argument("--no-render-bench", action="store_true", help="skip timing 121 views")
@@ -108,6 +114,14 @@ def main() -> None:
     ap.add_argument("--haze-opacity", type=float, nargs="+", default=None,
                     help="render-time haze thresholds to compare (default: 0 and FitConfig's)")  # fmt: skip
     args = ap.parse_args()
+    # (label, FitConfig fields): time budgets, then iteration budgets under the node's time guard.
+    budgets = [(f"{b:g} s", {"time_budget_s": b}) for b in sorted(args.fit_seconds)] + [
+        (f"{n} it", {"max_iterations": n, "time_budget_s": ITERATION_FIT_TIME_LIMIT_S})
+        for n in sorted(args.fit_iterations)
+    ]
+    if not budgets:
+        ap.error("give at least one of --fit-seconds and --fit-iterations")
+    main_label = f"{max(args.fit_seconds):g} s" if args.fit_seconds else f"{max(args.fit_iterations)} it"
     default_haze = FitConfig().render_haze_opacity
     hazes = sorted(set(args.haze_opacity if args.haze_opacity is not None else [0.0, default_haze]))
     if default_haze not in hazes:
@@ -116,15 +130,15 @@ def main() -> None:
         scenes = [make_scene(cell, int(s.split(":")[0]), s.split(":")[1]) for s in args.scenes]
 
     rows = []
-    print(f"{'fit s':>6} {'iters':>6} {'scene':>22} {'haze':>6} {'render occ':>10} "
+    print(f"{'budget':>8} {'fit s':>6} {'iters':>6} {'scene':>22} {'haze':>6} {'render occ':>10} "
           + " ".join(f"{c[:14]:>14}" for c in COLUMNS))  # fmt: skip
-    for budget in sorted(args.fit_seconds):
+    for label, budget in budgets:
         for data in scenes:
-            scene, stats = fit_scene(data["train"], FitConfig(time_budget_s=budget, device=args.device))
+            scene, stats = fit_scene(data["train"], FitConfig(**budget, device=args.device))
             for haze in hazes:
                 scene.haze_opacity = haze  # rebakes
                 row = {
-                    "budget_s": budget,
+                    "budget": label,
                     "haze_opacity": haze,
                     "fit_s": stats.elapsed_s,
                     "iterations": stats.iterations,
@@ -132,20 +146,20 @@ def main() -> None:
                     **evaluate(scene, data),
                 }
                 rows.append(row)
-                print(f"{stats.elapsed_s:6.1f} {stats.iterations:6d} {data['name']:>22} {haze:6.3f} "
+                print(f"{label:>8} {stats.elapsed_s:6.1f} {stats.iterations:6d} {data['name']:>22} {haze:6.3f} "
                       f"{row['render_occupancy']:10.3f} " + " ".join(f"{row[c]:14.2f}" for c in COLUMNS),
                       flush=True)  # fmt: skip
             last_scene, device = scene, stats.device
 
-    print("\nquality against fit time (means over scenes)")
-    print(f"{'budget s':>8} {'haze':>6} " + " ".join(f"{c[:14]:>14}" for c in COLUMNS))
-    means: dict[tuple[float, float], dict[str, float]] = {}
-    for budget in sorted(args.fit_seconds):
+    print("\nquality against fit budget (means over scenes)")
+    print(f"{'budget':>8} {'fit s':>6} {'haze':>6} " + " ".join(f"{c[:14]:>14}" for c in COLUMNS))
+    means: dict[tuple[str, float], dict[str, float]] = {}
+    for label, _ in budgets:
         for haze in hazes:
-            sel = [r for r in rows if r["budget_s"] == budget and r["haze_opacity"] == haze]
+            sel = [r for r in rows if r["budget"] == label and r["haze_opacity"] == haze]
             keys = ("fit_s", "iterations", "render_occupancy", *COLUMNS)
-            means[budget, haze] = {k: float(np.mean([r[k] for r in sel])) for k in keys}
-            print(f"{budget:8.0f} {haze:6.3f} " + " ".join(f"{means[budget, haze][c]:14.2f}" for c in COLUMNS))
+            m = means[label, haze] = {k: float(np.mean([r[k] for r in sel])) for k in keys}
+            print(f"{label:>8} {m['fit_s']:6.1f} {haze:6.3f} " + " ".join(f"{m[c]:14.2f}" for c in COLUMNS))
 
     render_s: dict[float, float] = {}
     if not args.no_render_bench:
@@ -157,17 +171,25 @@ def main() -> None:
             render_s[haze] = time.perf_counter() - t0
             print(f"\n121 orthographic views {grid[0].height}x{grid[0].width} with depth, haze {haze:.3f}: "
                   f"{render_s[haze]:.1f} s ({out.mask.mean():.2f} of pixels hit)")  # fmt: skip
-    longest = means[max(args.fit_seconds), default_haze]
+    longest = means[main_label, default_haze]
     result = {
         "bench": "nerf",
         **{k: round(v, 3) for k, v in longest.items()},
         "haze_opacity": default_haze,
         "render_121_s": round(render_s[default_haze], 2) if default_haze in render_s else None,
         "scenes": args.scenes,
-        "curve": {str(b): {k: round(v, 2) for k, v in m.items()} for (b, h), m in means.items() if h == default_haze},
+        "budget": main_label,
+        "curve": {
+            str(b): {k: round(v, 2) for k, v in means[f"{b:g} s", default_haze].items()}
+            for b in sorted(args.fit_seconds)
+        },
+        "iteration_curve": {
+            str(n): {k: round(v, 2) for k, v in means[f"{n} it", default_haze].items()}
+            for n in sorted(args.fit_iterations)
+        },
         "haze": {
             str(h): {
-                **{k: round(v, 3) for k, v in means[max(args.fit_seconds), h].items()},
+                **{k: round(v, 3) for k, v in means[main_label, h].items()},
                 "render_121_s": round(render_s[h], 2) if h in render_s else None,
             }
             for h in hazes

@@ -191,3 +191,67 @@ def test_a_perspective_view_unprojects_the_nerf_perspective_depth_onto_the_surfa
     assert np.allclose(view.T_base_view, ortho.T_base_view)
     step = view.pixel_to_point(view.cx + 1, view.cy, 0.5) - view.pixel_to_point(view.cx, view.cy, 0.5)
     assert np.linalg.norm(step) == pytest.approx(0.01)
+
+
+def test_a_lookup_split_over_threads_gives_the_single_lookup_and_its_gradients():
+    from mira_perception.nerf.field import lookup_bilinear
+
+    g = torch.Generator().manual_seed(3)
+    table = torch.randn(1, 5, 40, 30, generator=g, requires_grad=True)
+    coords = torch.rand(5001, 2, generator=g) * 2.4 - 1.2  # odd count, some outside (border)
+    weights = torch.randn(5, 5001, generator=g)
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(3)  # three parts of 1667 points: the split and its padding run
+        split = lookup_bilinear(table, coords)
+        (split * weights).sum().backward()
+        split_grad = table.grad.clone()
+    finally:
+        torch.set_num_threads(threads)
+    table.grad = None
+    single = torch.nn.functional.grid_sample(
+        table, coords.view(1, 1, -1, 2), mode="bilinear", padding_mode="border", align_corners=True
+    ).view(5, -1)
+    (single * weights).sum().backward()
+    assert split.shape == (5, 5001)
+    assert torch.allclose(split, single, atol=1e-6)
+    assert torch.allclose(split_grad, table.grad, atol=1e-4)
+
+
+def test_kept_samples_lie_at_the_front_of_their_rows_in_order_and_composite_as_in_place():
+    from mira_perception.nerf.rendering import composite
+    from mira_perception.nerf.sampler import RaySamples, sample_rays
+
+    field = _slab_field()
+    occ = OccupancyGrid(field.box, 0.008)
+    g = torch.Generator().manual_seed(4)
+    occ.occupied = torch.rand(occ.shape, generator=g) < 0.3  # holes along every ray
+    occ.bounds = occ.occupied_bounds()
+    view = orthographic_view(np.deg2rad(25), np.deg2rad(-20), width=24, height=12, pixel_size_m=0.02)
+    rays = orthographic_rays(view)
+    step_m = 0.004
+    packed = sample_rays(rays, field.box, occ, step_m)
+    counts = packed.mask.sum(dim=1)
+    assert torch.equal(packed.mask, torch.arange(packed.s.shape[1])[None, :] < counts[:, None])
+    # The same samples in place: every step from the box entry, the empty ones masked out.
+    norm = rays.directions.norm(dim=1)
+    unit = rays.directions / norm[:, None]
+    t_enter, t_exit = intersect_box(rays, occ.bounds)
+    s_enter, s_exit = t_enter * norm, t_exit * norm
+    k = int(torch.ceil((s_exit - s_enter).clamp(min=0).max() / step_m))
+    s = s_enter[:, None] + (torch.arange(k)[None, :] + 0.5) * step_m
+    pts = rays.origins[:, None, :] + s[..., None] * unit[:, None, :]
+    in_place_mask = (s < s_exit[:, None]) & occ.query(pts)
+    assert k > packed.s.shape[1] == int(counts.max())  # rows as long as the longest kept run
+    assert torch.equal(counts, in_place_mask.sum(dim=1))
+    assert torch.allclose(packed.s[packed.mask], s[in_place_mask])
+    assert torch.allclose(packed.points, pts[in_place_mask])
+    in_place = RaySamples(s, in_place_mask, pts[in_place_mask], step_m, unit, norm)
+    with torch.no_grad():
+        sigma, rgb = field.density(packed.points), field.color(packed.points)
+        a = composite(field, packed, sigma, rgb)
+        b = composite(field, in_place, sigma, rgb)
+    assert a.opacity.max() > 0.99  # the rays reach the slab
+    assert torch.allclose(a.rgb, b.rgb, atol=1e-6) and torch.allclose(a.opacity, b.opacity, atol=1e-6)
+    assert torch.allclose(a.depth_median, b.depth_median, equal_nan=True, atol=1e-6)
+    assert torch.allclose(a.depth_expected, b.depth_expected, equal_nan=True, atol=1e-6)

@@ -23,6 +23,8 @@ from mira_perception.nerf.rays import Box
 
 # (plane axes, line axis): xy-plane x z-line, xz x y, yz x x.
 _PAIRS = ((0, 1, 2), (0, 2, 1), (1, 2, 0))
+# Below this many points per thread, splitting a lookup costs more than it gains.
+_MIN_POINTS_PER_THREAD = 2048
 
 
 @dataclass
@@ -48,6 +50,22 @@ def grid_shape(box: Box, voxel_size_m: float) -> tuple[int, int, int]:
     if not voxel_size_m > 0:
         raise ValueError(f"voxel size must be positive, got {voxel_size_m}")
     return tuple(max(2, round(float(s / voxel_size_m)) + 1) for s in box.size)
+
+
+def lookup_bilinear(table: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:
+    """(1, C, H, W) table at (N, 2) normalised (x, y) coordinates -> (C, N), bilinear, border
+    padding. On the CPU, ``grid_sample`` runs each batch entry on one core, forward and backward,
+    so the points are split into one batch entry per thread over the same (expanded) table."""
+    n = coords.shape[0]
+    parts = torch.get_num_threads() if coords.device.type == "cpu" and n >= _MIN_POINTS_PER_THREAD else 1
+    pad = (-n) % parts
+    if pad:
+        coords = torch.cat([coords, coords.new_zeros(pad, 2)])
+    grid = coords.view(parts, 1, (n + pad) // parts, 2)
+    out = F.grid_sample(
+        table.expand(parts, -1, -1, -1), grid, mode="bilinear", padding_mode="border", align_corners=True
+    )
+    return out.squeeze(2).transpose(0, 1).reshape(table.shape[1], n + pad)[:, :n]
 
 
 class RadianceField(nn.Module):
@@ -122,11 +140,9 @@ class RadianceField(nn.Module):
         zeros = torch.zeros(n, device=x.device, dtype=x.dtype)
         out = []
         for (a, b, k), plane, line in zip(_PAIRS, planes, lines):
-            g = x[:, (a, b)].view(1, 1, n, 2)
-            p = F.grid_sample(plane, g, mode="bilinear", padding_mode="border", align_corners=True)
-            gl = torch.stack([zeros, x[:, k]], dim=1).view(1, 1, n, 2)
-            q = F.grid_sample(line, gl, mode="bilinear", padding_mode="border", align_corners=True)
-            out.append(p.view(-1, n) * q.view(-1, n))
+            p = lookup_bilinear(plane, x[:, (a, b)])
+            q = lookup_bilinear(line, torch.stack([zeros, x[:, k]], dim=1))
+            out.append(p * q)
         return out
 
     def density(self, points: torch.Tensor) -> torch.Tensor:
@@ -146,9 +162,8 @@ class RadianceField(nn.Module):
         d = unit_directions
         azimuth = torch.atan2(d[:, 1], d[:, 0]) / math.pi
         elevation = torch.asin(d[:, 2].clamp(-1.0, 1.0)) / (math.pi / 2)
-        g = torch.stack([azimuth, elevation], dim=1).view(1, 1, -1, 2)
-        c = F.grid_sample(self.env_map, g, mode="bilinear", padding_mode="border", align_corners=True)
-        return torch.sigmoid(c.view(3, -1).t())
+        c = lookup_bilinear(self.env_map, torch.stack([azimuth, elevation], dim=1))
+        return torch.sigmoid(c.t())
 
     # -- whole-grid evaluation (occupancy) ---------------------------------------------------
     @torch.no_grad()

@@ -113,7 +113,10 @@ def render_samples(
                 visibility.record_visibility(samples.points, trans[samples.mask])
             keep = samples.mask & (trans > min_transmittance)
             points = samples.points[keep[samples.mask]]
-        samples = RaySamples(samples.s, keep, points, samples.step_m, samples.unit_directions, samples.direction_norm)
+            # Transmittance only falls along a row, so what is kept is still a prefix of it.
+            width = max(int(keep.sum(dim=1).max()), 1)
+        s, unit, norm = samples.s[:, :width], samples.unit_directions, samples.direction_norm
+        samples = RaySamples(s, keep[:, :width], points, samples.step_m, unit, norm)
     sigma = field.density(samples.points)
     rgb = field.color(samples.points)
     return composite(field, samples, sigma, rgb, with_depth=with_depth)

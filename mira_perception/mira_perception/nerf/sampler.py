@@ -1,8 +1,9 @@
 """Uniform samples along rays, restricted to the box and to occupied cells.
 
-Samples sit on a regular metric step along each (unit) ray from its box entry, in a padded
-(R, K) layout with a mask: compositing is then a cumulative sum along dim 1, and the field
-is evaluated only at the M masked samples.
+Samples sit on a regular metric step along each (unit) ray from its box entry. Those kept lie
+in a padded (R, K) layout, each row's at its front in their order along the ray, with a mask:
+compositing is then a cumulative sum along dim 1, and the field is evaluated only at the M
+masked samples.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from mira_perception.nerf.rays import Box, RayBundle, intersect_box
 @dataclass
 class RaySamples:
     s: torch.Tensor  # (R, K) metric distance of each sample from the ray origin along the unit direction
-    mask: torch.Tensor  # (R, K) bool: inside the box, before the exit, in an occupied cell
+    # (R, K) bool, a prefix of each row: samples inside the box, before the exit, in an occupied cell
+    mask: torch.Tensor
     points: torch.Tensor  # (M, 3) positions of the masked samples
     step_m: float
     unit_directions: torch.Tensor  # (R, 3)
@@ -56,4 +58,11 @@ def sample_rays(
     pts = rays.origins[:, None, :] + s[..., None] * unit[:, None, :]
     if occupancy is not None:
         mask &= occupancy.query(pts)
-    return RaySamples(s=s, mask=mask, points=pts[mask], step_m=step_m, unit_directions=unit, direction_norm=norm)
+    points = pts[mask]
+    # Each ray's kept samples move to the front of its row, in order: empty samples add no
+    # optical depth, so compositing is unchanged, and the layout shrinks to the longest row kept.
+    counts = mask.sum(dim=1)
+    width = max(int(counts.max()), 1) if len(rays) else 1
+    packed = torch.arange(width, device=mask.device)[None, :] < counts[:, None]
+    s = torch.zeros(len(rays), width, device=s.device, dtype=s.dtype).masked_scatter(packed, s[mask])
+    return RaySamples(s=s, mask=packed, points=points, step_m=step_m, unit_directions=unit, direction_norm=norm)
