@@ -245,7 +245,7 @@ def test_kept_samples_lie_at_the_front_of_their_rows_in_order_and_composite_as_i
     assert k > packed.s.shape[1] == int(counts.max())  # rows as long as the longest kept run
     assert torch.equal(counts, in_place_mask.sum(dim=1))
     assert torch.allclose(packed.s[packed.mask], s[in_place_mask])
-    assert torch.allclose(packed.points, pts[in_place_mask])
+    assert torch.allclose(packed.points, pts[in_place_mask], atol=1e-6)
     in_place = RaySamples(s, in_place_mask, pts[in_place_mask], step_m, unit, norm)
     with torch.no_grad():
         sigma, rgb = field.density(packed.points), field.color(packed.points)
@@ -255,3 +255,19 @@ def test_kept_samples_lie_at_the_front_of_their_rows_in_order_and_composite_as_i
     assert torch.allclose(a.rgb, b.rgb, atol=1e-6) and torch.allclose(a.opacity, b.opacity, atol=1e-6)
     assert torch.allclose(a.depth_median, b.depth_median, equal_nan=True, atol=1e-6)
     assert torch.allclose(a.depth_expected, b.depth_expected, equal_nan=True, atol=1e-6)
+
+
+def test_occupancy_along_rays_is_that_of_the_points_inside_the_grid():
+    box = Box()
+    occ = OccupancyGrid(box, 0.008)
+    g = torch.Generator().manual_seed(5)
+    occ.occupied = torch.rand(occ.shape, generator=g) < 0.4
+    lo, hi = torch.tensor(box.lo, dtype=torch.float32), torch.tensor(box.hi, dtype=torch.float32)
+    origins = lo + torch.rand(64, 3, generator=g) * (hi - lo)
+    unit = torch.nn.functional.normalize(torch.randn(64, 3, generator=g), dim=1)
+    s = torch.rand(64, 50, generator=g) * 0.3
+    pts = origins[:, None, :] + s[..., None] * unit[:, None, :]
+    inside = ((pts > lo + 1e-5) & (pts < hi - 1e-5)).all(dim=-1)
+    along = occ.query_along_rays(origins, unit, s)
+    assert inside.float().mean() > 0.3 and along[inside].float().mean() > 0.3
+    assert torch.equal(along[inside], occ.query(pts)[inside])

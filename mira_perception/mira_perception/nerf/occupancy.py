@@ -58,6 +58,17 @@ class OccupancyGrid:
         f = torch.minimum(f.clamp_(min=0.0), self._upper - 1.0).floor_()
         return self.occupied.view(-1)[(f @ self._strides_f).long()] & inside
 
+    def query_along_rays(self, origins: torch.Tensor, unit_directions: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        """(R, K) bool: whether the points ``origins + s * unit_directions`` ((R, 3), (R, 3), (R, K))
+        lie in occupied cells. A point outside the grid takes its nearest cell, so callers keep
+        the samples inside the box themselves; in return the grid's coordinates are formed per
+        ray, not per sample, and no inside test runs on the (R, K, 3) points."""
+        f0 = (origins - self.lo) * self._inv_cell
+        df = unit_directions * self._inv_cell
+        f = torch.addcmul(f0[:, None, :], s[..., None], df[:, None, :])
+        f = torch.minimum(f.clamp_(min=0.0), self._upper - 1.0).floor_()
+        return self.occupied.view(-1)[(f @ self._strides_f).long()]
+
     def _linear_index(self, points: torch.Tensor) -> torch.Tensor:
         f = (points - self.lo) * self._inv_cell
         f = torch.minimum(f.clamp_(min=0.0), self._upper - 1.0).floor_()

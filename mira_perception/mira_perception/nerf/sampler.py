@@ -54,11 +54,11 @@ def sample_rays(
     if jitter:
         offset = torch.rand(len(rays), 1, device=rays.origins.device, generator=generator)
     s = s_enter[:, None] + (torch.arange(k, device=rays.origins.device)[None, :] + offset) * step_m
-    mask = s < s_exit[:, None]
-    pts = rays.origins[:, None, :] + s[..., None] * unit[:, None, :]
+    mask = s < s_exit[:, None]  # inside the box (and the occupied cells' bounds)
     if occupancy is not None:
-        mask &= occupancy.query(pts)
-    points = pts[mask]
+        mask &= occupancy.query_along_rays(rays.origins, unit, s)
+    ray_of = mask.nonzero()[:, 0]
+    points = torch.addcmul(rays.origins[ray_of], s[mask][:, None], unit[ray_of])
     # Each ray's kept samples move to the front of its row, in order: empty samples add no
     # optical depth, so compositing is unchanged, and the layout shrinks to the longest row kept.
     counts = mask.sum(dim=1)

@@ -143,7 +143,7 @@ def fit_scene(
 
     def make_optimizer() -> torch.optim.Optimizer:
         groups = field_model.parameter_groups(config.lr_grid, config.lr_basis)
-        return torch.optim.Adam(groups, eps=config.adam_eps, betas=(0.9, 0.99))
+        return torch.optim.Adam(groups, eps=config.adam_eps, betas=(0.9, 0.99), fused=True)
 
     optimizer = make_optimizer()
     history: list[tuple[int, float, float, float]] = []
