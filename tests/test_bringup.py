@@ -264,7 +264,13 @@ def test_a_node_instance_is_renamed_remapped_and_keeps_the_parameter_files_value
 
 def test_make_model_fits_its_demonstrations_as_the_cell_fits():
     from mira_bringup.executables import config_file
-    from mira_policy.make_model import CELL_FIT_ITERATIONS
+    from mira_common.fit_budget import DEFAULT_FIT_ITERATIONS
 
     cell = yaml.safe_load(Path(config_file("cell.yaml")).read_text())
-    assert cell["nerf_node"]["ros__parameters"]["max_iterations"] == CELL_FIT_ITERATIONS
+    assert cell["nerf_node"]["ros__parameters"]["max_iterations"] == DEFAULT_FIT_ITERATIONS
+    from mira_policy.make_model import build_parser
+
+    assert (
+        build_parser().parse_args(["--task", "block-insertion", "--demos", "1"]).fit_iterations
+        == DEFAULT_FIT_ITERATIONS
+    )

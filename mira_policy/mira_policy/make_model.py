@@ -24,16 +24,13 @@ import sys
 from pathlib import Path
 
 from mira_common.data_dir import cell_data_dir
+from mira_common.fit_budget import DEFAULT_FIT_ITERATIONS
 from mira_policy import collect, train_cli
 from mira_policy.episodes import complete_episode_dirs
 from mira_policy.model_card import write_model_card
 from mira_policy.recipe import RECIPES
 from mira_policy.recording import DEMO_NEGATIVE_VIEWS
 from mira_policy.training import CHECKPOINT_NAME
-
-# The cell's own fit (cell.yaml, nerf_node max_iterations): demonstrations rendered like the test
-# views the policy will see.
-CELL_FIT_ITERATIONS = 800
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -49,7 +46,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--collect", action=argparse.BooleanOptionalAction, default=True, help="top the dataset up in the sim cell"
     )
     parser.add_argument(
-        "--fit-iterations", type=int, default=CELL_FIT_ITERATIONS, help="NeRF fit of each demonstration"
+        "--fit-iterations",
+        type=int,
+        default=DEFAULT_FIT_ITERATIONS,
+        help="NeRF fit of each demonstration (default the cell's: rendered like the views the policy will see)",
     )
     return parser
 
