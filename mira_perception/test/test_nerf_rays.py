@@ -198,11 +198,11 @@ def test_a_lookup_split_over_threads_gives_the_single_lookup_and_its_gradients()
 
     g = torch.Generator().manual_seed(3)
     table = torch.randn(1, 5, 40, 30, generator=g, requires_grad=True)
-    coords = torch.rand(5001, 2, generator=g) * 2.4 - 1.2  # odd count, some outside (border)
-    weights = torch.randn(5, 5001, generator=g)
+    coords = torch.rand(7001, 2, generator=g) * 2.4 - 1.2  # not a multiple of 3, some outside (border)
+    weights = torch.randn(5, 7001, generator=g)
     threads = torch.get_num_threads()
     try:
-        torch.set_num_threads(3)  # three parts of 1667 points: the split and its padding run
+        torch.set_num_threads(3)  # three parts of 2334 points: the split and its padding run
         split = lookup_bilinear(table, coords)
         (split * weights).sum().backward()
         split_grad = table.grad.clone()
@@ -213,7 +213,7 @@ def test_a_lookup_split_over_threads_gives_the_single_lookup_and_its_gradients()
         table, coords.view(1, 1, -1, 2), mode="bilinear", padding_mode="border", align_corners=True
     ).view(5, -1)
     (single * weights).sum().backward()
-    assert split.shape == (5, 5001)
+    assert split.shape == (5, 7001)
     assert torch.allclose(split, single, atol=1e-6)
     assert torch.allclose(split_grad, table.grad, atol=1e-4)
 

@@ -57,7 +57,7 @@ def lookup_bilinear(table: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:
     padding. On the CPU, ``grid_sample`` runs each batch entry on one core, forward and backward,
     so the points are split into one batch entry per thread over the same (expanded) table."""
     n = coords.shape[0]
-    parts = torch.get_num_threads() if coords.device.type == "cpu" and n >= _MIN_POINTS_PER_THREAD else 1
+    parts = max(1, min(torch.get_num_threads(), n // _MIN_POINTS_PER_THREAD)) if coords.device.type == "cpu" else 1
     pad = (-n) % parts
     if pad:
         coords = torch.cat([coords, coords.new_zeros(pad, 2)])
