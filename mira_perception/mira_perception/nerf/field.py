@@ -176,10 +176,8 @@ class RadianceField(nn.Module):
         raw = torch.zeros(shape, device=device)
         for (a, b, k), plane, line in zip(_PAIRS, self.density_planes, self.density_lines):
             ga, gb = torch.meshgrid(centres[a], centres[b], indexing="xy")  # (n_b, n_a)
-            g = torch.stack([ga, gb], dim=-1).unsqueeze(0)
-            p = F.grid_sample(plane, g, mode="bilinear", padding_mode="border", align_corners=True)[0]  # (C,nb,na)
-            gl = torch.stack([torch.zeros_like(centres[k]), centres[k]], dim=1).view(1, 1, -1, 2)
-            q = F.grid_sample(line, gl, mode="bilinear", padding_mode="border", align_corners=True)[0, :, 0]  # (C,nk)
+            p = lookup_bilinear(plane, torch.stack([ga, gb], dim=-1).view(-1, 2)).view(-1, *ga.shape)  # (C,nb,na)
+            q = lookup_bilinear(line, torch.stack([torch.zeros_like(centres[k]), centres[k]], dim=1))  # (C,nk)
             prod = torch.einsum("cba,ck->abk", p, q)  # axes (a, b, k)
             order = np.argsort((a, b, k))  # permute (a, b, k) -> (x, y, z)
             raw += prod.permute(*order.tolist())

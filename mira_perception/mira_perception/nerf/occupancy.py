@@ -51,12 +51,9 @@ class OccupancyGrid:
 
     def query(self, points: torch.Tensor) -> torch.Tensor:
         """(..., 3) points -> (...) bool; points outside the box are unoccupied."""
-        # Float arithmetic, one matmul for the linear index: ~3x faster on CPU than int64 per axis
-        # (indices stay far below 2^24, so float32 is exact).
         f = (points - self.lo) * self._inv_cell
         inside = ((f >= 0) & (f < self._upper)).all(dim=-1)
-        f = torch.minimum(f.clamp_(min=0.0), self._upper - 1.0).floor_()
-        return self.occupied.view(-1)[(f @ self._strides_f).long()] & inside
+        return self.occupied.view(-1)[self._cell_index(f)] & inside
 
     def query_along_rays(self, origins: torch.Tensor, unit_directions: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
         """(R, K) bool: whether the points ``origins + s * unit_directions`` ((R, 3), (R, 3), (R, K))
@@ -65,12 +62,15 @@ class OccupancyGrid:
         ray, not per sample, and no inside test runs on the (R, K, 3) points."""
         f0 = (origins - self.lo) * self._inv_cell
         df = unit_directions * self._inv_cell
-        f = torch.addcmul(f0[:, None, :], s[..., None], df[:, None, :])
-        f = torch.minimum(f.clamp_(min=0.0), self._upper - 1.0).floor_()
-        return self.occupied.view(-1)[(f @ self._strides_f).long()]
+        return self.occupied.view(-1)[self._cell_index(torch.addcmul(f0[:, None, :], s[..., None], df[:, None, :]))]
 
     def _linear_index(self, points: torch.Tensor) -> torch.Tensor:
-        f = (points - self.lo) * self._inv_cell
+        return self._cell_index((points - self.lo) * self._inv_cell)
+
+    def _cell_index(self, f: torch.Tensor) -> torch.Tensor:
+        """Flat index of the nearest cell to grid coordinates ``f`` (..., 3), which it overwrites."""
+        # Float arithmetic, one matmul for the linear index: ~3x faster on CPU than int64 per axis
+        # (indices stay far below 2^24, so float32 is exact).
         f = torch.minimum(f.clamp_(min=0.0), self._upper - 1.0).floor_()
         return (f @ self._strides_f).long()
 

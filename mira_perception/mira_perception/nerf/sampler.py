@@ -58,11 +58,12 @@ def sample_rays(
     if occupancy is not None:
         mask &= occupancy.query_along_rays(rays.origins, unit, s)
     ray_of = mask.nonzero()[:, 0]
-    points = torch.addcmul(rays.origins[ray_of], s[mask][:, None], unit[ray_of])
+    s_kept = s[mask]
+    points = torch.addcmul(rays.origins[ray_of], s_kept[:, None], unit[ray_of])
     # Each ray's kept samples move to the front of its row, in order: empty samples add no
     # optical depth, so compositing is unchanged, and the layout shrinks to the longest row kept.
     counts = mask.sum(dim=1)
     width = max(int(counts.max()), 1) if len(rays) else 1
     packed = torch.arange(width, device=mask.device)[None, :] < counts[:, None]
-    s = torch.zeros(len(rays), width, device=s.device, dtype=s.dtype).masked_scatter(packed, s[mask])
+    s = torch.zeros(len(rays), width, device=s.device, dtype=s.dtype).masked_scatter(packed, s_kept)
     return RaySamples(s=s, mask=packed, points=points, step_m=step_m, unit_directions=unit, direction_norm=norm)
