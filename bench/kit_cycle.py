@@ -2,7 +2,7 @@
 
     python bench/kit_cycle.py [--episodes 1] [--seed 201] [--distribution in-distribution]
         [--checkpoint PATH | --pose-source oracle] [--grid-k K] [--device cpu|cuda|auto]
-        [--camera 1280x720]
+        [--camera 1280x720] [--fit-after-capture]
 
 Brings up the whole graph (sim bridge, capture, NeRF, policy, executor), each node its own
 process, with the shipped `cell.yaml` (its fit budget included), and for each episode resets
@@ -13,8 +13,12 @@ paper's real-cell timings (about 1 min capture, 10 s NeRF, 2 s action optimisati
 ``--camera WxH`` gives the simulated wrist camera another size (the focal length scaled with the
 width, the principal point at the centre; the default camera is 640x480, f = 450): the capture
 set, the fit's rays and the transfer between nodes grow with it, the orthographic renders do not.
-The JSON line has ``success`` and ``total_s`` of the first episode, and over all of them
-``episodes``, ``successes``, ``median_total_s`` and ``median_<stage>_s``.
+With the cell's default ``fit_while_capturing`` the fit starts on the views landed while the arm
+moves on: ``fit_s`` is the fit after the capture (what it adds to the cycle) and
+``fit_during_capture_s`` the part that ran during it (``--fit-after-capture``: the fit waits
+for the whole capture, for comparison). The JSON line has ``success`` and
+``total_s`` of the first episode, and over all of them ``episodes``, ``successes``,
+``median_total_s``, ``median_<stage>_s`` and ``median_fit_during_capture_s``.
 """
 
 from __future__ import annotations
@@ -63,6 +67,8 @@ def main() -> int:
     parser.add_argument("--grid-k", type=int, default=0, help="k x k view grid (0: the policy node's default)")
     parser.add_argument("--device", default="", help="NeRF and policy nodes' device (default: cell.yaml's)")
     parser.add_argument("--camera", default="", help="WxH of the simulated wrist camera (default: cell.yaml's 640x480)")
+    parser.add_argument("--fit-after-capture", action="store_true",
+                        help="fit only once the capture has ended (not the default: fit_while_capturing false)")  # fmt: skip
     args = parser.parse_args()
     private_dds_domain()  # before any node or rclpy starts
     if args.episodes < 1 or args.seed % 2 == 0:
@@ -72,6 +78,8 @@ def main() -> int:
         "policy_node": {"checkpoint": checkpoint},
         "executor_node": {"pose_source": args.pose_source, "view_grid_size": args.grid_k},
     }
+    if args.fit_after_capture:
+        overrides["executor_node"]["fit_while_capturing"] = False
     if args.device:
         overrides["policy_node"]["device"] = args.device
         overrides["nerf_node"] = {"device": args.device}
@@ -133,11 +141,13 @@ def main() -> int:
         "episodes": len(records),
         "successes": sum(bool(r["success"]) for r in records),
         **medians,
+        "median_fit_during_capture_s": round(statistics.median(r.get("fit_during_capture_s", 0.0) for r in records), 2),
         "fit_iterations": [r.get("fit_iterations") for r in records],
         "failures_by_reason": failure_counts(records),
         "max_joint_states_gap_s": max(r.get("max_joint_states_gap_s", 0.0) for r in records),
         "seeds": [r["seed"] for r in records],
         "distribution": args.distribution,
+        "fit_while_capturing": not args.fit_after_capture,
         "pose_source": args.pose_source,
         "checkpoint": checkpoint if args.pose_source == "policy" else None,
         "grid_k": args.grid_k,

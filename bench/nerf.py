@@ -8,7 +8,10 @@ is pybullet's orthographic RGB and depth (160x320, 3.125 mm pixels): top-down an
 Depth errors are over every pixel inside the field's box that the ground truth and the fit both
 hit, and over object pixels (surface more than 5 mm above the table). Budgets are of time
 (``--fit-seconds``) and of iterations (``--fit-iterations``, by default the cell's own fit, with
-the node's time limit as a guard). Prints one row per (budget, scene), a table of means per budget
+the node's time limit as a guard); ``--stream-view-s`` adds, for each iteration budget, the fit as the
+graph runs it, started on the first view while the others land one every so many seconds
+(``fit_stream``; 0.45 s is the sim cell's capture pace, about 2 s a real arm's), with the time
+it takes after the last view (``after_capture_s``). Prints one row per (budget, scene), a table of means per budget
 (the quality-against-time curve), then ONE JSON line: its main figures for the longest time budget
 (the largest iteration budget if no time budget is asked), ``iteration_curve`` for the others
 (means over scenes). ``--haze-opacity`` renders every fit again with each render-time
@@ -21,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -36,6 +40,8 @@ from bench_common import machine
 from mira_common.fit_budget import DEFAULT_FIT_ITERATIONS, ITERATION_FIT_TIME_LIMIT_S
 from mira_common.views import orthographic_view, view_grid
 from mira_perception.nerf import FitConfig, fit_scene
+from mira_perception.nerf.trainer import fit_stream
+from mira_perception.nerf.view_stream import ViewStream
 from mira_sim_bridge.cell import SimCell
 from mira_sim_bridge.layouts import reset_solvable_task
 
@@ -98,6 +104,26 @@ def evaluate(scene, data: dict) -> dict:
     }
 
 
+def streamed_fit(capture, config: FitConfig, view_s: float):
+    """(scene, stats, seconds from the last view to the fitted scene): the views land one every
+    ``view_s`` seconds from a thread while the fit runs."""
+    stream = ViewStream(len(capture))
+    landed: list[float] = []
+
+    def land() -> None:
+        for i in range(len(capture)):
+            time.sleep(view_s)
+            stream.add(capture.images[i], capture.T_base_camera[i], capture.intrinsics)
+            landed.append(time.perf_counter())
+        stream.finish()
+
+    feeder = threading.Thread(target=land, daemon=True)
+    feeder.start()
+    scene, stats = fit_stream(stream, config)
+    feeder.join()
+    return scene, stats, time.perf_counter() - landed[-1]
+
+
 COLUMNS = ("heldout_psnr_db", "ortho_psnr_db", "depth_median_mm", "object_depth_median_mm", "object_depth_p90_mm",
            "hit_fraction")  # fmt: skip
 
@@ -109,15 +135,23 @@ def main() -> None:
                     help="fit budgets (iterations; default the cell's)")  # fmt: skip
     ap.add_argument("--scenes", nargs="+", default=["1:in-distribution", "3:out-of-distribution"],
                     help="seed:distribution of each block-insertion scene")  # fmt: skip
+    ap.add_argument("--stream-view-s", type=float, nargs="*", default=[],
+                    help="also fit each iteration budget while views land this many seconds apart")  # fmt: skip
     ap.add_argument("--no-render-bench", action="store_true", help="skip timing 121 views")
     ap.add_argument("--device", default=None, help="torch device (default: CUDA when present)")
     ap.add_argument("--haze-opacity", type=float, nargs="+", default=None,
                     help="render-time haze thresholds to compare (default: 0 and FitConfig's)")  # fmt: skip
     args = ap.parse_args()
     # (label, FitConfig fields): time budgets, then iteration budgets under the node's time guard.
-    budgets = [(f"{b:g} s", {"time_budget_s": b}) for b in sorted(args.fit_seconds)] + [
-        (f"{n} it", {"max_iterations": n, "time_budget_s": ITERATION_FIT_TIME_LIMIT_S})
+    # (label, FitConfig fields, seconds between landing views or None for a fit of the whole capture)
+    budgets = [(f"{b:g} s", {"time_budget_s": b}, None) for b in sorted(args.fit_seconds)] + [
+        (
+            f"{n} it{'' if v is None else f' {v:g}s/v'}",
+            {"max_iterations": n, "time_budget_s": ITERATION_FIT_TIME_LIMIT_S},
+            v,
+        )
         for n in sorted(args.fit_iterations)
+        for v in [None, *sorted(args.stream_view_s)]
     ]
     if not budgets:
         ap.error("give at least one of --fit-seconds and --fit-iterations")
@@ -130,36 +164,45 @@ def main() -> None:
         scenes = [make_scene(cell, int(s.split(":")[0]), s.split(":")[1]) for s in args.scenes]
 
     rows = []
-    print(f"{'budget':>8} {'fit s':>6} {'iters':>6} {'scene':>22} {'haze':>6} {'render occ':>10} "
+    print(f"{'budget':>15} {'fit s':>6} {'after':>6} {'iters':>6} {'scene':>22} {'haze':>6} {'render occ':>10} "
           + " ".join(f"{c[:14]:>14}" for c in COLUMNS))  # fmt: skip
-    for label, budget in budgets:
+    for label, budget, view_s in budgets:
         for data in scenes:
-            scene, stats = fit_scene(data["train"], FitConfig(**budget, device=args.device))
+            config = FitConfig(**budget, device=args.device)
+            if view_s is None:
+                scene, stats = fit_scene(data["train"], config)
+                after_capture_s = stats.elapsed_s
+            else:
+                scene, stats, after_capture_s = streamed_fit(data["train"], config, view_s)
             for haze in hazes:
                 scene.haze_opacity = haze  # rebakes
                 row = {
                     "budget": label,
                     "haze_opacity": haze,
                     "fit_s": stats.elapsed_s,
+                    "after_capture_s": after_capture_s,
                     "iterations": stats.iterations,
                     "render_occupancy": scene.render_occupancy().fraction,
                     **evaluate(scene, data),
                 }
                 rows.append(row)
-                print(f"{label:>8} {stats.elapsed_s:6.1f} {stats.iterations:6d} {data['name']:>22} {haze:6.3f} "
+                print(f"{label:>15} {stats.elapsed_s:6.1f} {after_capture_s:6.1f} {stats.iterations:6d} {data['name']:>22} {haze:6.3f} "
                       f"{row['render_occupancy']:10.3f} " + " ".join(f"{row[c]:14.2f}" for c in COLUMNS),
                       flush=True)  # fmt: skip
             last_scene, device = scene, stats.device
 
     print("\nquality against fit budget (means over scenes)")
-    print(f"{'budget':>8} {'fit s':>6} {'haze':>6} " + " ".join(f"{c[:14]:>14}" for c in COLUMNS))
+    print(f"{'budget':>15} {'fit s':>6} {'after':>6} {'haze':>6} " + " ".join(f"{c[:14]:>14}" for c in COLUMNS))
     means: dict[tuple[str, float], dict[str, float]] = {}
-    for label, _ in budgets:
+    for label, _, _ in budgets:
         for haze in hazes:
             sel = [r for r in rows if r["budget"] == label and r["haze_opacity"] == haze]
-            keys = ("fit_s", "iterations", "render_occupancy", *COLUMNS)
+            keys = ("fit_s", "after_capture_s", "iterations", "render_occupancy", *COLUMNS)
             m = means[label, haze] = {k: float(np.mean([r[k] for r in sel])) for k in keys}
-            print(f"{label:>8} {m['fit_s']:6.1f} {haze:6.3f} " + " ".join(f"{m[c]:14.2f}" for c in COLUMNS))
+            print(
+                f"{label:>15} {m['fit_s']:6.1f} {m['after_capture_s']:6.1f} {haze:6.3f} "
+                + " ".join(f"{m[c]:14.2f}" for c in COLUMNS)
+            )
 
     render_s: dict[float, float] = {}
     if not args.no_render_bench:
@@ -185,6 +228,13 @@ def main() -> None:
         },
         "iteration_curve": {
             str(n): {k: round(v, 2) for k, v in means[f"{n} it", default_haze].items()}
+            for n in sorted(args.fit_iterations)
+        },
+        "streamed": {  # budget -> seconds between views -> means
+            str(n): {
+                f"{v:g}": {k: round(x, 2) for k, x in means[f"{n} it {v:g}s/v", default_haze].items()}
+                for v in sorted(args.stream_view_s)
+            }
             for n in sorted(args.fit_iterations)
         },
         "haze": {

@@ -22,11 +22,13 @@ from sensor_msgs.msg import JointState
 from mira_bringup.executables import config_file, resolve_executable
 from mira_bringup.processes import NodeSpec
 from mira_common.action_call import run_action
+from mira_common.captured_views import CAPTURED_VIEWS_TOPIC
 from mira_common.cycle_failure import PLUMBING
 from mira_common.frames import make_transform, rotation_x
 from mira_common.node_runner import BackgroundSpinner
 from mira_common.ros_conversions import pose_to_msg
 from mira_interfaces.action import ExecutePickPlace, Kit
+from mira_interfaces.msg import CapturedView
 from mira_interfaces.srv import EvaluateTask, ResetTask
 
 pytestmark = pytest.mark.graph
@@ -90,6 +92,8 @@ def test_kit_cycle_runs_every_stage_and_solves_the_scene(client_node, cell):
         "done",
     ]
     assert result.capture_s > 1.0 and result.fit_s > 1.0 and result.motion_s > 1.0
+    # The fit started on the views landed while the arm moved on (fit_while_capturing, the default).
+    assert 1.0 < result.fit_during_capture_s < result.capture_s, result.fit_during_capture_s
     assert result.failure_reason == "" and result.fit_iterations > 0 and result.fit_psnr_db > 10.0
     # The stream the motion waits on kept coming: a stalled executor froze it for seconds.
     assert 0.0 < result.max_joint_states_gap_s < 1.0, result.max_joint_states_gap_s
@@ -225,6 +229,47 @@ def test_killing_the_bridge_mid_cycle_ends_kit_once_with_a_clear_error():
         group.stop()
         if "kit_once" in locals() and kit_once.poll() is None:
             kit_once.kill()
+
+
+def test_killing_the_nerf_node_while_it_fits_the_capture_ends_the_cycle_and_stops_the_arm():
+    # The fit runs while the capture lands: the NeRF node going away then ends the cycle at once,
+    # not after the rest of the capture. A graph of its own: this test kills one of its nodes.
+    domain = int(os.environ["ROS_DOMAIN_ID"]) + 62
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
+    group = start_graph(cell_specs(), env)
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
+    watcher = rclpy.create_node("arm_watcher", context=context)
+    spinner = BackgroundSpinner.for_node(watcher, 2, context)
+    kit_once = None
+    try:
+        joints = TopicRecorder(watcher, JointState, "/joint_states", depth=10000)
+        views = TopicRecorder(watcher, CapturedView, CAPTURED_VIEWS_TOPIC, depth=40)
+        kit_once = _start_kit_once(env)
+        # Past half the views the NeRF node is fitting them.
+        assert views.wait_for(lambda landed: len(landed) >= 20, 120.0), "the capture streamed no views"
+        assert kit_once.poll() is None, kit_once.communicate()[0]
+        nerf = group["nerf_node"]
+        killed_at = time.monotonic()
+        nerf.signal_group(9)
+        out, _ = kit_once.communicate(timeout=30.0)
+        elapsed = time.monotonic() - killed_at
+        time.sleep(2.0)
+        joints.close()
+        assert kit_once.returncode == 1 and "FAILURE - fitting:" in out and "[node_left]" in out, out
+        assert "/nerf_node" in out, out
+        assert elapsed < 10.0, f"took {elapsed:.1f} s to notice"
+        late = [t for t in _moving(joints, killed_at) if t > elapsed + 1.0]
+        assert not late, f"the capture went on {max(late, default=0):.1f} s after the NeRF node died"
+        for name in ("sim_bridge", "capture_node", "executor_node"):
+            assert group[name].running(), f"{name} died with the NeRF node"
+    finally:
+        if kit_once is not None and kit_once.poll() is None:
+            kit_once.kill()
+        spinner.stop()
+        watcher.destroy_node()
+        rclpy.shutdown(context=context)
+        group.stop()
 
 
 if __name__ == "__main__":

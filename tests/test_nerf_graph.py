@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import json
+import threading
+import time
 
 import numpy as np
 import pytest
+from action_msgs.msg import GoalStatus
 from graph_client import call, start_graph
 
 from mira_bringup.executables import config_file
@@ -213,3 +216,70 @@ def test_a_saved_scene_loads_back_and_renders_the_same(client_node, fitted, cell
     assert path.is_file() and json.loads(loaded.info_json)["fit_id"] == "f1"  # the good file is untouched
     assert call(client_node, RenderViews, "/mira/render_views", top_down_request(loaded.scene_id), 60.0).success
     assert cell["nerf_node"].running()
+
+
+def test_a_fit_streamed_from_the_capture_starts_on_its_first_views(client_node, cell):
+    """The capture node publishes each view as it lands, the NeRF node fits while they come: the
+    fit is under way before the capture ends, and its scene holds every view."""
+    request = ResetTask.Request(task="block-insertion", seed=SEED + 2, distribution="in-distribution")
+    assert call(client_node, ResetTask, "/mira_sim/reset_task", request, 30.0).success
+    fit_box: dict = {}
+    first_feedback: list[float] = []
+
+    def fit() -> None:
+        goal = FitScene.Goal(stream_id="test-stream-1", **FIT_BUDGET.goal_fields())
+        fit_box["outcome"] = run_action(
+            client_node, FitScene, "/mira/fit_scene", goal, FIT_BUDGET.wait_s(240.0),
+            lambda fb, _h: first_feedback.append(time.monotonic()) if not first_feedback else None,
+        )  # fmt: skip
+
+    fitter = threading.Thread(target=fit)
+    fitter.start()
+    capture = run_action(client_node, Capture, "/mira/capture", Capture.Goal(stream_id="test-stream-1"), 180.0)
+    capture_ended = time.monotonic()
+    fitter.join(FIT_BUDGET.wait_s(240.0))
+    assert capture.result.success, capture.result.message
+    fit_result = fit_box["outcome"].result
+    assert fit_result.success, fit_result.message
+    assert first_feedback and first_feedback[0] < capture_ended - 2.0  # the views landed one by one
+    assert fit_result.iterations == FIT_BUDGET.iterations and "30 views" in fit_result.message
+    rendered = call(client_node, RenderViews, "/mira/render_views", top_down_request(fit_result.scene_id), 60.0)
+    assert rendered.success and image_from_msg(rendered.rgb[0]).std() > 5.0
+
+
+def test_a_streamed_fit_ends_with_its_capture_and_can_be_cancelled(client_node, cell):
+    """A capture refused before it moves ends its stream with the reason; a fit whose capture never
+    comes is cancelled; the node then fits the next capture as usual."""
+    fit_box: dict = {}
+
+    def fit(stream_id: str, on_feedback=None) -> threading.Thread:
+        goal = FitScene.Goal(stream_id=stream_id, **FIT_BUDGET.goal_fields())
+        thread = threading.Thread(
+            target=lambda: fit_box.update(
+                {stream_id: run_action(client_node, FitScene, "/mira/fit_scene", goal, 120.0, on_accepted=on_feedback)}
+            )
+        )
+        thread.start()
+        return thread
+
+    refused_fit = fit("test-stream-refused")
+    capture = run_action(
+        client_node, Capture, "/mira/capture", Capture.Goal(stream_id="test-stream-refused", save_dir="../out"), 60.0
+    )
+    assert not capture.result.success
+    refused_fit.join(30.0)
+    result = fit_box["test-stream-refused"].result
+    assert not result.success and "capture failed: capture refused" in result.message, result.message
+
+    handles: list = []
+    t0 = time.monotonic()
+    waiting_fit = fit("test-stream-never", handles.append)
+    while not handles and time.monotonic() - t0 < 20.0:
+        time.sleep(0.1)
+    time.sleep(1.0)
+    assert handles and waiting_fit.is_alive()
+    handles[0].cancel_goal_async()
+    waiting_fit.join(15.0)
+    outcome = fit_box["test-stream-never"]
+    assert outcome.status == GoalStatus.STATUS_CANCELED and "cancelled" in outcome.result.message
+    assert time.monotonic() - t0 < 30.0 and cell["nerf_node"].running()

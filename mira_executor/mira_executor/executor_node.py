@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+import uuid
 
 import numpy as np
 from action_msgs.msg import GoalStatus
@@ -25,7 +26,7 @@ from std_srvs.srv import Trigger
 from mira_common.action_call import ActionServerGone, ActionServerUnavailable, run_action
 from mira_common.arm_client import ArmClient
 from mira_common.cell_stop import STOP_SERVICE, stop_announcer
-from mira_common.cycle_failure import FailureReason, parse_reason
+from mira_common.cycle_failure import PLUMBING, FailureReason, parse_reason
 from mira_common.fit_budget import fit_budget_problems
 from mira_common.freed_memory import release_freed_memory
 from mira_common.node_runner import finish_goal, run_node, wait_for_goal_to_end
@@ -50,6 +51,7 @@ from mira_interfaces.srv import GetOraclePoses, GetToolPose, LoadScene, QueryPic
 # How long a cycle waits for a fit whose time budget is the NeRF node's own (its guard for an
 # iteration budget is ITERATION_FIT_TIME_LIMIT_S, 1800 s).
 FIT_WAIT_GUARD_S = 1800.0
+ABANDON_FIT_S = 10.0
 
 
 def named_transform(request, field: str) -> np.ndarray:
@@ -80,6 +82,8 @@ class ExecutorNode(Node):
         self.pose_source = p("pose_source", "policy").value
         self.fit_seconds = p("fit_time_budget_s", 0.0).value  # 0: the NeRF node's default
         self.fit_iterations = p("fit_max_iterations", 0).value  # 0: the NeRF node's default
+        # The fit starts while the capture lands (from half its views) and takes the rest as they come.
+        self.fit_while_capturing = p("fit_while_capturing", True).value
         self.view_grid_size = p("view_grid_size", 0).value
         self.T_flange_tip = transform_from_xyz_rpy(p("T_flange_tip_xyz_rpy", [0.0, 0.0, 0.10, 0.0, 0.0, 0.0]).value)
         self.safety = SafetyConfig.from_lists(
@@ -131,7 +135,8 @@ class ExecutorNode(Node):
         self.load_client = create_client(self, LoadScene, "/mira/load_scene", callback_group=self.group)
         self.busy = threading.Lock()
         self.cancelled = threading.Event()
-        self.sub_goal = None  # the capture/fit goal handle in flight, to cancel it with the cycle
+        self.sub_goals: list = []  # the capture/fit goal handles in flight, to cancel them with the cycle
+        self.sub_goals_lock = threading.Lock()
         self.stopping = threading.Event()  # the node is being stopped: no new work
         ActionServer(
             self,
@@ -222,9 +227,13 @@ class ExecutorNode(Node):
         """Make the cycle in flight stop the robot and fail (thread-safe)."""
         self.cancelled.set()
         self.arm.cancel()
-        sub_goal = self.sub_goal  # read once: the cycle's thread may clear it meanwhile
-        if sub_goal is not None:
-            sub_goal.cancel_goal_async()
+        self.cancel_sub_goals()
+
+    def cancel_sub_goals(self) -> None:
+        with self.sub_goals_lock:
+            handles = list(self.sub_goals)
+        for handle in handles:
+            handle.cancel_goal_async()
 
     def start_work(self) -> None:
         """Called by a cycle holding ``busy``: clear the last cycle's cancel, unless the node is
@@ -260,7 +269,8 @@ class ExecutorNode(Node):
                 result.message = str(exc)
                 result.failure_reason = exc.reason
             finally:
-                self.sub_goal = None
+                with self.sub_goals_lock:
+                    self.sub_goals.clear()
                 release_freed_memory()  # the cycle's capture set (28 MB at 640x480) passed through here
             result.max_joint_states_gap_s = max(result.max_joint_states_gap_s, self.arm.take_max_state_gap_s())
             result.capture_s, result.fit_s = times["capture"], times["fit"]
@@ -322,16 +332,21 @@ class ExecutorNode(Node):
         timeout_s: float,
         progress_of,
         failed: FailureReason,
+        forward_feedback=lambda: True,
     ):
         """Run a stage's action; CycleFailed with the stage's own reason (``failed``, or the one its
-        result names) or a plumbing one."""
+        result names) or a plumbing one. Its feedback becomes the cycle's while ``forward_feedback()``."""
+        handles: list = []
 
         def forward(fb, _handle) -> None:
-            fraction, detail = progress_of(fb)
-            self.feedback(goal_handle, stage, fraction, detail, fb if isinstance(fb, FitScene.Feedback) else None)
+            if forward_feedback():
+                fraction, detail = progress_of(fb)
+                self.feedback(goal_handle, stage, fraction, detail, fb if isinstance(fb, FitScene.Feedback) else None)
 
         def accepted(handle) -> None:
-            self.sub_goal = handle
+            handles.append(handle)
+            with self.sub_goals_lock:
+                self.sub_goals.append(handle)
             if self.cancelled.is_set():  # the cycle was cancelled while the goal was on its way
                 handle.cancel_goal_async()
 
@@ -341,7 +356,9 @@ class ExecutorNode(Node):
             raise CycleFailed(f"{stage}: {exc}", FailureReason.NODE_LEFT) from None
         except TimeoutError as exc:
             raise CycleFailed(f"{stage}: {exc}", FailureReason.NO_ANSWER) from None
-        self.sub_goal = None
+        finally:
+            with self.sub_goals_lock:
+                self.sub_goals = [h for h in self.sub_goals if all(h is not mine for mine in handles)]
         self.check_cancel(stage)
         if not outcome.accepted:
             raise CycleFailed(f"{stage}: {name} refused the goal (busy?)", failed)
@@ -386,39 +403,88 @@ class ExecutorNode(Node):
         result.message = message
 
     def capture_and_fit(self, goal_handle, request: Kit.Goal, result: Kit.Result, times: dict[str, float]) -> str:
-        """Capture the scene and fit the NeRF to it: the fitted scene's id."""
-        t0 = time.monotonic()
-        self.feedback(goal_handle, "capturing", 0.0)
-        capture = self.sub_action(
-            goal_handle,
-            "capturing",
-            Capture,
-            "/mira/capture",
-            Capture.Goal(),
-            600.0,
-            lambda fb: (fb.views_done / max(1, fb.views_total), f"{fb.stage} {fb.views_done}/{fb.views_total}"),
-            FailureReason.CAPTURE_FAILED,
-        )
-        result.max_joint_states_gap_s = capture.max_joint_states_gap_s
-        times["capture"] = time.monotonic() - t0
-        t0 = time.monotonic()
-        self.feedback(goal_handle, "fitting", 0.0)
+        """Capture the scene and fit the NeRF to it: the fitted scene's id. With
+        ``fit_while_capturing`` the fit runs while the views land; ``times["fit"]`` is then the
+        part of the fit after the capture, what it adds to the cycle."""
         seconds = request.fit_time_budget_s or self.fit_seconds
         iterations = request.fit_max_iterations or self.fit_iterations
-        fit = self.sub_action(
-            goal_handle,
-            "fitting",
-            FitScene,
-            "/mira/fit_scene",
-            FitScene.Goal(capture_set=capture.capture_set, time_budget_s=seconds, max_iterations=iterations),
-            # the NeRF node's own time limit guards the fit; this only catches a node that never answers
-            (seconds or FIT_WAIT_GUARD_S) + 300.0,
-            lambda fb: (fb.progress, f"iteration {fb.iteration}, PSNR {fb.psnr_db:.1f} dB"),
-            FailureReason.FIT_FAILED,
-        )
+        stream_id = f"{self.get_name()}-{uuid.uuid4().hex[:12]}" if self.fit_while_capturing else ""
+        capture_done = threading.Event()
+        fit_outcome: dict = {}
+
+        def fit(capture_set=None) -> None:
+            goal = FitScene.Goal(time_budget_s=seconds, max_iterations=iterations, stream_id=stream_id)
+            if capture_set is not None:
+                goal.capture_set = capture_set
+            try:
+                fit_outcome["result"] = self.sub_action(
+                    goal_handle,
+                    "fitting",
+                    FitScene,
+                    "/mira/fit_scene",
+                    goal,
+                    # the NeRF node's own time limit guards the fit; this only catches a node that never answers
+                    (seconds or FIT_WAIT_GUARD_S) + 300.0,
+                    lambda fb: (fb.progress, f"iteration {fb.iteration}, PSNR {fb.psnr_db:.1f} dB"),
+                    FailureReason.FIT_FAILED,
+                    forward_feedback=capture_done.is_set,
+                )
+            except CycleFailed as exc:
+                fit_outcome["error"] = exc
+                # The NeRF node went away mid-capture: the cycle cannot succeed, stop the capture too.
+                # (A fit that failed on its own may have failed for the capture's failure: that
+                # capture's own result says why.)
+                if exc.reason in PLUMBING and not capture_done.is_set():
+                    fit_outcome["stopped_the_capture"] = True
+                    self.cancel_sub_goals()
+
+        fitter = threading.Thread(target=fit, name="streamed-fit", daemon=True) if stream_id else None
+        if fitter is not None:
+            fitter.start()
+        t0 = time.monotonic()
+        self.feedback(goal_handle, "capturing", 0.0)
+        try:
+            capture = self.sub_action(
+                goal_handle,
+                "capturing",
+                Capture,
+                "/mira/capture",
+                Capture.Goal(stream_id=stream_id),
+                600.0,
+                lambda fb: (fb.views_done / max(1, fb.views_total), f"{fb.stage} {fb.views_done}/{fb.views_total}"),
+                FailureReason.CAPTURE_FAILED,
+            )
+        except CycleFailed:
+            if fitter is not None:
+                self.abandon_fit(fitter)
+            if fit_outcome.get("stopped_the_capture"):
+                raise fit_outcome["error"] from None
+            raise
+        result.max_joint_states_gap_s = capture.max_joint_states_gap_s
+        times["capture"] = time.monotonic() - t0
+        capture_done.set()
+        t0 = time.monotonic()
+        self.feedback(goal_handle, "fitting", 0.0)
+        if fitter is None:
+            fit(capture.capture_set)
+        else:
+            fitter.join()
         times["fit"] = time.monotonic() - t0
-        result.fit_iterations, result.fit_psnr_db = fit.iterations, fit.final_psnr_db
-        return fit.scene_id
+        if "error" in fit_outcome:
+            raise fit_outcome["error"]
+        fit_result = fit_outcome["result"]
+        result.fit_iterations, result.fit_psnr_db = fit_result.iterations, fit_result.final_psnr_db
+        result.fit_during_capture_s = fit_result.while_capturing_s
+        return fit_result.scene_id
+
+    def abandon_fit(self, fitter: threading.Thread) -> None:
+        """The capture failed: cancel the fit that waits on its views (its goal may still be on
+        its way, so again until it ends), at most ABANDON_FIT_S; the NeRF node's own silence
+        limit ends a fit whose cancel never got through."""
+        deadline = time.monotonic() + ABANDON_FIT_S
+        while fitter.is_alive() and time.monotonic() < deadline:
+            self.cancel_sub_goals()
+            fitter.join(0.25)
 
     def load_scene(self, path: str, result: Kit.Result) -> str:
         """A saved fit loaded into the NeRF node (paired comparisons act on one fit): its scene id."""

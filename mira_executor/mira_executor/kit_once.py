@@ -90,7 +90,8 @@ def run_cycle(node, args: argparse.Namespace) -> int:
         verdict = "solved" if evaluation.task_succeeded else "NOT solved"
         print(f"  simulator: task {verdict} ({evaluation.message})")
     print(
-        f"  stages: capture {r.capture_s:.1f} s, fit {r.fit_s:.1f} s ({r.fit_iterations} iterations), "
+        f"  stages: capture {r.capture_s:.1f} s, fit {r.fit_s:.1f} s after it ({r.fit_iterations} iterations, "
+        f"{r.fit_during_capture_s:.1f} s of them while capturing), "
         f"render {r.render_s:.1f} s, policy {r.policy_s - r.render_s:.1f} s, "
         f"motion {r.motion_s:.1f} s, total {r.total_s:.1f} s"
     )
@@ -106,6 +107,7 @@ def run_cycle(node, args: argparse.Namespace) -> int:
             "max_joint_states_gap_s": r.max_joint_states_gap_s,
             "capture_s": r.capture_s,
             "fit_s": r.fit_s,
+            "fit_during_capture_s": r.fit_during_capture_s,
             "render_s": r.render_s,
             "policy_s": r.policy_s - r.render_s,
             "motion_s": r.motion_s,

@@ -26,6 +26,13 @@ from sensor_msgs.msg import CameraInfo, Image
 from mira_common.arm_client import ArmClient
 from mira_common.camera import CameraIntrinsics, undistort_image
 from mira_common.capture_set import CaptureSet
+from mira_common.captured_views import (
+    CAPTURED_VIEWS_QOS,
+    CAPTURED_VIEWS_TOPIC,
+    CapturedView,
+    capture_ended_msg,
+    captured_view_to_msg,
+)
 from mira_common.cell_stop import on_stop_announced
 from mira_common.cycle_failure import FailureReason
 from mira_common.data_dir import PathRefused, cell_data_dir, confined_path
@@ -39,6 +46,7 @@ from mira_common.ros_conversions import (
 )
 from mira_common.ur5 import UR5Model
 from mira_interfaces.action import Capture
+from mira_interfaces.msg import CapturedView as CapturedViewMsg
 from mira_perception.calibration_server import CalibrationServer
 from mira_perception.capture_failed import CaptureFailed
 from mira_perception.capture_path import CirclePath, UnreachablePath, plan_capture
@@ -96,6 +104,7 @@ class CaptureNode(Node):
             callback_group=self.group,
             result_timeout=FINISHED_GOAL_KEPT_S,  # a result holds 30 images
         )
+        self.views_pub = self.create_publisher(CapturedViewMsg, CAPTURED_VIEWS_TOPIC, CAPTURED_VIEWS_QOS)
         on_stop_announced(self, self.on_cell_stop, callback_group=self.group)
         self.calibration = CalibrationServer(self)
         self.get_logger().info(f"capture node ready: default {self.default_path}")
@@ -148,8 +157,10 @@ class CaptureNode(Node):
                 save_dir = confined_path(goal_handle.request.save_dir, self.data_dir, "save_dir")
             except PathRefused as exc:
                 self.get_logger().warning(f"capture refused: {exc}")
-                finish_goal(goal_handle, False)
                 message = f"capture refused: {exc}"
+                if goal_handle.request.stream_id:
+                    self.views_pub.publish(capture_ended_msg(goal_handle.request.stream_id, 0, message))
+                finish_goal(goal_handle, False)
                 return Capture.Result(success=False, message=message, failure_reason=FailureReason.CAPTURE_FAILED)
         with self.busy:
             self.arm.clear_cancel()
@@ -172,6 +183,9 @@ class CaptureNode(Node):
             finally:
                 for sub in subs:
                     self.destroy_subscription(sub)
+            if goal_handle.request.stream_id:  # before the result: a fit that waits on it ends first
+                failure = "" if result.success else result.message
+                self.views_pub.publish(capture_ended_msg(goal_handle.request.stream_id, len(images), failure))
             intrinsics = self.pinhole_intrinsics
             if images and intrinsics is not None:
                 capture = CaptureSet(images, np.array(poses), intrinsics, np.array(joints), np.array(stamps))
@@ -239,6 +253,12 @@ class CaptureNode(Node):
             poses.append(self.model.fk(sample.positions, self.T_flange_camera))
             joints.append(sample.positions)
             stamps.append(frame.stamp_s)
+            if goal_handle.request.stream_id:
+                view = CapturedView(
+                    goal_handle.request.stream_id, k, total, images[-1], poses[-1], self.pinhole_intrinsics,
+                    joints[-1], stamps[-1],
+                )  # fmt: skip
+                self.views_pub.publish(captured_view_to_msg(view))
         feedback("done", total, total)
 
     def move_and_settle(self, goal_handle, q: np.ndarray, what: str, on_settling) -> float:

@@ -7,7 +7,9 @@ renders are the fit's, bit for bit): benchmarks run new policies on the fits ear
 poses) and how its fit went (the training PSNR curve), for the operator console.
 The method lives in ``mira_perception.nerf`` (no ROS); this node converts messages, keeps
 the most recent scenes (a bounded number), and answers bad requests with
-``success=false`` and the reason while it keeps serving.
+``success=false`` and the reason while it keeps serving. A fit goal with a ``stream_id`` fits
+that capture's views as they land on ``/mira/capture/views`` (the capture node publishes them),
+from half the capture on (``nerf.trainer.fit_stream``); a fit goal can be cancelled.
 """
 
 from __future__ import annotations
@@ -21,13 +23,14 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from rclpy.action import ActionServer, GoalResponse
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import CompressedImage
 
 from mira_common.camera import CameraIntrinsics
 from mira_common.capture_set import CaptureSet
+from mira_common.captured_views import CAPTURED_VIEWS_QOS, CAPTURED_VIEWS_TOPIC, captured_view_from_msg
 from mira_common.data_dir import cell_data_dir, confined_path
 from mira_common.fit_budget import DEFAULT_FIT_ITERATIONS, ITERATION_FIT_TIME_LIMIT_S, fit_budget_problems
 from mira_common.freed_memory import release_freed_memory
@@ -43,10 +46,16 @@ from mira_common.ros_conversions import (
 from mira_common.torch_device import torch_device
 from mira_common.views import OrthographicView
 from mira_interfaces.action import FitScene
+from mira_interfaces.msg import CapturedView
 from mira_interfaces.srv import GetSceneInfo, LoadScene, PinScene, RenderViews, SaveScene
 from mira_perception.nerf.scene import Scene
 from mira_perception.nerf.scene_file import SavedScene, load_scene, save_scene
-from mira_perception.nerf.trainer import FitConfig, fit_scene
+from mira_perception.nerf.trainer import FitConfig, fit_stream
+from mira_perception.nerf.view_stream import CaptureAbandoned, ViewStream
+
+# Streams of captures no fit has claimed yet (views may land before their fit goal) are kept,
+# the newest few only: a capture streamed with no fit behind it holds no memory for long.
+MAX_UNCLAIMED_STREAMS = 2
 
 
 def scenes_to_drop(oldest_first: list[str], pinned: set[str], max_scenes: int) -> list[str]:
@@ -102,12 +111,23 @@ class NerfNode(Node):
         self.scenes_lock = threading.Lock()
         self.fit_lock = threading.Lock()
         self.ids = itertools.count(1)
+        self.streams: OrderedDict[str, ViewStream] = OrderedDict()  # by stream_id, oldest first
+        self.streams_lock = threading.Lock()
+        self.fitting: ViewStream | None = None  # the stream of the fit in progress (failing it cancels the fit)
+        self.create_subscription(
+            CapturedView,
+            CAPTURED_VIEWS_TOPIC,
+            self.on_captured_view,
+            CAPTURED_VIEWS_QOS,
+            callback_group=MutuallyExclusiveCallbackGroup(),
+        )
         ActionServer(
             self,
             FitScene,
             "/mira/fit_scene",
             execute_callback=self.execute_fit,
             goal_callback=self.on_fit_goal,
+            cancel_callback=self.on_fit_cancel,
             callback_group=ReentrantCallbackGroup(),
             result_timeout=FINISHED_GOAL_KEPT_S,  # a goal holds its capture set
         )
@@ -132,6 +152,46 @@ class NerfNode(Node):
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
+    def on_fit_cancel(self, goal_handle) -> CancelResponse:
+        stream = self.fitting
+        if stream is None:
+            return CancelResponse.REJECT
+        stream.fail("the fit was cancelled")  # the fit ends at its next iteration
+        return CancelResponse.ACCEPT
+
+    def stream_for(self, stream_id: str) -> ViewStream:
+        """The stream of ``stream_id``, made on its first view or its fit goal, whichever comes first."""
+        with self.streams_lock:
+            stream = self.streams.get(stream_id)
+            if stream is None:
+                stream = self.streams[stream_id] = ViewStream()
+                unclaimed = [key for key, kept in self.streams.items() if kept is not self.fitting]
+                for key in unclaimed[: max(0, len(unclaimed) - MAX_UNCLAIMED_STREAMS)]:
+                    self.streams.pop(key).fail("dropped: newer captures streamed meanwhile")
+            return stream
+
+    def on_captured_view(self, msg: CapturedView) -> None:
+        if not msg.stream_id:
+            return
+        stream = self.stream_for(msg.stream_id)
+        stream.expected_views = int(msg.views_total)
+        if msg.ended:
+            if msg.failure:
+                stream.fail(f"capture failed: {msg.failure}")
+            elif len(stream) != msg.views_total:
+                stream.fail(f"the capture ended with {msg.views_total} views but {len(stream)} arrived")
+            else:
+                stream.finish()
+            return
+        if msg.index != len(stream):
+            stream.fail(f"view {len(stream)} of the capture never arrived (view {msg.index} did)")
+            return
+        try:
+            view = captured_view_from_msg(msg)
+            stream.add(view.image, view.T_base_camera, view.intrinsics, view.joint_positions, view.stamp_s)
+        except ValueError as exc:  # add() has failed the stream already; a bad message has not
+            stream.fail(f"view {msg.index}: {exc}")
+
     def load_capture(self, goal: FitScene.Goal) -> CaptureSet:
         if len(goal.capture_set.images) == 0:
             if not goal.capture_dir:
@@ -149,7 +209,11 @@ class NerfNode(Node):
                 problems = fit_budget_problems(goal.time_budget_s, goal.max_iterations)
                 if problems:
                     raise ValueError("; ".join(problems))
-                capture = self.load_capture(goal)
+                if goal.stream_id:
+                    stream = self.stream_for(goal.stream_id)
+                else:
+                    capture = self.load_capture(goal)
+                    stream = ViewStream.of(capture)
             except (ValueError, OSError, KeyError) as exc:
                 result.success, result.message = False, f"bad capture set: {exc}"
                 self.get_logger().error(result.message)
@@ -174,8 +238,18 @@ class NerfNode(Node):
                     )
                 )
 
+            self.fitting = stream
             try:
-                scene, stats = fit_scene(capture, config, progress)
+                scene, stats = fit_stream(stream, config, progress)
+                capture = stream.capture_set()
+            except CaptureAbandoned as exc:
+                result.success, result.message = False, f"fit abandoned: {exc}"
+                self.get_logger().warning(result.message)
+                if goal_handle.is_cancel_requested:
+                    goal_handle.canceled()
+                else:
+                    goal_handle.abort()
+                return result
             except ValueError as exc:
                 result.success, result.message = False, f"fit refused: {exc}"
                 self.get_logger().error(result.message)
@@ -185,6 +259,11 @@ class NerfNode(Node):
                 result.success, result.message = False, unexpected_failure(self.get_logger(), "fit", exc)
                 goal_handle.abort()
                 return result
+            finally:
+                self.fitting = None
+                with self.streams_lock:
+                    if goal.stream_id:
+                        self.streams.pop(goal.stream_id, None)
             info = {
                 "iterations": stats.iterations,
                 "fit_s": round(stats.elapsed_s, 2),
@@ -200,6 +279,7 @@ class NerfNode(Node):
             result.fit_s = stats.elapsed_s
             result.final_psnr_db = stats.final_psnr_db
             result.occupancy_fraction = stats.occupancy_fraction
+            result.while_capturing_s = stats.while_capturing_s
             result.message = (
                 f"{scene_id}: {len(capture)} views, {stats.iterations} iterations in {stats.elapsed_s:.1f} s, "
                 f"training PSNR {stats.final_psnr_db:.1f} dB on {stats.device}"

@@ -1,5 +1,8 @@
 """Fitting on a small pybullet tabletop, and input validation."""
 
+import threading
+import time
+
 import nerf_sim_scene
 import numpy as np
 import pytest
@@ -9,6 +12,8 @@ from mira_common.camera import CameraIntrinsics
 from mira_common.capture_set import CaptureSet
 from mira_common.views import orthographic_view
 from mira_perception.nerf import FitConfig, fit_scene
+from mira_perception.nerf.trainer import fit_stream
+from mira_perception.nerf.view_stream import CaptureAbandoned, ViewStream
 
 SMALL = CameraIntrinsics().scaled(0.25)  # 160 x 120
 # Measured on this 2-core machine: 97 iterations reached 25.8 dB held-out, 65 reached 21.0;
@@ -111,3 +116,78 @@ def test_a_fit_follows_its_seed_not_the_global_rng(small_scene):
     a, b = fitted(1, seed=0), fitted(2, seed=0)
     assert torch.equal(a, b)
     assert not torch.equal(a, fitted(1, seed=1))
+
+
+def _stream_of(capture: CaptureSet, n: int) -> ViewStream:
+    stream = ViewStream(len(capture))
+    for i in range(n):
+        stream.add(capture.images[i], capture.T_base_camera[i], capture.intrinsics, capture.joint_positions[i])
+    return stream
+
+
+def test_a_streamed_fit_starts_on_half_the_views_and_keeps_the_rest_of_its_budget_for_all(small_scene):
+    """Not before half the capture has landed; then on the views landed so far, up to the streaming
+    fraction until the last view lands, then the rest of its budget; the scene knows every view."""
+    train, _ = small_scene
+    stream = _stream_of(train, len(train) // 2 - 1)
+    seen: list[int] = []
+    cfg = FitConfig(max_iterations=40, image_scale=1.0, progress_every=1, streaming_budget_fraction=0.25)
+    out: dict = {}
+    fitter = threading.Thread(
+        target=lambda: out.update(fit=fit_stream(stream, cfg, progress=lambda it, *_: seen.append(it)))
+    )
+    fitter.start()
+    time.sleep(1.5)
+    assert not seen, "started before half the views had landed"
+    i = len(stream)
+    stream.add(train.images[i], train.T_base_camera[i], train.intrinsics)
+    deadline = time.monotonic() + 60.0
+    while (not seen or seen[-1] < 10) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(1.0)  # time for iterations beyond the cap, if the fit ignored it
+    assert seen and seen[-1] == 10 and fitter.is_alive()
+    for i in range(len(stream), len(train)):  # the rest land: one more iteration each at most
+        stream.add(train.images[i], train.T_base_camera[i], train.intrinsics)
+    stream.finish()
+    fitter.join(60.0)
+    _, stats = out["fit"]
+    assert stats.iterations == 40 and seen[-1] == 40
+    assert 1.0 < stats.while_capturing_s < stats.elapsed_s - 1.5  # not the wait for the first half
+    assert len(stream.capture_set()) == len(train)
+
+
+def test_a_streamed_fit_of_a_whole_capture_is_the_fit_of_the_capture(small_scene):
+    train, _ = small_scene
+    cfg = FitConfig(max_iterations=3, image_scale=0.25, device="cpu")
+    a, stats = fit_scene(train, cfg)
+    b, _ = fit_stream(ViewStream.of(train), cfg)
+    assert stats.while_capturing_s == 0.0
+    assert all(torch.equal(p, q) for p, q in zip(a.field.parameters(), b.field.parameters()))
+
+
+def test_a_streamed_fit_ends_with_the_reason_when_its_capture_fails_or_goes_silent(small_scene):
+    train, _ = small_scene
+    stream = _stream_of(train, 3)
+    threading.Timer(0.5, lambda: stream.fail("capture: view 4 of 30: arm stopped")).start()
+    t0 = time.monotonic()
+    with pytest.raises(CaptureAbandoned, match="arm stopped"):
+        fit_stream(stream, FitConfig(max_iterations=1000, image_scale=0.25, streaming_budget_fraction=1.0))
+    assert time.monotonic() - t0 < 10.0
+    with pytest.raises(CaptureAbandoned, match="no view landed in 1 s after view 3"):
+        fit_stream(_stream_of(train, 3), FitConfig(max_iterations=5, image_scale=0.25, stream_silence_s=1.0))
+    with pytest.raises(CaptureAbandoned, match="no views"):
+        empty = ViewStream()
+        empty.finish()
+        fit_stream(empty, FitConfig(max_iterations=5))
+
+
+def test_a_view_that_cannot_join_the_stream_fails_it():
+    good = _good()
+    stream = _stream_of(good, 1)
+    with pytest.raises(ValueError, match="intrinsics differ"):
+        stream.add(np.zeros((24, 32, 3), np.uint8), np.eye(4), CameraIntrinsics(32, 24, 10.0, 10.0, 16.0, 12.0))
+    with pytest.raises(CaptureAbandoned, match="intrinsics differ"):
+        stream.views_after(1)
+    bad_pose = ViewStream()
+    with pytest.raises(ValueError, match="not finite"):
+        bad_pose.add(good.images[0], np.full((4, 4), np.nan), good.intrinsics)

@@ -1,4 +1,9 @@
-"""Fitting a radiance field to a capture set under an iteration and a wall-time budget."""
+"""Fitting a radiance field to a capture set under an iteration and a wall-time budget.
+
+The fit can start before the capture ends (``fit_stream``): once half the views have landed it
+trains on those, takes each new one as it lands, and keeps the finest stages of its budget for
+the whole capture.
+"""
 
 from __future__ import annotations
 
@@ -19,6 +24,7 @@ from mira_perception.nerf.rays import Box, RayBundle, intersect_box, perspective
 from mira_perception.nerf.rendering import render_samples
 from mira_perception.nerf.sampler import sample_rays
 from mira_perception.nerf.scene import Scene
+from mira_perception.nerf.view_stream import CaptureAbandoned, ViewStream
 
 # progress(iteration, loss, psnr_db, elapsed_s)
 ProgressFn = Callable[[int, float, float, float], None]
@@ -72,6 +78,14 @@ class FitConfig:
     far_m: float = 5.0
     progress_every: int = 25
     seed: int = 0
+    # A streamed fit starts once this share of the capture's views has landed (half the circle):
+    # iterations on the first few views of one side leave geometry the rest do not undo (started
+    # on the first view, object depth 4.1-5.5 mm against 2.9-3.5 cold; from half, as cold).
+    stream_start_fraction: float = 0.5
+    # While views still land, the fit goes no further than this fraction of its budget and then
+    # waits for the rest: the finest voxel stage (and most iterations) see the whole capture.
+    streaming_budget_fraction: float = 0.4
+    stream_silence_s: float = 60.0  # a capture with no new view for this long is abandoned
 
 
 @dataclass
@@ -84,6 +98,8 @@ class FitStats:
     samples_per_s: float
     device: str
     history: list[tuple[int, float, float, float]] = field(default_factory=list)  # (it, elapsed, loss, psnr)
+    # Streamed: seconds from the first iteration to the last view landing (0: every view was there).
+    while_capturing_s: float = 0.0
 
 
 def _check_capture_set(capture_set: CaptureSet) -> None:
@@ -116,8 +132,18 @@ def fit_scene(
     capture_set: CaptureSet, config: FitConfig | None = None, progress: ProgressFn | None = None
 ) -> tuple[Scene, FitStats]:
     """Fit a field to the posed images; stops at ``max_iterations`` or ``time_budget_s``."""
-    config = config or FitConfig()
     _check_capture_set(capture_set)
+    return fit_stream(ViewStream.of(capture_set), config, progress)
+
+
+def fit_stream(
+    stream: ViewStream, config: FitConfig | None = None, progress: ProgressFn | None = None
+) -> tuple[Scene, FitStats]:
+    """Fit a field to the views of ``stream`` while they land; ends as ``fit_scene`` does, never
+    before the capture is complete (the time budget runs from then). CaptureAbandoned if the
+    capture fails or goes silent, or if the stream is failed later (``ViewStream.fail``: how a
+    fit is cancelled)."""
+    config = config or FitConfig()
     if not (config.time_budget_s > 0 and config.max_iterations > 0 and config.batch_rays > 0):
         raise ValueError("time budget, iteration budget and batch size must be positive")
     if config.render_workers < 1:  # checked before the fit, not after its whole budget
@@ -127,15 +153,39 @@ def fit_scene(
     schedule = sorted(config.voxel_schedule)
     if not schedule or schedule[0][0] != 0.0:
         raise ValueError("voxel_schedule must start at fraction 0.0")
+    for name in ("stream_start_fraction", "streaming_budget_fraction"):
+        if not (0.0 <= getattr(config, name) <= 1.0):
+            raise ValueError(f"{name} must be in [0, 1], got {getattr(config, name)}")
     start = time.perf_counter()
     device = torch_device(config.device)
     gen = torch.Generator(device="cpu").manual_seed(config.seed)
     dev_gen = torch.Generator(device=device).manual_seed(config.seed)
 
-    rays, target = _training_rays(capture_set, config.image_scale, config.near_m, config.far_m)
-    rays, target = rays.to(device), target.to(device)
-    n_rays = len(rays)
-    floor_rays = rays_through_floor(rays, config.field.box)
+    rays: RayBundle | None = None
+    target = floor_rays = torch.empty(0, device=device)
+    taken = 0
+
+    def take_views(wait_s: float) -> tuple[bool, bool]:
+        """(whether new views joined the training rays, whether the capture is complete)."""
+        nonlocal taken, rays, target, floor_rays
+        new, complete = stream.views_after(taken, wait_s)
+        if new is None:
+            return False, complete
+        new_rays, new_target = _training_rays(new, config.image_scale, config.near_m, config.far_m)
+        new_rays, new_target = new_rays.to(device), new_target.to(device)
+        new_floor = rays_through_floor(new_rays, config.field.box)
+        rays = new_rays if rays is None else RayBundle.cat([rays, new_rays])
+        target, floor_rays = torch.cat([target, new_target]), torch.cat([floor_rays, new_floor])
+        taken += len(new)
+        return True, complete
+
+    complete, while_capturing_s = False, 0.0
+    while not complete and (taken == 0 or taken < config.stream_start_fraction * stream.expected_views):
+        landed, complete = take_views(config.stream_silence_s)
+        if not landed and not complete:
+            raise CaptureAbandoned(f"no view landed in {config.stream_silence_s:.0f} s after view {taken}")
+    budget_start = start  # the time budget runs from the end of the capture (reset below if it streams)
+    first_step = time.perf_counter()
 
     field_model = RadianceField(config.field, schedule[0][1], generator=gen).to(device)
     occupancy = OccupancyGrid(config.field.box, config.occupancy_cell_m, device)
@@ -149,11 +199,24 @@ def fit_scene(
     history: list[tuple[int, float, float, float]] = []
     it, total_samples, loss_ema = 0, 0, None
     elapsed = 0.0
-    while it < config.max_iterations:
-        elapsed = time.perf_counter() - start
+    while it < config.max_iterations or not complete:
+        if not complete:
+            cap = config.streaming_budget_fraction * config.max_iterations
+            wait_s = config.stream_silence_s if it >= cap else 0.0
+            landed, complete = take_views(wait_s)
+            if not landed and not complete and wait_s > 0:
+                raise CaptureAbandoned(f"no view landed in {wait_s:.0f} s after view {taken}")
+            if complete:
+                budget_start = time.perf_counter()
+                while_capturing_s = budget_start - first_step
+        else:
+            stream.check()  # abandoned after the capture: the fit was cancelled
+        elapsed = time.perf_counter() - budget_start if complete else 0.0
         if elapsed >= config.time_budget_s:
             break
         frac = max(elapsed / config.time_budget_s, it / config.max_iterations)
+        if not complete:
+            frac = min(frac, config.streaming_budget_fraction)
         if stage + 1 < len(schedule) and frac >= schedule[stage + 1][0]:
             stage += 1
             field_model.upsample(schedule[stage][1])
@@ -161,7 +224,7 @@ def fit_scene(
         step_m = config.step_per_voxel * field_model.voxel_size_m
 
         n_batch = config.warmup_batch_rays if it < 2 * config.occupancy_warmup_iters else config.batch_rays
-        idx = torch.randint(0, n_rays, (n_batch,), device=device, generator=dev_gen)
+        idx = torch.randint(0, len(rays), (n_batch,), device=device, generator=dev_gen)
         batch = rays[idx]
         samples = sample_rays(batch, field_model.box, occupancy, step_m, jitter=True, generator=dev_gen)
         out = render_samples(field_model, samples, config.min_transmittance, with_depth=False, visibility=occupancy)
@@ -216,6 +279,7 @@ def fit_scene(
         samples_per_s=total_samples / max(elapsed, 1e-9),
         device=str(device),
         history=history,
+        while_capturing_s=while_capturing_s,
     )
     field_model.eval()
     return (

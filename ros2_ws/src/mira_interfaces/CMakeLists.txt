@@ -10,6 +10,7 @@ find_package(sensor_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/CaptureSet.msg"
+  "msg/CapturedView.msg"
   "srv/ResetTask.srv"
   "srv/EvaluateTask.srv"
   "srv/GetOraclePoses.srv"

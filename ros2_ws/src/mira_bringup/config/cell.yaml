@@ -85,6 +85,7 @@ executor_node:
   ros__parameters:
     pose_source: policy            # policy | oracle (sim only: ground-truth poses, to test execution alone)
     fit_time_budget_s: 0.0         # 0: the NeRF node's default
+    fit_while_capturing: true      # the fit starts on the first captured views (false: after the capture)
     view_grid_size: 0              # 0: the policy node's default (11 x 11)
     T_flange_tip_xyz_rpy: [0.0, 0.0, 0.10, 0.0, 0.0, 0.0]   # suction cup tip on the flange
     kinematics_file: ""            # as capture_node's: the same file on both
