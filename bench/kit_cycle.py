@@ -13,7 +13,7 @@ paper's real-cell timings (about 1 min capture, 10 s NeRF, 2 s action optimisati
 ``--camera WxH`` gives the simulated wrist camera another size (the focal length scaled with the
 width, the principal point at the centre; the default camera is 640x480, f = 450): the capture
 set, the fit's rays and the transfer between nodes grow with it, the orthographic renders do not.
-With the cell's default ``fit_while_capturing`` the fit starts on the views landed while the arm
+With the cell's default ``fit_while_capturing`` the fit runs on the views landed while the arm
 moves on: ``fit_s`` is the fit after the capture (what it adds to the cycle) and
 ``fit_during_capture_s`` the part that ran during it (``--fit-after-capture``: the fit waits
 for the whole capture, for comparison). The JSON line has ``success`` and

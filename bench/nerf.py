@@ -9,8 +9,8 @@ Depth errors are over every pixel inside the field's box that the ground truth a
 hit, and over object pixels (surface more than 5 mm above the table). Budgets are of time
 (``--fit-seconds``) and of iterations (``--fit-iterations``, by default the cell's own fit, with
 the node's time limit as a guard); ``--stream-view-s`` adds, for each iteration budget, the fit as the
-graph runs it, started on the first view while the others land one every so many seconds
-(``fit_stream``; 0.45 s is the sim cell's capture pace, about 2 s a real arm's), with the time
+graph runs it, while the views land one every so many seconds (``fit_stream``: it starts once
+half of them are in; 0.45 s is the sim cell's capture pace, about 2 s a real arm's), with the time
 it takes after the last view (``after_capture_s``). Prints one row per (budget, scene), a table of means per budget
 (the quality-against-time curve), then ONE JSON line: its main figures for the longest time budget
 (the largest iteration budget if no time budget is asked), ``iteration_curve`` for the others

@@ -6,6 +6,7 @@ right, so what is tested is the cycle's plumbing, the execution and its safety.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -163,20 +164,41 @@ def test_interrupting_kit_once_cancels_the_cycle(client_node, cell):
     assert not late, f"the arm still moved {max(late, default=0):.1f} s after kit_once was interrupted"
 
 
-def test_stopping_the_executor_mid_cycle_stops_the_arm():
-    # SIGINT to the executor node (an operator's Ctrl-C on it, or the stack stopping) during a
-    # cycle: the node stops the robot on its way out. Its own graph and DDS domain: it is stopped.
-    domain = int(os.environ["ROS_DOMAIN_ID"]) + 61
+@contextlib.contextmanager
+def own_cell(domain_offset: int):
+    """A graph of its own on a DDS domain of its own (the module's graph is still up), for a test
+    that stops or kills one of its nodes: (group, env, a node to watch it from, kit_once starter)."""
+    domain = int(os.environ["ROS_DOMAIN_ID"]) + domain_offset
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
     group = start_graph(cell_specs(), env)
     context = Context()
     rclpy.init(context=context, domain_id=domain)
     watcher = rclpy.create_node("arm_watcher", context=context)
     spinner = BackgroundSpinner.for_node(watcher, 2, context)
-    kit_once = None
+    started: list[subprocess.Popen] = []
+
+    def start_kit_once() -> subprocess.Popen:
+        started.append(_start_kit_once(env))
+        return started[-1]
+
     try:
+        yield group, watcher, start_kit_once
+    finally:
+        for kit_once in started:
+            if kit_once.poll() is None:
+                kit_once.kill()
+        spinner.stop()
+        watcher.destroy_node()
+        rclpy.shutdown(context=context)
+        group.stop()
+
+
+def test_stopping_the_executor_mid_cycle_stops_the_arm():
+    # SIGINT to the executor node (an operator's Ctrl-C on it, or the stack stopping) during a
+    # cycle: the node stops the robot on its way out.
+    with own_cell(61) as (group, watcher, start_kit_once):
         joints = TopicRecorder(watcher, JointState, "/joint_states", depth=10000)
-        kit_once = _start_kit_once(env)
+        kit_once = start_kit_once()
         started = time.monotonic()
         assert joints.wait_for(lambda _: bool(_moving(joints, started)), 60.0), "the capture never moved the arm"
         executor = group["executor_node"]
@@ -191,13 +213,6 @@ def test_stopping_the_executor_mid_cycle_stops_the_arm():
         assert kit_once.returncode == 1 and "FAILURE" in out, out
         late = [t for t in _moving(joints, stopped_at) if t > 3.0]
         assert not late, f"the arm still moved {max(late, default=0):.1f} s after the executor was stopped"
-    finally:
-        if kit_once is not None and kit_once.poll() is None:
-            kit_once.kill()
-        spinner.stop()
-        watcher.destroy_node()
-        rclpy.shutdown(context=context)
-        group.stop()
 
 
 def test_killing_the_bridge_mid_cycle_ends_kit_once_with_a_clear_error():
@@ -233,19 +248,11 @@ def test_killing_the_bridge_mid_cycle_ends_kit_once_with_a_clear_error():
 
 def test_killing_the_nerf_node_while_it_fits_the_capture_ends_the_cycle_and_stops_the_arm():
     # The fit runs while the capture lands: the NeRF node going away then ends the cycle at once,
-    # not after the rest of the capture. A graph of its own: this test kills one of its nodes.
-    domain = int(os.environ["ROS_DOMAIN_ID"]) + 62
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
-    group = start_graph(cell_specs(), env)
-    context = Context()
-    rclpy.init(context=context, domain_id=domain)
-    watcher = rclpy.create_node("arm_watcher", context=context)
-    spinner = BackgroundSpinner.for_node(watcher, 2, context)
-    kit_once = None
-    try:
+    # not after the rest of the capture.
+    with own_cell(62) as (group, watcher, start_kit_once):
         joints = TopicRecorder(watcher, JointState, "/joint_states", depth=10000)
         views = TopicRecorder(watcher, CapturedView, CAPTURED_VIEWS_TOPIC, depth=40)
-        kit_once = _start_kit_once(env)
+        kit_once = start_kit_once()
         # Past half the views the NeRF node is fitting them.
         assert views.wait_for(lambda landed: len(landed) >= 20, 120.0), "the capture streamed no views"
         assert kit_once.poll() is None, kit_once.communicate()[0]
@@ -263,13 +270,6 @@ def test_killing_the_nerf_node_while_it_fits_the_capture_ends_the_cycle_and_stop
         assert not late, f"the capture went on {max(late, default=0):.1f} s after the NeRF node died"
         for name in ("sim_bridge", "capture_node", "executor_node"):
             assert group[name].running(), f"{name} died with the NeRF node"
-    finally:
-        if kit_once is not None and kit_once.poll() is None:
-            kit_once.kill()
-        spinner.stop()
-        watcher.destroy_node()
-        rclpy.shutdown(context=context)
-        group.stop()
 
 
 if __name__ == "__main__":

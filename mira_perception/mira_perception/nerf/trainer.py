@@ -79,8 +79,8 @@ class FitConfig:
     progress_every: int = 25
     seed: int = 0
     # A streamed fit starts once this share of the capture's views has landed (half the circle):
-    # iterations on the first few views of one side leave geometry the rest do not undo (started
-    # on the first view, object depth 4.1-5.5 mm against 2.9-3.5 cold; from half, as cold).
+    # iterations on the first few views of one side leave geometry the rest do not undo
+    # (docs/design_notes.md, "A fit that starts while the arm moves").
     stream_start_fraction: float = 0.5
     # While views still land, the fit goes no further than this fraction of its budget and then
     # waits for the rest: the finest voxel stage (and most iterations) see the whole capture.
