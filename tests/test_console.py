@@ -348,6 +348,13 @@ def axis_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
 
 
 @pytest.mark.timeout(1200)  # the cycle's 800-iteration fit and 122 views rendered for the episode
+def expect_done(page, stage: str, timeout_ms: float) -> None:
+    """Wait for a teach stage to end; a failure says the node's reason."""
+    status = page.locator("#teach-status")
+    expect(status).to_have_text(re.compile(rf"^{stage} (done|failed)$"), timeout=timeout_ms)
+    assert status.inner_text() == f"{stage} done", page.locator("#teach-detail").inner_text()
+
+
 def test_a_demonstration_is_taught_by_clicking_on_rendered_views(console, client_node, data_dir):
     reset = ResetTask.Request(task="block-insertion", seed=17, distribution="in-distribution")
     assert call(client_node, ResetTask, "/mira_sim/reset_task", reset, 30.0).success
@@ -390,7 +397,7 @@ def test_a_demonstration_is_taught_by_clicking_on_rendered_views(console, client
         else:  # the primitive may miss with taught poses; the graph itself must not have failed
             assert "not delivered" not in tried and "left the graph" not in tried and "refused" not in tried, tried
         page.click("#teach-save")
-        expect(page.locator("#teach-status")).to_have_text("save done", timeout=600_000)
+        expect_done(page, "save", 600_000)
         expect(page.locator("#teach-scene-id")).to_have_text("no scene being taught")
         row = page.locator("#teach-episodes tr[data-episode]")
         expect(row).to_have_count(1, timeout=15_000)
@@ -462,7 +469,7 @@ def move_hand(client_node, T_base_tip: np.ndarray) -> None:
     answer = call(
         client_node, MoveTool, "/mira_sim/move_tool", MoveTool.Request(tip_pose=pose_to_msg(T_base_tip)), 60.0
     )
-    assert answer.success, answer.message
+    assert answer.success and answer.position_error_m < 0.002, answer.message
 
 
 def above(T_base_tip: np.ndarray, distance_m: float = 0.08) -> np.ndarray:
@@ -504,7 +511,7 @@ def test_a_demonstration_is_taught_by_moving_the_arm_by_hand(console, client_nod
         move_hand(client_node, above(T_place))
         screenshot(page, "teach-freedrive")
         page.click("#teach-save")
-        expect(page.locator("#teach-status")).to_have_text("save done", timeout=600_000)
+        expect_done(page, "save", 600_000)
         expect(page.locator("#teach-episodes tr[data-episode]")).to_have_count(1, timeout=15_000)
     (path,) = complete_episode_dirs(dataset)
     episode = load_episode(path)

@@ -33,6 +33,7 @@ from mira_common.camera import CameraIntrinsics
 from mira_common.camera_info_file import read_camera_info_file
 from mira_common.driver_state import LATCHED, PROGRAM_RUNNING_TOPIC, SAFETY_MODE_TOPIC, SPEED_SCALING_TOPIC
 from mira_common.node_runner import run_node
+from mira_common.primitive_planning import PrimitivePlanner
 from mira_common.request_errors import unexpected_failure
 from mira_common.ros_conversions import (
     intrinsics_to_camera_info,
@@ -44,7 +45,7 @@ from mira_common.ros_conversions import (
     transform_from_msg,
     transform_from_xyz_rpy,
 )
-from mira_common.ur5 import HOME_JOINT_POSITIONS, UR5_JOINT_NAMES, UR5Model
+from mira_common.ur5 import UR5_JOINT_NAMES, UR5Model
 from mira_common.ur_kinematics import load_ur_calibration
 from mira_interfaces.srv import EvaluateTask, GetCameraPose, GetOraclePoses, InjectFault, MoveTool, ResetTask
 from mira_sim_bridge.cell import SimCell, SimCellConfig
@@ -126,6 +127,7 @@ class SimBridge(Node):
                 task_options={"block-insertion": {"slot_clearance_m": slot_clearance_m}},
             )
         )
+        self.hand_planner = PrimitivePlanner(self.model, self.cell.config.T_flange_tip)
         self.lock = threading.RLock()  # guards the cell and the active plan
         # Simulated time starts at the wall clock so that, at speed 1, stamps read as wall time.
         self.sim_epoch_s = time.time()
@@ -481,19 +483,18 @@ class SimBridge(Node):
             return response
         with self.lock:
             q_now = self.cell.joint_positions()
-        # from where the arm is, else from above the table (a hand finds its way; a seed may not)
-        ik = self.model.solve_ik(T_base_tip, q_now, self.cell.config.T_flange_tip)
-        if not ik.success:
-            ik = self.model.solve_ik(T_base_tip, HOME_JOINT_POSITIONS, self.cell.config.T_flange_tip)
-        if not ik.success:
+        # A hand keeps the arm in its working posture (elbow up, upper arm above the shoulder, every
+        # link over the table) and moves it the shortest way there: the executor's own IK choice.
+        q_goal, problem = self.hand_planner.solve_joint_goal(T_base_tip, q_now)
+        if q_goal is None:
             response.success, response.message = (
                 False,
-                f"move_tool refused: no arm configuration reaches it ({ik.message})",
+                f"move_tool refused: no arm configuration reaches it ({problem})",
             )
             return response
         if not request.duration_s:  # a hand's pace: no joint faster than about 0.6 rad/s on average
-            duration_s = max(duration_s, float(np.abs(ik.q - q_now).max()) / 0.6)
-        refused = self.follow_trajectory(quintic_trajectory(q_now, ik.q, duration_s, max(10, round(20 * duration_s))))
+            duration_s = max(duration_s, float(np.abs(q_goal - q_now).max()) / 0.6)
+        refused = self.follow_trajectory(quintic_trajectory(q_now, q_goal, duration_s, max(10, round(20 * duration_s))))
         if refused:
             response.success, response.message = False, f"move_tool: {refused}"
             return response
