@@ -233,7 +233,10 @@ def test_stop_mid_cycle_stops_the_arm(console, client_node):
             expect(page.locator("#link")).to_have_text("connected", timeout=10_000)
             page.click("#kit")
             expect(page.locator("#stage")).to_have_text("capturing", timeout=30_000)
-            assert joints.wait_for(lambda m: bool(m) and joint_speed(m[-1]) > 0.05, 30.0), "the arm never moved"
+            moved = joints.wait_for(lambda m: bool(m) and joint_speed(m[-1]) > 0.05, 30.0)
+            assert moved, f"the arm never moved; the page: {page.locator('#stage').inner_text()!r}, " + repr(
+                page.locator("#result").inner_text()
+            )
             page.click("#stop")
             stopped_at = time.monotonic()
             assert joints.wait_for(lambda m: bool(m) and joint_speed(m[-1]) < 1e-3, 2.0), "the arm still moves"
@@ -407,7 +410,8 @@ def test_a_demonstration_is_taught_by_clicking_on_rendered_views(console, client
         episode = load_episode(path, with_capture=True)
         assert episode.taught["by"] == "operator" and episode.taught["method"] == "clicked"
         assert episode.seed is None and episode.oracle is None and len(episode.capture.images) == 30
-        assert episode.info["fit_iterations"] == 800  # the cycle's fit
+        assert episode.info["fit_iterations"] == 800  # the cycle's fit, started while the views landed
+        assert episode.info["times_s"]["fit_during_capture_s"] > 0
         T_pick, T_place = (np.array(episode.taught[k]) for k in ("T_base_tip_pick", "T_base_tip_place"))
         pick = tip_error_mm(T_pick, labels.T_base_tip_pick)
         place = tip_error_mm(T_place, labels.T_base_tip_place)

@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import threading
 import time
-import uuid
 
 import numpy as np
 from action_msgs.msg import GoalStatus
@@ -27,6 +26,7 @@ from mira_common.action_call import ActionServerGone, ActionServerUnavailable, r
 from mira_common.arm_client import ArmClient
 from mira_common.cell_stop import STOP_SERVICE, stop_announcer
 from mira_common.cycle_failure import PLUMBING, FailureReason, parse_reason
+from mira_common.fit_beside_capture import FitBesideCapture, new_stream_id
 from mira_common.fit_budget import fit_budget_problems
 from mira_common.freed_memory import release_freed_memory
 from mira_common.node_runner import finish_goal, run_node, wait_for_goal_to_end
@@ -51,7 +51,6 @@ from mira_interfaces.srv import GetOraclePoses, GetToolPose, LoadScene, QueryPic
 # How long a cycle waits for a fit whose time budget is the NeRF node's own (its guard for an
 # iteration budget is ITERATION_FIT_TIME_LIMIT_S, 1800 s).
 FIT_WAIT_GUARD_S = 1800.0
-ABANDON_FIT_S = 10.0
 
 
 def named_transform(request, field: str) -> np.ndarray:
@@ -408,39 +407,36 @@ class ExecutorNode(Node):
         part of the fit after the capture, what it adds to the cycle."""
         seconds = request.fit_time_budget_s or self.fit_seconds
         iterations = request.fit_max_iterations or self.fit_iterations
-        stream_id = f"{self.get_name()}-{uuid.uuid4().hex[:12]}" if self.fit_while_capturing else ""
+        stream_id = new_stream_id(self.get_name()) if self.fit_while_capturing else ""
         capture_done = threading.Event()
-        fit_outcome: dict = {}
+        stopped_the_capture = threading.Event()
 
-        def fit(capture_set=None) -> None:
+        def fit(capture_set=None) -> FitScene.Result:
             goal = FitScene.Goal(time_budget_s=seconds, max_iterations=iterations, stream_id=stream_id)
             if capture_set is not None:
                 goal.capture_set = capture_set
-            try:
-                fit_outcome["result"] = self.sub_action(
-                    goal_handle,
-                    "fitting",
-                    FitScene,
-                    "/mira/fit_scene",
-                    goal,
-                    # the NeRF node's own time limit guards the fit; this only catches a node that never answers
-                    (seconds or FIT_WAIT_GUARD_S) + 300.0,
-                    lambda fb: (fb.progress, f"iteration {fb.iteration}, PSNR {fb.psnr_db:.1f} dB"),
-                    FailureReason.FIT_FAILED,
-                    forward_feedback=capture_done.is_set,
-                )
-            except CycleFailed as exc:
-                fit_outcome["error"] = exc
-                # The NeRF node went away mid-capture: the cycle cannot succeed, stop the capture too.
-                # (A fit that failed on its own may have failed for the capture's failure: that
-                # capture's own result says why.)
-                if exc.reason in PLUMBING and not capture_done.is_set():
-                    fit_outcome["stopped_the_capture"] = True
-                    self.cancel_sub_goals()
+            return self.sub_action(
+                goal_handle,
+                "fitting",
+                FitScene,
+                "/mira/fit_scene",
+                goal,
+                # the NeRF node's own time limit guards the fit; this only catches a node that never answers
+                (seconds or FIT_WAIT_GUARD_S) + 300.0,
+                lambda fb: (fb.progress, f"iteration {fb.iteration}, PSNR {fb.psnr_db:.1f} dB"),
+                FailureReason.FIT_FAILED,
+                forward_feedback=capture_done.is_set,
+            )
 
-        fitter = threading.Thread(target=fit, name="streamed-fit", daemon=True) if stream_id else None
-        if fitter is not None:
-            fitter.start()
+        def on_fit_failure(exc: Exception) -> None:
+            # The NeRF node went away mid-capture: the cycle cannot succeed, stop the capture too.
+            # (A fit that failed on its own may have failed for the capture's failure: that
+            # capture's own result says why.)
+            if isinstance(exc, CycleFailed) and exc.reason in PLUMBING and not capture_done.is_set():
+                stopped_the_capture.set()
+                self.cancel_sub_goals()
+
+        fitter = FitBesideCapture(fit, self.cancel_sub_goals, on_fit_failure).start() if stream_id else None
         t0 = time.monotonic()
         self.feedback(goal_handle, "capturing", 0.0)
         try:
@@ -456,35 +452,22 @@ class ExecutorNode(Node):
             )
         except CycleFailed:
             if fitter is not None:
-                self.abandon_fit(fitter)
-            if fit_outcome.get("stopped_the_capture"):
-                raise fit_outcome["error"] from None
+                fitter.abandon()
+                if stopped_the_capture.is_set() and fitter.error is not None:
+                    raise fitter.error from None
             raise
         result.max_joint_states_gap_s = capture.max_joint_states_gap_s
         times["capture"] = time.monotonic() - t0
         capture_done.set()
         t0 = time.monotonic()
         self.feedback(goal_handle, "fitting", 0.0)
-        if fitter is None:
-            fit(capture.capture_set)
-        else:
-            fitter.join()
-        times["fit"] = time.monotonic() - t0
-        if "error" in fit_outcome:
-            raise fit_outcome["error"]
-        fit_result = fit_outcome["result"]
+        try:
+            fit_result = fit(capture.capture_set) if fitter is None else fitter.result()
+        finally:
+            times["fit"] = time.monotonic() - t0
         result.fit_iterations, result.fit_psnr_db = fit_result.iterations, fit_result.final_psnr_db
         result.fit_during_capture_s = fit_result.while_capturing_s
         return fit_result.scene_id
-
-    def abandon_fit(self, fitter: threading.Thread) -> None:
-        """The capture failed: cancel the fit that waits on its views (its goal may still be on
-        its way, so again until it ends), at most ABANDON_FIT_S; the NeRF node's own silence
-        limit ends a fit whose cancel never got through."""
-        deadline = time.monotonic() + ABANDON_FIT_S
-        while fitter.is_alive() and time.monotonic() < deadline:
-            self.cancel_sub_goals()
-            fitter.join(0.25)
 
     def load_scene(self, path: str, result: Kit.Result) -> str:
         """A saved fit loaded into the NeRF node (paired comparisons act on one fit): its scene id."""

@@ -75,7 +75,7 @@ class PolicyNode(Node):
         # The grid is rendered with this many times the pixel size, the search ranks its views on
         # those renders and renders at full size only the views that can still win (1: every view
         # at full size); pick_fine_views of them for the pick (mira_policy.inference).
-        self.coarse_render_factor = int(p("coarse_render_factor", 1).value)
+        self.coarse_render_factor = int(p("coarse_render_factor", 2).value)
         pick_fine_views = int(p("pick_fine_views", 12).value)
         if (
             self.coarse_render_factor < 1

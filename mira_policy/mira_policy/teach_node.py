@@ -30,6 +30,7 @@ from rclpy.node import Node
 from mira_common.action_call import ActionServerGone, ActionServerUnavailable, run_action
 from mira_common.capture_set import CaptureSet
 from mira_common.data_dir import PathRefused, cell_data_dir, confined_path
+from mira_common.fit_beside_capture import FitBesideCapture, new_stream_id
 from mira_common.fit_budget import fit_budget_problems
 from mira_common.node_runner import FINISHED_GOAL_KEPT_S, finish_goal, run_node
 from mira_common.request_errors import unexpected_failure
@@ -74,6 +75,7 @@ class TeachNode(Node):
         self.capture_timeout_s = float(p("capture_timeout_s", 600.0).value)
         self.fit_timeout_s = float(p("fit_timeout_s", 1200.0).value)
         self.render_timeout_s = float(p("render_timeout_s", 600.0).value)
+        self.fit_while_capturing = bool(p("fit_while_capturing", True).value)
         self.scenes: dict[str, SceneToTeach] = {}
         self.lock = threading.Lock()
         self.preparing = False  # one capture and fit at a time (reserved when a goal is accepted)
@@ -147,55 +149,83 @@ class TeachNode(Node):
                 )
             )
 
+        # The fit starts while the views land, as the kit cycle's does (``fit_while_capturing``).
+        stream_id = new_stream_id(self.get_name()) if self.fit_while_capturing else ""
+        capture_done = threading.Event()
+        fit_handles: list = []
+
+        def fit_feedback(fb: FitScene.Feedback) -> None:
+            if capture_done.is_set():  # until then the capture's feedback is the goal's
+                detail = f"iteration {fb.iteration}, PSNR {fb.psnr_db:.1f} dB"
+                feedback("fitting", fb.progress, detail, fb.iteration, fb.psnr_db)
+
+        def fit(capture_set=None) -> FitScene.Result:
+            goal = FitScene.Goal(max_iterations=goal_handle.request.fit_max_iterations, stream_id=stream_id)
+            if capture_set is not None:
+                goal.capture_set = capture_set
+            return self.sub_action(
+                FitScene, "/mira/fit_scene", goal, self.fit_timeout_s, fit_feedback, on_accepted=fit_handles.append
+            )
+
+        def cancel_fit() -> None:
+            for handle in list(fit_handles):
+                handle.cancel_goal_async()
+
+        fitter = FitBesideCapture(fit, cancel_fit).start() if stream_id else None
         t0 = time.monotonic()
         feedback("capturing", 0.0)
-        capture = self.sub_action(
-            Capture,
-            "/mira/capture",
-            Capture.Goal(),
-            self.capture_timeout_s,
-            lambda fb: feedback(
-                "capturing", fb.views_done / max(1, fb.views_total), f"{fb.views_done}/{fb.views_total}"
-            ),
-        )
+        try:
+            capture = self.sub_action(
+                Capture,
+                "/mira/capture",
+                Capture.Goal(stream_id=stream_id),
+                self.capture_timeout_s,
+                lambda fb: feedback(
+                    "capturing", fb.views_done / max(1, fb.views_total), f"{fb.views_done}/{fb.views_total}"
+                ),
+            )
+        except TeachingRefused:
+            if fitter is not None:
+                fitter.abandon()
+            raise
         result.capture_s = time.monotonic() - t0
         result.capture_views = len(capture.capture_set.images)
+        capture_done.set()
         t0 = time.monotonic()
         feedback("fitting", 0.0)
-        fit = self.sub_action(
-            FitScene,
-            "/mira/fit_scene",
-            FitScene.Goal(capture_set=capture.capture_set, max_iterations=goal_handle.request.fit_max_iterations),
-            self.fit_timeout_s,
-            lambda fb: feedback(
-                "fitting", fb.progress, f"iteration {fb.iteration}, PSNR {fb.psnr_db:.1f} dB", fb.iteration, fb.psnr_db
-            ),
-        )
-        result.fit_s = time.monotonic() - t0
-        pinned = self.call(self.pin_client, PinScene.Request(scene_id=fit.scene_id, pinned=True), 10.0, "pin_scene")
+        fitted = fit(capture.capture_set) if fitter is None else fitter.result()
+        result.fit_s = time.monotonic() - t0  # the fit after the capture
+        pinned = self.call(self.pin_client, PinScene.Request(scene_id=fitted.scene_id, pinned=True), 10.0, "pin_scene")
         if not pinned.success:
-            raise TeachingRefused(f"the NeRF node did not pin {fit.scene_id}: {pinned.message}")
+            raise TeachingRefused(f"the NeRF node did not pin {fitted.scene_id}: {pinned.message}")
         info = {
-            "scene_id": fit.scene_id,
-            "fit_message": fit.message,
-            "fit_psnr_db": fit.final_psnr_db,
-            "fit_iterations": fit.iterations,
+            "scene_id": fitted.scene_id,
+            "fit_message": fitted.message,
+            "fit_psnr_db": fitted.final_psnr_db,
+            "fit_iterations": fitted.iterations,
             "capture_views": result.capture_views,
-            "times_s": {"capture_s": round(result.capture_s, 2), "fit_s": round(result.fit_s, 2)},
+            "times_s": {
+                "capture_s": round(result.capture_s, 2),
+                "fit_s": round(result.fit_s, 2),
+                "fit_during_capture_s": round(fitted.while_capturing_s, 2),
+            },
         }
         with self.lock:
-            self.scenes[fit.scene_id] = SceneToTeach(capture_set_from_msg(capture.capture_set), info)
+            self.scenes[fitted.scene_id] = SceneToTeach(capture_set_from_msg(capture.capture_set), info)
         feedback("done", 1.0)
-        result.success, result.scene_id = True, fit.scene_id
-        result.fit_iterations, result.fit_psnr_db = fit.iterations, fit.final_psnr_db
+        result.success, result.scene_id = True, fitted.scene_id
+        result.fit_iterations, result.fit_psnr_db = fitted.iterations, fitted.final_psnr_db
         result.message = (
-            f"{fit.scene_id} ready to teach: {result.capture_views} views in {result.capture_s:.0f} s, "
-            f"fit {fit.iterations} iterations ({fit.final_psnr_db:.1f} dB) in {result.fit_s:.0f} s"
+            f"{fitted.scene_id} ready to teach: {result.capture_views} views in {result.capture_s:.0f} s, "
+            f"fit {fitted.iterations} iterations ({fitted.final_psnr_db:.1f} dB) in {result.fit_s:.0f} s after it"
+            + (f" and {fitted.while_capturing_s:.0f} s while capturing" if fitted.while_capturing_s else "")
         )
 
-    def sub_action(self, action_type, name: str, goal, timeout_s: float, on_feedback):
+    def sub_action(self, action_type, name: str, goal, timeout_s: float, on_feedback, on_accepted=None):
         try:
-            outcome = run_action(self, action_type, name, goal, timeout_s, lambda fb, _h: on_feedback(fb))
+            outcome = run_action(
+                self, action_type, name, goal, timeout_s, lambda fb, _h: on_feedback(fb), on_accepted=on_accepted
+            )
         except (ActionServerGone, ActionServerUnavailable, TimeoutError) as exc:
             raise TeachingRefused(f"{name}: {exc}") from None
         if not outcome.accepted:

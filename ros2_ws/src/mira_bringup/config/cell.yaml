@@ -128,8 +128,9 @@ policy_node:
     confidence_floor: 0.0        # refuse when the chosen action's softmax probability is below this
     refine_place: true           # place between the 36 rotation bins and the pixels (parabola through the peak's neighbours)
     # Render the grid with this many times the pixel size, rank the views on those renders and
-    # render at full size only those that can still win (1: every view at full size).
-    coarse_render_factor: 1
+    # render at full size only those that can still win (1: every view at full size). 2 is scored
+    # paired against 1 on the same fits (results/coarse-render-search-validation.md).
+    coarse_render_factor: 2
     pick_fine_views: 12          # views rendered at full size for the pick when the grid is coarse
 console_node:
   ros__parameters:
@@ -147,3 +148,4 @@ teach_node:
     negatives: 120               # random grid views rendered per episode, as make_model collects
     projection: orthographic     # views rendered (perspective: the paper's ablation)
     max_scenes: 2                # scenes being taught at once (each pinned in the NeRF node)
+    fit_while_capturing: true    # the fit starts while the views land, as the kit cycle's
