@@ -350,7 +350,6 @@ def axis_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     return math.degrees(math.acos(float(np.clip(np.dot(a, b), -1.0, 1.0))))
 
 
-@pytest.mark.timeout(1200)  # the cycle's 800-iteration fit and 122 views rendered for the episode
 def expect_done(page, stage: str, timeout_ms: float) -> None:
     """Wait for a teach stage to end; a failure says the node's reason."""
     status = page.locator("#teach-status")
@@ -358,6 +357,7 @@ def expect_done(page, stage: str, timeout_ms: float) -> None:
     assert status.inner_text() == f"{stage} done", page.locator("#teach-detail").inner_text()
 
 
+@pytest.mark.timeout(1200)  # the cycle's 800-iteration fit and 122 views rendered for the episode
 def test_a_demonstration_is_taught_by_clicking_on_rendered_views(console, client_node, data_dir):
     reset = ResetTask.Request(task="block-insertion", seed=17, distribution="in-distribution")
     assert call(client_node, ResetTask, "/mira_sim/reset_task", reset, 30.0).success
